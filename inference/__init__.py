@@ -1,0 +1,1 @@
+"""Inverse identification of the as-ground modification (issue 4)."""

@@ -1,0 +1,175 @@
+"""Initial meshing clearance per pin: closed forms `paper` and `consistent` (SPEC section 2).
+
+The exact geometric path (the oracle of both) lives in :mod:`model.exact`; all
+three are reached through :func:`clearance` with ``model=`` one of
+``CLEARANCE_MODELS``.  Every model returns a :class:`Clearance` whose per-pin
+fields have shape ``batch + (z_p,)``, ``batch`` being ``()`` or ``(S,)``.
+
+Signs: gaps and clearances are normal distances [mm], positive = free.  A pin
+of the right flank (0 < phi < pi) is closed by a clockwise (positive) disc
+rotation, a pin of the left flank by a counter-clockwise one; each pin's gap,
+closing angle and clearance refer to its own flank's closing sense.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from . import mesh
+from .params import Gear, Modification, choose
+from .relief import fit_relief, relief_offset
+
+__all__ = ["Clearance", "CLEARANCE_MODELS", "clearance", "closed_form_gap", "side_clearance", "radial_clearance"]
+
+
+@dataclass(frozen=True)
+class Clearance:
+    """Clearance of every pin before and after take-up; per-pin arrays ``batch + (z_p,)``."""
+
+    phi: np.ndarray
+    """Mesh angle of each pin [rad]."""
+    arm: np.ndarray
+    """Signed force arm l_i = r'_c sin(phi)/sqrt(S) [mm]."""
+    flank: np.ndarray
+    """+1 right flank, -1 left flank, 0 root/tip (meshes with neither) [-]."""
+    gap: np.ndarray
+    """Gap before take-up g0_i, NaN for flank 0 [mm]."""
+    closing_angle: np.ndarray
+    """Rotation beta_i of the disc, in the pin's closing sense, that closes its gap [rad]."""
+    free_angle: np.ndarray
+    """Free angle of each sense, ``batch + (2,)``: [theta+ (right flank), theta- (left flank)] [rad]."""
+    clearance: np.ndarray
+    """Clearance left at each pin after take-up of its flank, Delta_i; NaN for flank 0 [mm]."""
+    converged: np.ndarray
+    """Per-sample flag of the iterative solve (always True for closed forms), shape ``batch``."""
+    model: str
+    """Name of the clearance model."""
+
+    @property
+    def dead_band(self) -> np.ndarray:
+        """theta+ + theta-, mesh only [rad]; negative means interference."""
+        return self.free_angle[..., 0] + self.free_angle[..., 1]
+
+    @property
+    def interference(self) -> np.ndarray:
+        """True where the disc does not fit (negative dead band)."""
+        return self.dead_band < 0
+
+
+def _col(x):
+    return mesh._col(x)
+
+
+def mirrored_phi(phi, flank):
+    """Right-flank-equivalent mesh angle: phi for the right flank, 2*pi - phi for the left [rad]."""
+    m = np.mod(phi, 2.0 * np.pi)
+    return np.where(flank < 0, 2.0 * np.pi - m, m)
+
+
+def _relief_at(mod: Modification, phi_right):
+    return 0.0 if mod.relief is None else relief_offset(phi_right, fit_relief(mod.relief))
+
+
+def closed_form_gap(gear: Gear, mod: Modification, phi, flank) -> np.ndarray:
+    """`consistent` gap before take-up, g0_i = sum of the SPEC section 2 g0 column [mm].
+
+    Parameters
+    ----------
+    phi, flank : array ``batch + (z_p,)`` or ``(z_p,)``
+        Mesh angles [rad] and flank numbers of the pins.
+    """
+    k1 = _col(gear.k1)
+    s = mesh.shape_factor(gear.k1, phi)
+    phi_r = mirrored_phi(phi, flank)
+    lever = np.abs(mesh.force_arm(gear, phi))
+    g0 = (_col(mod.equidistant)
+          + _relief_at(mod, phi_r)
+          - _col(mod.shift) * (1.0 - k1 * np.cos(phi)) / np.sqrt(s)
+          + _col(mod.rotation) * lever)
+    return g0
+
+
+def side_clearance(gear: Gear, mod: Modification) -> np.ndarray:
+    """Normal side clearance at phi0: Delta-c = Dr_rp - Dr_p*sqrt(1 - K1^2) + Dd*r'_c [mm] (SPEC section 2)."""
+    return mod.equidistant - mod.shift * np.sqrt(1.0 - gear.k1**2) + mod.rotation * gear.pitch_radius
+
+
+def radial_clearance(mod: Modification) -> np.ndarray:
+    """Radial clearance at tip and root Delta-j = Dr_rp - Dr_p [mm]; a rotation adds none."""
+    return np.asarray(mod.equidistant - mod.shift)
+
+
+def _take_up(gap, lever, flank):
+    """theta per sense = min over the flank's pins of g0/l; closing angle of each pin."""
+    with np.errstate(divide="ignore", invalid="ignore"):
+        beta = np.where(flank != 0, gap / lever, np.nan)
+    theta = np.stack([np.min(np.where(flank == s, beta, np.inf), axis=-1) for s in (1, -1)], axis=-1)
+    return beta, theta
+
+
+def _per_pin_theta(theta, flank):
+    return np.where(flank > 0, theta[..., :1], theta[..., 1:])
+
+
+def _consistent(gear: Gear, mod: Modification, phase=0.0, extra_gap=None) -> Clearance:
+    phi = mesh.mesh_angles(gear.pins, phase)
+    flank = mesh.flank_of(phi)
+    arm = mesh.force_arm(gear, phi)
+    lever = np.abs(arm)
+    gap = closed_form_gap(gear, mod, phi, flank)
+    if extra_gap is not None:
+        gap = gap + extra_gap
+    shape = np.broadcast_shapes(gap.shape, arm.shape)
+    gap, arm, lever, phi, flank = (np.broadcast_to(x, shape) for x in (gap, arm, lever, phi, flank))
+    gap = np.where(flank != 0, gap, np.nan)
+    beta, theta = _take_up(gap, lever, flank)
+    clear = gap - _per_pin_theta(theta, flank) * lever
+    return Clearance(phi=phi, arm=arm, flank=flank, gap=gap, closing_angle=beta, free_angle=theta,
+                     clearance=clear, converged=np.ones(shape[:-1], bool), model="consistent")
+
+
+def _paper(gear: Gear, mod: Modification, phase=0.0, extra_gap=None) -> Clearance:
+    """The textbook forms as printed: take-up at phi0, theta = Delta-c/r'_c; relief times (1 - sin/sqrt S)."""
+    if extra_gap is not None:
+        raise NotImplementedError("the `paper` clearance model has no manufacturing-error terms; use `consistent`")
+    k1 = _col(gear.k1)
+    phi = mesh.mesh_angles(gear.pins, phase)
+    flank = mesh.flank_of(phi)
+    arm = mesh.force_arm(gear, phi)
+    s = mesh.shape_factor(gear.k1, phi)
+    lever = np.abs(arm)
+    unit = lever / _col(gear.pitch_radius)  # |sin phi|/sqrt(S)
+    factor = 1.0 - unit
+    clear = (_col(mod.equidistant) * factor
+             - _col(mod.shift) * (1.0 - k1 * np.cos(phi) - np.sqrt(1.0 - k1**2) * unit * np.sqrt(s)) / np.sqrt(s)
+             + _relief_at(mod, mirrored_phi(phi, flank)) * factor)
+    theta_one = side_clearance(gear, mod) / gear.pitch_radius
+    shape = np.broadcast_shapes(clear.shape, arm.shape)
+    clear, arm, lever, phi, flank = (np.broadcast_to(x, shape) for x in (clear, arm, lever, phi, flank))
+    clear = np.where(flank != 0, clear, np.nan)
+    theta = np.stack(np.broadcast_arrays(theta_one, theta_one), axis=-1)
+    theta = np.broadcast_to(theta, shape[:-1] + (2,))
+    gap = clear + _per_pin_theta(theta, flank) * lever
+    with np.errstate(divide="ignore", invalid="ignore"):
+        beta = np.where(flank != 0, gap / lever, np.nan)
+    return Clearance(phi=phi, arm=arm, flank=flank, gap=gap, closing_angle=beta, free_angle=theta,
+                     clearance=clear, converged=np.ones(shape[:-1], bool), model="paper")
+
+
+def _exact(gear: Gear, mod: Modification, phase=0.0, extra_gap=None, **kwargs) -> Clearance:
+    from .exact import exact_clearance
+
+    if extra_gap is not None:
+        raise NotImplementedError("the exact path takes errors as geometry, not as extra gaps")
+    return exact_clearance(gear, mod, phase, **kwargs)
+
+
+#: Clearance models by name (SPEC section 2); `exact` is the default and the oracle of the others.
+CLEARANCE_MODELS = {"exact": _exact, "consistent": _consistent, "paper": _paper}
+
+
+def clearance(gear: Gear, mod: Modification, phase=0.0, *, model: str = "exact", **kwargs) -> Clearance:
+    """Clearance of every pin at crank phase ``phase`` (``()`` or ``(S,)``) [rad] by the named model."""
+    return choose(model, CLEARANCE_MODELS, "clearance_model")(gear, mod, phase, **kwargs)

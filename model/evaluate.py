@@ -1,0 +1,112 @@
+"""One call from design to results: clearance, load for both senses, backlash and lost motion.
+
+:func:`evaluate_stage` is the forward model of the whole cycloid-pin stage at
+one crank phase, vectorized over a leading sample axis: every parameter may be
+``()`` or ``(S,)``, and the result fields have shape ``batch`` or
+``batch + (z_p,)``.  A design whose dead band is negative (interference) gets
+NaN load results and ``interference = True``; it is never clipped.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from . import backlash as bl
+from .clearance import Clearance, clearance
+from .load import LoadResult, load_distribution
+from .params import Gear, Material, Modification
+from .profile import curvature_radius
+
+__all__ = ["StageResult", "evaluate_stage", "flank_load", "OPTIONS_DEFAULTS"]
+
+#: Default variant of every switch (the first entry of each registry).
+OPTIONS_DEFAULTS = dict(clearance_model="exact", hertz="corrected", approach="puttock-thwaite")
+
+
+@dataclass(frozen=True)
+class StageResult:
+    """Forward-model results of one batch at one crank phase."""
+
+    clearance: Clearance
+    """Per-pin gaps, clearances and free angles."""
+    load: LoadResult
+    """Load distribution at +T_c (right flank)."""
+    load_negative: LoadResult
+    """Load distribution at -T_c (left flank)."""
+    windup_band: np.ndarray
+    """Elastic wind-up at +B and -B, ``batch + (2,)`` [rad]."""
+    play: np.ndarray
+    """Series play u/R_k per side [rad]."""
+    backlash: np.ndarray
+    """Dead band plus series play [rad]."""
+    lost_motion: np.ndarray
+    """Lost motion at +-band of rated torque [rad]."""
+
+    @property
+    def interference(self) -> np.ndarray:
+        return self.clearance.interference
+
+    @property
+    def dead_band(self) -> np.ndarray:
+        return self.clearance.dead_band
+
+    @property
+    def converged(self) -> np.ndarray:
+        return self.clearance.converged & self.load.converged & self.load_negative.converged
+
+
+def flank_load(gear: Gear, material: Material, clr: Clearance, torque, sense: int, *, hertz, approach
+               ) -> LoadResult:
+    """Load distribution of one sense (+1: clockwise torque, right flank) for disc torque ``torque`` > 0."""
+    lever = np.where(clr.flank == sense, np.abs(clr.arm), 0.0)
+    rho_ref = curvature_radius(gear, gear.phi0)
+    rho_pins = curvature_radius(gear, clr.phi)
+    if np.ndim(rho_ref):
+        rho_ref = rho_ref[..., 0] if np.ndim(rho_ref) > np.ndim(gear.phi0) else rho_ref
+    return load_distribution(gear, material, lever, np.where(clr.flank == sense, clr.clearance, np.nan), torque,
+                             rho_ref=rho_ref, rho_pins=rho_pins, hertz=hertz, approach=approach)
+
+
+def _mask(result: LoadResult, bad) -> LoadResult:
+    """NaN (or False) load results where the design interferes."""
+    if not np.any(bad):
+        return result
+    b1 = bad[..., None]
+    return LoadResult(reference_force=np.where(bad, np.nan, result.reference_force),
+                      forces=np.where(b1, np.nan, result.forces), contact=np.where(b1, False, result.contact),
+                      max_deformation=np.where(bad, np.nan, result.max_deformation),
+                      stress=np.where(b1, np.nan, result.stress), residual=np.where(bad, np.nan, result.residual),
+                      iterations=result.iterations, converged=result.converged)
+
+
+def evaluate_stage(gear: Gear, material: Material, mod: Modification, *, disc_torque, band_torque,
+                   crank_bearing_clearance=0.0, crank_circle_radius=None, phase=0.0,
+                   clearance_model: str = "exact", hertz: str = "corrected", approach: str = "puttock-thwaite",
+                   **clearance_kwargs) -> StageResult:
+    """Evaluate the stage: clearance, load at +-T_c, backlash, lost motion at +-B.
+
+    Parameters
+    ----------
+    disc_torque : ``()`` or ``(S,)``
+        T_c, torque on one disc for the load distribution [N*mm].
+    band_torque : ``()`` or ``(S,)``
+        B = band x rated output torque x disc share, disc torque of the lost motion [N*mm].
+    phase : ``()`` or ``(S,)``
+        Crank phase psi [rad].
+    """
+    clr = clearance(gear, mod, phase, model=clearance_model, **clearance_kwargs)
+    bad = clr.interference
+    play = bl.series_play(crank_bearing_clearance, crank_circle_radius)
+    load_pos = flank_load(gear, material, clr, disc_torque, 1, hertz=hertz, approach=approach)
+    load_neg = flank_load(gear, material, clr, disc_torque, -1, hertz=hertz, approach=approach)
+    band_pos = flank_load(gear, material, clr, band_torque, 1, hertz=hertz, approach=approach)
+    band_neg = flank_load(gear, material, clr, band_torque, -1, hertz=hertz, approach=approach)
+    rc = gear.pitch_radius
+    windup = np.stack([band_pos.max_deformation / rc, band_neg.max_deformation / rc], axis=-1)
+    windup = np.where(bad[..., None], np.nan, windup)
+    lm = bl.lost_motion(clr.free_angle, windup[..., 0], windup[..., 1], play)
+    return StageResult(clearance=clr, load=_mask(load_pos, bad), load_negative=_mask(load_neg, bad),
+                       windup_band=windup, play=np.asarray(play), backlash=bl.backlash(clr.free_angle, play),
+                       lost_motion=lm)

@@ -1,0 +1,422 @@
+"""Exact clearance by point-to-profile distance, the oracle of the closed forms (SPEC section 2).
+
+The modified profile is closed as SPEC section 2 defines it: where two pieces
+leave a gap (the root junction, relief steps) a straight segment closes it;
+where they overlap (the tip junction, for a rotation Delta-delta > 0) the
+inner envelope is kept, both pieces cut at their crossing.
+
+Every tooth of the nominal modified disc is symmetric about its tip axis and
+about its root axes (the per-flank rotation and the mirrored relief keep that
+symmetry), so the profile is invariant under the dihedral group of the z_c
+teeth.  A pin centre is therefore folded into the fundamental wedge between the
+root axis (clockwise angle 0) and the tip axis of tooth 1 (angle -pi/z_c); the
+nearest point of the whole closed profile to any point in that wedge lies on
+the part of the profile in the wedge (reflection about a wedge boundary never
+increases the distance to the side the point is on).  That part is: the right
+flank of tooth 1 from its root cut phi_lo to its tip cut phi_hi, made of up
+to three smooth pieces (root relief, working segment, tip relief), the relief
+steps between them, and half of the root (and, without overlap, tip) closing
+segment.  The gap of a pin is its distance to that part minus the pin radius;
+the global minimum over the whole profile is never larger than the minimum over
+the window |t - t_i| <= pi of SPEC section 2, and equal to it in practice
+because the nearest point is on the pin's own tooth space.
+
+Nearest points on a smooth piece: bounded Newton on the derivative of the
+squared distance, safeguarded by bisection, on a compressed list of only the
+(sample, pin, piece) triples whose minimum is interior.  Take-up: Newton on the
+free angle theta of each sense with the slope |l_i|, until the smallest
+clearance of the flank is below ``tol``.
+"""
+
+from __future__ import annotations
+
+import warnings
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.optimize import elementwise
+
+from . import mesh
+from .clearance import Clearance
+from .errors import ConvergenceWarning, GeometryError, describe
+from .params import K1_DEFINITIONS, Gear, Modification
+from .profile import curve
+from .relief import fit_relief
+
+__all__ = ["ClosedProfile", "close_profile", "pin_gaps", "exact_clearance"]
+
+PIECES = ("root", "working", "tip")
+
+#: Newton on the nearest-point parameter stops below this step [rad].
+PARAM_TOL = 1e-10
+
+
+@dataclass(frozen=True)
+class ClosedProfile:
+    """The right flank of tooth 1 of the closed modified profile; arrays have a leading axis ``(S,)``."""
+
+    radius: np.ndarray
+    """Pin-circle radius of the generating motion r_p + Delta-r_p [mm]."""
+    eccentricity: np.ndarray
+    """a [mm]."""
+    k1: np.ndarray
+    """K1' of the generating motion [-]."""
+    ratio: float
+    """i_H [-]."""
+    rotation: np.ndarray
+    """Per-flank rotation Delta-delta [rad]."""
+    base: np.ndarray
+    """Constant offset r_rp + Delta-r_rp [mm]."""
+    kappa: np.ndarray
+    """Relief exponent [1/rad] (1 where there is no relief)."""
+    coef: np.ndarray
+    """Relief coefficients (c0, M1, M2) of each piece, ``(S, 3, 3)`` [mm]."""
+    lo: np.ndarray
+    """Start of each piece in phi, ``(S, 3)`` [rad]."""
+    hi: np.ndarray
+    """End of each piece in phi, ``(S, 3)`` [rad]; a piece with hi <= lo is absent."""
+    ends: np.ndarray
+    """Point and tangent (x, y, x', y') at both ends of each piece, ``(S, 3, 2, 4)``."""
+    segments: np.ndarray
+    """Closing segments (root half, tip half, step phi1, step phi2) as (ax, ay, bx, by), ``(S, 4, 4)`` [mm]."""
+    segment_valid: np.ndarray
+    """Which closing segments exist, ``(S, 4)``."""
+    half_tooth: float
+    """pi/z_c [rad]."""
+    cut: np.ndarray
+    """(phi_lo, phi_hi), root and tip cut of the right flank, ``(S, 2)`` [rad]."""
+
+    @property
+    def valid(self) -> np.ndarray:
+        """Which pieces exist, ``(S, 3)``."""
+        return self.hi > self.lo
+
+
+def _piece_point(prof_cols, phi, coef, derivatives):
+    """Right-flank point of one relief piece at ``phi`` (arrays broadcast elementwise)."""
+    radius, ecc, k1, ratio, rotation, base, kappa = prof_cols
+    c0, big1, big2 = coef
+    up = np.exp(kappa * (phi - np.pi))
+    down = np.exp(-kappa * phi)
+    offset = base + c0 + big1 * up + big2 * down
+    d1 = kappa * (big1 * up - big2 * down)
+    d2 = kappa**2 * (big1 * up + big2 * down)
+    return curve(phi, radius=radius, eccentricity=ecc, k1=k1, ratio=ratio, offset=offset, d_offset=d1,
+                 dd_offset=d2, rotation=rotation, derivatives=derivatives)
+
+
+def close_profile(gear: Gear, mod: Modification) -> ClosedProfile:
+    """Build the closed right flank of tooth 1 for the whole batch (SPEC section 2, exact definition)."""
+    batch = np.broadcast_shapes(*(np.shape(v) for v in (
+        gear.pin_circle_radius, gear.pin_radius, gear.eccentricity, mod.rotation, mod.equidistant, mod.shift,
+        *(() if mod.relief is None else (mod.relief.root_clearance, mod.relief.tip_clearance,
+                                           mod.relief.exponent, *mod.relief.working_segment)))))
+    size = int(np.prod(batch)) if batch else 1
+    flat = lambda v: np.broadcast_to(np.asarray(v, float), batch).reshape(size).copy()
+    radius = flat(gear.pin_circle_radius + mod.shift)
+    ecc = flat(gear.eccentricity)
+    k1 = flat(K1_DEFINITIONS[gear.k1_definition](gear.eccentricity, gear.pins, gear.teeth, radius.reshape(batch)))
+    rotation = flat(mod.rotation)
+    base = flat(gear.pin_radius + mod.equidistant)
+    ratio = gear.ratio
+    w = np.pi / gear.teeth
+    zero = np.zeros(size)
+    if mod.relief is None:
+        kappa = np.ones(size)
+        coef = np.zeros((size, 3, 3))
+        phi1, phi2 = zero.copy(), np.full(size, np.pi)
+    else:
+        shape = fit_relief(mod.relief)
+        kappa = flat(shape.kappa)
+        coef = np.zeros((size, 3, 3))
+        for j, side in ((0, shape.root), (2, shape.tip)):
+            for c in range(3):
+                coef[:, j, c] = flat(side[c])
+        phi1, phi2 = flat(shape.phi1), flat(shape.phi2)
+
+    cols = (radius, ecc, k1, ratio, rotation, base, kappa)
+    def flank(phi, *args):
+        """Right flank with the piecewise relief; args = the columns then phi1, phi2 and coefficients."""
+        radius_, ecc_, k1_, rot_, base_, kappa_, p1, p2, *cf = args
+        inside = (phi >= p1 - 1e-12) & (phi <= p2 + 1e-12)
+        below = phi < p1 - 1e-12
+        c0 = np.where(inside, 0.0, np.where(below, cf[0], cf[3]))
+        b1 = np.where(inside, 0.0, np.where(below, cf[1], cf[4]))
+        b2 = np.where(inside, 0.0, np.where(below, cf[2], cf[5]))
+        return _piece_point((radius_, ecc_, k1_, ratio, rot_, base_, kappa_), phi, (c0, b1, b2), 0)
+
+    args = (radius, ecc, k1, rotation, base, kappa, phi1, phi2,
+            coef[:, 0, 0], coef[:, 0, 1], coef[:, 0, 2], coef[:, 2, 0], coef[:, 2, 1], coef[:, 2, 2])
+
+    def crossing(axis, keep_sign):
+        """phi in [0, pi] where the right flank crosses the axis at clockwise angle ``axis``."""
+        ca, sa = np.cos(axis), np.sin(axis)
+
+        def side(phi, *a):
+            x, y = flank(phi, *a)
+            return keep_sign * (x * ca - y * sa)
+
+        f0 = side(np.zeros(size), *args)
+        f1 = side(np.full(size, np.pi), *args)
+        return f0, f1, side
+
+    # tip: keep the side of the tip axis (-w) that holds the right flank: angle > -w
+    t0, t1, tip_side = crossing(-w, 1.0)
+    # root: keep angle < 0, i.e. x < 0
+    r0, r1, root_side = crossing(0.0, -1.0)
+    if np.any(t0 <= 0) or np.any(r1 <= 0):
+        bad = rotation[(t0 <= 0) | (r1 <= 0)]
+        raise GeometryError(f"rotation = {describe(bad)} rad turns a flank past the neighbouring axis; "
+                            f"allowed: |rotation| < pi/z_c = {w:.4g} rad")
+    phi_hi = np.full(size, np.pi)
+    need = t1 < 0
+    if need.any():
+        phi_hi[need] = _bracketed(tip_side, need, args, size)
+    phi_lo = np.zeros(size)
+    need = r0 < 0
+    if need.any():
+        phi_lo[need] = _bracketed(root_side, need, args, size)
+
+    lo = np.stack([phi_lo, np.maximum(phi1, phi_lo), np.maximum(phi2, phi_lo)], axis=1)
+    hi = np.stack([np.minimum(phi1, phi_hi), np.minimum(phi2, phi_hi), phi_hi], axis=1)
+    if mod.relief is None:  # one working piece
+        lo[:, 0], hi[:, 0], lo[:, 2], hi[:, 2] = phi_lo, phi_lo, phi_hi, phi_hi
+    col3 = lambda v: v[:, None]
+    pc = tuple(col3(c) if isinstance(c, np.ndarray) else c for c in cols)
+    coef_t = (coef[..., 0], coef[..., 1], coef[..., 2])
+    ends = np.empty((size, 3, 2, 4))
+    for e, at in enumerate((lo, hi)):
+        ends[:, :, e, :] = np.stack(_piece_point(pc, at, coef_t, 1), axis=-1)
+    valid = hi > lo
+
+    # closing segments
+    segments = np.zeros((size, 4, 4))
+    seg_valid = np.zeros((size, 4), bool)
+    first = np.argmax(valid, axis=1)
+    last = 2 - np.argmax(valid[:, ::-1], axis=1)
+    rows = np.arange(size)
+    start = ends[rows, first, 0, :2]
+    stop = ends[rows, last, 1, :2]
+    segments[:, 0] = np.column_stack([start[:, 0], start[:, 1], zero, start[:, 1]])  # root half: to x = 0
+    u = np.array([-np.sin(w), np.cos(w)])
+    proj = (stop @ u)[:, None] * u
+    segments[:, 1] = np.column_stack([stop, proj])  # tip half: to the tip axis
+    seg_valid[:, 0] = True
+    seg_valid[:, 1] = True
+    for k, (left, right) in ((2, (0, 1)), (3, (1, 2))):
+        ok = valid[:, left] & valid[:, right]
+        segments[:, k] = np.column_stack([ends[:, left, 1, :2], ends[:, right, 0, :2]])
+        seg_valid[:, k] = ok
+    return ClosedProfile(radius=radius, eccentricity=ecc, k1=k1, ratio=ratio, rotation=rotation, base=base,
+                         kappa=kappa, coef=coef, lo=lo, hi=hi, ends=ends, segments=segments,
+                         segment_valid=seg_valid, half_tooth=w, cut=np.column_stack([phi_lo, phi_hi]))
+
+
+def _bracketed(func, need, args, size):
+    sub = tuple(a[need] if isinstance(a, np.ndarray) and a.shape == (size,) else a for a in args)
+    n = int(need.sum())
+    res = elementwise.find_root(func, (np.zeros(n), np.full(n, np.pi)), args=sub,
+                                tolerances=dict(xatol=1e-15, xrtol=1e-15))
+    return res.x
+
+
+def _fold(cx, cy, half_tooth):
+    """Fold points into the wedge between the root axis (0) and the tip axis (-pi/z_c)."""
+    r = np.hypot(cx, cy)
+    ang = np.arctan2(cx, cy)  # clockwise from +y
+    b = np.mod(ang, 2.0 * half_tooth)
+    folded = np.where(b > half_tooth, b - 2.0 * half_tooth, -b)
+    return r * np.sin(folded), r * np.cos(folded)
+
+
+def _segment_d2(px, py, seg):
+    """Squared distance from points ``(S, P)`` to segments ``(S, 4)`` of (ax, ay, bx, by), ``(S, P)``."""
+    ax, ay, bx, by = (seg[:, k, None] for k in range(4))
+    ex, ey = bx - ax, by - ay
+    ll = ex * ex + ey * ey
+    with np.errstate(invalid="ignore", divide="ignore"):
+        s = np.clip(np.where(ll > 0, ((px - ax) * ex + (py - ay) * ey) / ll, 0.0), 0.0, 1.0)
+    dx, dy = ax + s * ex - px, ay + s * ey - py
+    return dx * dx + dy * dy
+
+
+def _nearest_on_pieces(prof: ClosedProfile, px, py, guess=None, max_iter: int = 40):
+    """Squared distance and parameter of the nearest point on each piece, ``(S, P, 3)`` each."""
+    e = prof.ends  # (S, 3, 2, 4)
+    ex = lambda end, k: e[:, None, :, end, k]
+    qx, qy = px[..., None], py[..., None]
+    da = 2.0 * ((ex(0, 0) - qx) * ex(0, 2) + (ex(0, 1) - qy) * ex(0, 3))
+    db = 2.0 * ((ex(1, 0) - qx) * ex(1, 2) + (ex(1, 1) - qy) * ex(1, 3))
+    d2a = (ex(0, 0) - qx) ** 2 + (ex(0, 1) - qy) ** 2
+    d2b = (ex(1, 0) - qx) ** 2 + (ex(1, 1) - qy) ** 2
+    lo = np.broadcast_to(prof.lo[:, None, :], da.shape)
+    hi = np.broadcast_to(prof.hi[:, None, :], da.shape)
+    valid = np.broadcast_to(prof.valid[:, None, :], da.shape)
+    take_b = d2b < d2a
+    best = np.where(take_b, d2b, d2a)
+    arg = np.where(take_b, hi, lo)
+    interior = valid & (da < 0) & (db > 0)
+    best = np.where(valid, best, np.inf)
+    idx = np.nonzero(interior)
+    if idx[0].size:
+        s_idx, p_idx, j_idx = idx
+        a, b = lo[idx].copy(), hi[idx].copy()
+        x = guess[idx] if guess is not None else 0.5 * (a + b)
+        x = np.where((x > a) & (x < b), x, 0.5 * (a + b))
+        cols = (prof.radius[s_idx], prof.eccentricity[s_idx], prof.k1[s_idx], prof.ratio,
+                prof.rotation[s_idx], prof.base[s_idx], prof.kappa[s_idx])
+        coef = tuple(prof.coef[s_idx, j_idx, c] for c in range(3))
+        cx, cy = px[s_idx, p_idx], py[s_idx, p_idx]
+        active = np.arange(x.size)
+        for _ in range(max_iter):
+            sub = lambda v: v[active] if isinstance(v, np.ndarray) else v
+            xa = x[active]
+            x_, y_, dx_, dy_, ddx_, ddy_ = _piece_point(tuple(sub(c) for c in cols), xa,
+                                                       tuple(sub(c) for c in coef), 2)
+            rx, ry = x_ - cx[active], y_ - cy[active]
+            g = rx * dx_ + ry * dy_
+            h = dx_ * dx_ + dy_ * dy_ + rx * ddx_ + ry * ddy_
+            aa = np.where(g < 0, xa, a[active])
+            bb = np.where(g > 0, xa, b[active])
+            with np.errstate(divide="ignore", invalid="ignore"):
+                newton = xa - g / h
+            bad = ~(h > 0) | ~(newton > aa) | ~(newton < bb)
+            new = np.where(bad, 0.5 * (aa + bb), newton)
+            x[active], a[active], b[active] = new, aa, bb
+            # 1e-10 rad on the parameter leaves ~1e-17 mm on the distance (quadratic in the error)
+            keep = (np.abs(new - xa) > PARAM_TOL) & (bb - aa > PARAM_TOL)
+            active = active[keep]
+            if active.size == 0:
+                break
+        x_, y_ = _piece_point(cols, x, coef, 0)
+        d2 = (x_ - cx) ** 2 + (y_ - cy) ** 2
+        best = best.copy()
+        arg = arg.copy()
+        improve = d2 < best[idx]
+        best[idx] = np.where(improve, d2, best[idx])
+        arg[idx] = np.where(improve, x, arg[idx])
+    return best, arg
+
+
+def pin_gaps(prof: ClosedProfile, cx, cy, pin_radius, guess=None):
+    """Gap of pins with centres (cx, cy) in the disc frame: distance to the closed profile minus radius [mm].
+
+    Parameters
+    ----------
+    prof : ClosedProfile
+        Closed profile, leading axis ``(S,)``.
+    cx, cy : array ``(S, P)``
+        Pin centres in the disc frame [mm].
+    pin_radius : array broadcastable to ``(S, P)``
+        Pin radii [mm].
+    guess : array ``(S, P, 3)`` or None
+        Warm start of the nearest-point parameters on each piece.
+
+    Returns
+    -------
+    gap : ``(S, P)`` [mm]; params : ``(S, P, 3)`` nearest parameters (the next warm start).
+    """
+    fx, fy = _fold(cx, cy, prof.half_tooth)
+    d2, arg = _nearest_on_pieces(prof, fx, fy, guess)
+    best = np.min(d2, axis=-1)
+    for k in range(4):
+        seg_d2 = _segment_d2(fx, fy, prof.segments[:, k, :])
+        best = np.where(prof.segment_valid[:, k, None], np.minimum(best, seg_d2), best)
+    return np.sqrt(best) - pin_radius, arg
+
+
+def _disc_frame(cx, cy, angle):
+    """Rotate crank-frame points counter-clockwise by ``angle`` (the disc turned clockwise by it)."""
+    c, s = np.cos(angle), np.sin(angle)
+    return cx * c - cy * s, cx * s + cy * c
+
+
+def exact_clearance(gear: Gear, mod: Modification, phase=0.0, *, tol: float = 1e-11, max_iter: int = 12,
+                    refine_closing: bool = True, pin_dx=0.0, pin_dy=0.0, pin_radius_delta=0.0,
+                    disc_dx=0.0, disc_dy=0.0) -> Clearance:
+    """Exact clearance of every pin at crank phase ``phase`` (``()`` or ``(S,)``) [rad].
+
+    ``pin_dx, pin_dy`` (``batch + (z_p,)`` or broadcastable) move the pin centres in
+    the crank frame and ``pin_radius_delta`` changes their radii [mm]; ``disc_dx,
+    disc_dy`` move the disc centre O_c in the crank frame [mm].  These hooks carry
+    the manufacturing and assembly errors of SPEC section 5 without linearisation.
+    """
+    prof = close_profile(gear, mod)
+    phase = np.asarray(phase, float)
+    batch = np.broadcast_shapes(_batch_of(gear, mod), phase.shape,
+                                np.shape(pin_dx)[:-1] if np.ndim(pin_dx) > 1 else (),
+                                np.shape(pin_dy)[:-1] if np.ndim(pin_dy) > 1 else (),
+                                np.shape(pin_radius_delta)[:-1] if np.ndim(pin_radius_delta) > 1 else (),
+                                np.shape(disc_dx), np.shape(disc_dy))
+    size = int(np.prod(batch)) if batch else 1
+    zp = gear.pins
+    to2 = lambda v: np.broadcast_to(np.asarray(v, float), batch + (zp,)).reshape(size, zp)
+    to1 = lambda v: np.broadcast_to(np.asarray(v, float), batch).reshape(size, 1)
+    if prof.radius.size != size:
+        prof = _expand(prof, size)
+    psi = to1(phase)
+    phi = mesh.mesh_angles(zp, psi[:, 0])
+    rp, a = to1(gear.pin_circle_radius), to1(gear.eccentricity)
+    cx = rp * np.sin(phi) + to2(pin_dx) - to1(disc_dx)
+    cy = rp * np.cos(phi) - a + to2(pin_dy) - to1(disc_dy)
+    r_pin = to1(gear.pin_radius) + to2(pin_radius_delta)
+    flank = mesh.flank_of(phi)
+    k1, rc = to1(gear.k1), to1(gear.pitch_radius)
+    arm = rc * np.sin(phi) / np.sqrt(1.0 + k1**2 - 2.0 * k1 * np.cos(phi))
+    lever = np.abs(arm)
+    sense = flank.astype(float)  # +1: clockwise closes, -1: counter-clockwise closes
+    base_angle = gear.ratio * psi
+
+    def gaps(theta_pin, guess):
+        x, y = _disc_frame(cx, cy, base_angle + sense * theta_pin)
+        return pin_gaps(prof, x, y, r_pin, guess)
+
+    gap0, guess = gaps(np.zeros((size, zp)), None)
+    on = flank != 0
+    with np.errstate(divide="ignore", invalid="ignore"):
+        beta = np.where(on, gap0 / lever, np.nan)
+    theta = np.stack([np.min(np.where(flank == s, beta, np.inf), axis=-1) for s in (1, -1)], axis=-1)
+    per_pin = lambda th: np.where(flank > 0, th[:, :1], np.where(flank < 0, th[:, 1:], 0.0))
+    converged = np.zeros(size, bool)
+    for _ in range(max_iter):
+        clear, guess = gaps(per_pin(theta), guess)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            step = np.where(on, clear / lever, np.inf)
+        worst = np.stack([np.min(np.where(flank == s, clear, np.inf), axis=-1) for s in (1, -1)], axis=-1)
+        ok = np.all(np.abs(worst) < tol, axis=-1)
+        converged = ok
+        if ok.all():
+            break
+        corr = np.stack([np.min(np.where(flank == s, step, np.inf), axis=-1) for s in (1, -1)], axis=-1)
+        theta = np.where(ok[:, None], theta, theta + corr)
+    if not converged.all():
+        warnings.warn(f"exact take-up did not converge in {max_iter} iterations for "
+                      f"{int((~converged).sum())} of {size} samples", ConvergenceWarning, stacklevel=2)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        beta = np.where(on, per_pin(theta) + clear / lever, np.nan)
+    if refine_closing:
+        g_beta, _ = gaps(np.where(on, beta, 0.0), guess)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            beta = np.where(on, beta + g_beta / lever, np.nan)
+    gap0 = np.where(on, gap0, np.nan)
+    clear = np.where(on, clear, np.nan)
+    shape = batch + (zp,)
+    return Clearance(phi=phi.reshape(shape), arm=arm.reshape(shape), flank=flank.reshape(shape),
+                     gap=gap0.reshape(shape), closing_angle=beta.reshape(shape),
+                     free_angle=theta.reshape(batch + (2,)), clearance=clear.reshape(shape),
+                     converged=converged.reshape(batch), model="exact")
+
+
+def _batch_of(gear: Gear, mod: Modification):
+    shapes = [np.shape(v) for v in (gear.pin_circle_radius, gear.pin_radius, gear.eccentricity, mod.rotation,
+                                    mod.equidistant, mod.shift)]
+    if mod.relief is not None:
+        shapes += [np.shape(v) for v in (mod.relief.root_clearance, mod.relief.tip_clearance,
+                                         mod.relief.exponent, *mod.relief.working_segment)]
+    return np.broadcast_shapes(*shapes)
+
+
+def _expand(prof: ClosedProfile, size: int) -> ClosedProfile:
+    """Repeat a one-sample profile over ``size`` samples (phase or pin errors batched, design not)."""
+    rep = lambda v: np.repeat(v, size, axis=0) if isinstance(v, np.ndarray) else v
+    return ClosedProfile(**{k: rep(getattr(prof, k)) for k in prof.__dataclass_fields__})

@@ -1,0 +1,244 @@
+"""Packaging stays in step: pyproject.toml, environment.yml, .ci/run and reports/.
+
+Everything is located from this file, never from the working directory.
+"""
+
+from __future__ import annotations
+
+import os
+import re
+import shutil
+import subprocess
+import tomllib
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parent.parent
+
+# pip name -> conda-forge name, where they differ (none do today).
+CONDA_NAME: dict[str, str] = {}
+
+# pyproject extras deliberately left out of environment.yml (see the comment at its top).
+EXTRAS_NOT_IN_CONDA = {"dask"}
+
+_REQUIREMENT = re.compile(r"^\s*([A-Za-z0-9][A-Za-z0-9._-]*)\s*(\[[^\]]*\])?\s*(.*?)\s*$")
+
+
+def _normalise_name(name: str) -> str:
+    """PEP 503 normalised project name (conda names are lower-case with dashes too)."""
+    return re.sub(r"[-_.]+", "-", name).lower()
+
+
+def parse_requirement(text: str) -> tuple[str, str]:
+    """Split ``"name[extra] >=1.2, <3"`` into ``("name", ">=1.2,<3")``.
+
+    The specifier is returned without spaces and with its clauses sorted, so equal bounds
+    compare equal however they are written.  Environment markers are not supported.
+    """
+    if ";" in text:
+        raise ValueError(f"environment markers are not supported here: {text!r}")
+    match = _REQUIREMENT.match(text)
+    if match is None:
+        raise ValueError(f"cannot parse requirement {text!r}")
+    name, _extras, spec = match.groups()
+    clauses = sorted(c.replace(" ", "") for c in spec.split(",") if c.strip())
+    return _normalise_name(name), ",".join(clauses)
+
+
+def _strip_comment(line: str) -> str:
+    """Drop a YAML comment: a '#' at the start or after whitespace, outside quotes."""
+    quote = None
+    for i, ch in enumerate(line):
+        if quote:
+            if ch == quote:
+                quote = None
+        elif ch in "'\"":
+            quote = ch
+        elif ch == "#" and (i == 0 or line[i - 1].isspace()):
+            return line[:i]
+    return line
+
+
+def _unquote(text: str) -> str:
+    text = text.strip()
+    if len(text) >= 2 and text[0] == text[-1] and text[0] in "'\"":
+        return text[1:-1]
+    return text
+
+
+def parse_environment_yml(text: str) -> dict:
+    """Parse the simple subset of YAML that a conda environment file uses.
+
+    Returns ``{"name": str, "channels": [str], "dependencies": [str], "pip": [str]}``:
+    top-level ``key: value`` scalars, top-level block lists of scalars, and inside
+    ``dependencies`` one nested ``- pip:`` block list.  Anything else raises ValueError,
+    so the file cannot silently grow a construct this parser misreads.
+    """
+    result: dict = {"pip": []}
+    key = None  # current top-level list key
+    in_pip = False
+    pip_indent = None
+    for lineno, raw in enumerate(text.splitlines(), start=1):
+        line = _strip_comment(raw).rstrip()
+        if not line.strip():
+            continue
+        indent = len(line) - len(line.lstrip(" "))
+        body = line.strip()
+        if "\t" in raw[: len(raw) - len(raw.lstrip())]:
+            raise ValueError(f"environment.yml line {lineno}: tab indentation")
+        if indent == 0:
+            in_pip = False
+            if body.startswith("-") or ":" not in body:
+                raise ValueError(f"environment.yml line {lineno}: expected 'key:' got {body!r}")
+            key, _, value = body.partition(":")
+            key = key.strip()
+            if value.strip():
+                result[key] = _unquote(value)
+                key = None
+            else:
+                result[key] = []
+            continue
+        if not body.startswith("- ") and body != "-":
+            raise ValueError(f"environment.yml line {lineno}: expected a list item, got {body!r}")
+        item = body[1:].strip()
+        if in_pip and indent > pip_indent:
+            result["pip"].append(_unquote(item))
+            continue
+        in_pip = False
+        if key is None:
+            raise ValueError(f"environment.yml line {lineno}: list item outside a list")
+        if key == "dependencies" and re.fullmatch(r"pip\s*:", item):
+            in_pip, pip_indent = True, indent
+            continue
+        result[key].append(_unquote(item))
+    return result
+
+
+@pytest.fixture(scope="module")
+def pyproject() -> dict:
+    with open(ROOT / "pyproject.toml", "rb") as f:
+        return tomllib.load(f)
+
+
+@pytest.fixture(scope="module")
+def environment() -> dict:
+    return parse_environment_yml((ROOT / "environment.yml").read_text(encoding="utf-8"))
+
+
+def test_parse_requirement():
+    assert parse_requirement("dask[distributed] >= 2024.8") == ("dask", ">=2024.8")
+    assert parse_requirement("Foo_Bar<3, >=1.2") == ("foo-bar", "<3,>=1.2")
+    assert parse_requirement("tqdm") == ("tqdm", "")
+
+
+def test_parse_environment_yml():
+    text = (
+        "name: env  # comment\n"
+        "channels:\n  - conda-forge\n"
+        "dependencies:\n"
+        "  - python=3.11\n"
+        "  # a comment line\n"
+        "  - 'numpy >=2.0'\n"
+        "  - pip\n"
+        "  - pip:\n"
+        "      - -e .\n"
+        "  - tqdm>=4\n"
+    )
+    env = parse_environment_yml(text)
+    assert env == {
+        "name": "env",
+        "channels": ["conda-forge"],
+        "dependencies": ["python=3.11", "numpy >=2.0", "pip", "tqdm>=4"],
+        "pip": ["-e ."],
+    }
+    with pytest.raises(ValueError, match="line 2"):
+        parse_environment_yml("dependencies:\n  numpy: 1\n")
+
+
+def test_environment_matches_pyproject(pyproject, environment):
+    project = pyproject["project"]
+    wanted: dict[str, str] = {}
+    for text in project["dependencies"] + project["optional-dependencies"]["test"]:
+        name, spec = parse_requirement(text)
+        wanted[CONDA_NAME.get(name, name)] = spec
+
+    listed: dict[str, str] = {}
+    for text in environment["dependencies"]:
+        if text in ("pip",) or text.startswith("python="):
+            continue
+        name, spec = parse_requirement(text)
+        assert name not in listed, f"environment.yml lists {name!r} twice"
+        listed[name] = spec
+
+    left_out = {
+        parse_requirement(text)[0]: extra
+        for extra in EXTRAS_NOT_IN_CONDA
+        for text in project["optional-dependencies"].get(extra, [])
+    }
+
+    problems = []
+    for name in sorted(wanted.keys() | listed.keys()):
+        if name not in listed:
+            problems.append(f"{name}: in pyproject.toml ({wanted[name] or 'no bound'}), missing from environment.yml")
+        elif name in left_out and name not in wanted:
+            problems.append(
+                f"{name}: in environment.yml, but the {left_out[name]!r} extra is deliberately left out "
+                "of it (EXTRAS_NOT_IN_CONDA)"
+            )
+        elif name not in wanted:
+            problems.append(f"{name}: in environment.yml ({listed[name] or 'no bound'}), not in pyproject.toml")
+        elif wanted[name] != listed[name]:
+            problems.append(f"{name}: pyproject.toml has {wanted[name]!r}, environment.yml has {listed[name]!r}")
+    assert not problems, "environment.yml out of step with pyproject.toml:\n" + "\n".join(problems)
+
+
+def test_environment_header(pyproject, environment):
+    assert environment["name"] == "topomod"
+    assert environment["channels"] == ["conda-forge"]
+    assert "pip" in environment["dependencies"]
+    assert environment["pip"] == ["-e ."]
+    python = [d for d in environment["dependencies"] if d.startswith("python=")]
+    assert python == ["python=3.11"], python
+    assert pyproject["project"]["requires-python"] == ">=3.11"
+
+
+def test_extras_left_out_of_conda_are_extras(pyproject):
+    extras = pyproject["project"]["optional-dependencies"]
+    assert EXTRAS_NOT_IN_CONDA <= extras.keys(), "EXTRAS_NOT_IN_CONDA names an extra that pyproject lacks"
+    assert set(extras) == {"test"} | EXTRAS_NOT_IN_CONDA, (
+        "a new extra must either join environment.yml (and this test) or EXTRAS_NOT_IN_CONDA"
+    )
+
+
+def test_console_script(pyproject):
+    assert pyproject["project"]["scripts"] == {"topomod": "study.cli:main"}
+
+
+def test_ci_runs_make_test():
+    script = (ROOT / ".ci" / "run").read_text(encoding="utf-8")
+    lines = [_strip_comment(line).strip() for line in script.splitlines()]
+    assert "set -euo pipefail" in lines, ".ci/run must `set -euo pipefail`"
+    assert any(re.fullmatch(r"(exec\s+)?make\s+test", line) for line in lines), ".ci/run must call `make test`"
+
+
+@pytest.mark.skipif(os.name == "nt", reason="no executable bit on Windows")
+def test_ci_run_is_executable():
+    assert os.access(ROOT / ".ci" / "run", os.X_OK), "chmod +x .ci/run"
+
+
+def _git(*args: str) -> subprocess.CompletedProcess:
+    return subprocess.run(["git", "-C", str(ROOT), *args], capture_output=True, text=True, check=False)
+
+
+def test_reports_holds_only_readme_in_git():
+    """Tracked files under reports/, plus untracked ones .gitignore would let in, are README.md only."""
+    if shutil.which("git") is None:
+        pytest.skip("git is not installed")
+    top = _git("rev-parse", "--show-toplevel")
+    if top.returncode != 0 or Path(top.stdout.strip()).resolve() != ROOT:
+        pytest.skip("not a git work tree of this repository")
+    listed = _git("ls-files", "-z", "--cached", "--others", "--exclude-standard", "--", "reports")
+    assert listed.returncode == 0, listed.stderr
+    files = sorted(set(filter(None, listed.stdout.split("\0"))))
+    assert files == ["reports/README.md"], f"reports/ must hold only README.md in git, found {files}"
