@@ -19,7 +19,7 @@ from numpy.typing import ArrayLike
 
 from .errors import GeometryError, ModelInputError, describe
 
-__all__ = ["Gear", "Material", "Relief", "Modification", "K1_DEFINITIONS", "RELIEF_FITS_NAMES"]
+__all__ = ["Gear", "Material", "Relief", "Modification", "K1_DEFINITIONS", "choose"]
 
 #: How the curtate coefficient K1 is computed; SPEC E1.  ``a*zp/rp`` is the
 #: correct one, ``a*zc/rp`` the seed's reading (the pins stay where they are).
@@ -27,10 +27,6 @@ K1_DEFINITIONS: dict[str, Callable[[np.ndarray, int, int, np.ndarray], np.ndarra
     "a*zp/rp": lambda a, zp, zc, rp: a * zp / rp,
     "a*zc/rp": lambda a, zp, zc, rp: a * zc / rp,
 }
-
-#: Names of the relief fits of SPEC section 2 (implemented in model.relief).
-RELIEF_FITS_NAMES = ("lsq", "endpoints", "continuous")
-
 
 def choose(name: str, registry, what: str):
     """Look ``name`` up in a registry dict; the error lists the allowed names."""
@@ -128,7 +124,8 @@ class Gear:
     def check_geometry(self) -> None:
         """Refuse K1 >= 1, an undercut of the actual profile, overlapping pins (SPEC section 1)."""
         k1 = self.k1
-        _require("K1 (eccentricity*pins/pin_circle_radius)", k1, (k1 > 0) & (k1 < 1),
+        _require(f"K1 ({self.k1_definition.replace('a', 'eccentricity').replace('zp', 'pins').replace('zc', 'teeth').replace('rp', 'pin_circle_radius')})",
+                 k1, (k1 > 0) & (k1 < 1),
                  "0 < K1 < 1 (a curtate epitrochoid); reduce eccentricity or enlarge pin_circle_radius",
                  GeometryError)
         limit = self.pin_circle_radius * np.sin(np.pi / self.pins)
@@ -184,10 +181,9 @@ class Relief:
     """How (m1, m2) follow from mu1, mu2, kappa: 'lsq' (seed), 'endpoints' or 'continuous'."""
 
     def __post_init__(self):
-        if self.fit not in RELIEF_FITS_NAMES:
-            raise ModelInputError(
-                f"fit = {self.fit!r} is not known; allowed: " + ", ".join(repr(f) for f in RELIEF_FITS_NAMES)
-            )
+        from .relief import RELIEF_FITS  # the registry lives beside the fits (it imports this module)
+
+        choose(self.fit, RELIEF_FITS, "fit")
         try:
             phi1, phi2 = self.working_segment
         except (TypeError, ValueError):

@@ -1,0 +1,1 @@
+"""Study definitions (TOML), tolerance propagation, allocation, the CLI and the report builder."""

@@ -1,0 +1,487 @@
+"""Study files: read a TOML study, apply ``--set`` overrides, validate, build the model inputs.
+
+Every quantity in a study file carries its unit in its key (``pin_radius_mm``,
+``disc_torque_Nm``, ``working_segment_deg``); :func:`load_study` converts to the
+internal units of the model (mm, rad, N, N*mm, MPa, SPEC preamble) and builds
+:class:`~model.params.Gear`, :class:`~model.params.Material`,
+:class:`~model.params.Modification` plus the study's :class:`LoadCase` and
+:class:`Options`.
+
+The schema is one declarative table, :data:`SCHEMA`: a :class:`Table` per TOML
+table (dotted path) holding its :class:`Key` entries (type, default or
+required, range, unit factor, registry of allowed names, model field name).
+New tables are added there.  The schema checks what only the file knows (types,
+units, the ranges of the study's own keys); the model constructors check the
+physics (K1 < 1, undercut, overlapping pins, teeth = pins - 1, ...) and their
+:class:`~model.errors.ModelInputError` is re-raised as :class:`StudyError`
+with the TOML key names.  Every error is one line: file, table and key, value,
+what is allowed.  NaN policy: inf and nan are refused everywhere.
+"""
+
+from __future__ import annotations
+
+import copy
+import difflib
+import hashlib
+import json
+import math
+import re
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Iterable, Mapping
+
+from model.clearance import CLEARANCE_MODELS
+from model.errors import ModelInputError
+from model.load import APPROACHES, HERTZ_CONSTANTS
+from model.params import K1_DEFINITIONS, Gear, Material, Modification, Relief
+from model.relief import RELIEF_FITS
+
+__all__ = ["StudyError", "Range", "Key", "Table", "SCHEMA", "LoadCase", "Options", "Study",
+           "load_study", "load_study_text", "parse_override", "apply_overrides"]
+
+
+class StudyError(ModelInputError):
+    """A study file or override is invalid; the one-line message names file, key, value, range."""
+
+
+REQUIRED = object()
+"""Default of a key that must be given."""
+
+
+@dataclass(frozen=True)
+class Range:
+    """Interval of allowed numbers; ``None`` is unbounded, ``*_open`` excludes the limit."""
+
+    lo: float | None = None
+    hi: float | None = None
+    lo_open: bool = True
+    hi_open: bool = True
+
+    def __contains__(self, x: float) -> bool:
+        return ((self.lo is None or (x > self.lo if self.lo_open else x >= self.lo))
+                and (self.hi is None or (x < self.hi if self.hi_open else x <= self.hi)))
+
+    def text(self, name: str) -> str:
+        lo = None if self.lo is None else f"{self.lo:g} {'<' if self.lo_open else '<='} "
+        hi = None if self.hi is None else f" {'<' if self.hi_open else '<='} {self.hi:g}"
+        if lo and hi:
+            return f"{lo}{name}{hi}"
+        return (hi or f" {'>' if self.lo_open else '>='} {self.lo:g}").strip()
+
+
+POSITIVE, NON_NEGATIVE = Range(lo=0), Range(lo=0, lo_open=False)
+_KINDS = {"float": "a number", "int": "an integer", "str": "a string", "list": "a list of numbers"}
+
+
+@dataclass(frozen=True)
+class Key:
+    """One key of a study table; ``field`` names the model/result field its converted value goes to."""
+
+    name: str                     # TOML key, with its unit suffix
+    kind: str = "float"           # 'float' (ints accepted), 'int', 'str' or 'list' (of numbers)
+    default: Any = REQUIRED       # value when absent (file units), REQUIRED, or None: optional, no value
+    range: Range | None = None    # allowed numbers (each item of a list), in file units
+    choices: Mapping | None = None  # registry dict whose keys are the allowed names
+    scale: float = 1.0            # factor from the file unit to the internal unit
+    field: str | None = None
+    length: int | None = None     # number of items of a list
+    increasing: bool = False      # a list must be strictly increasing
+    allowed: str | None = None    # text of the allowed values when the range alone does not say it
+
+    def describe(self) -> str:
+        """What is allowed, for error messages."""
+        if self.allowed:
+            return self.allowed
+        if self.choices is not None:
+            return ", ".join(_show(k) for k in self.choices)
+        if self.range is not None:
+            return self.range.text(self.name)
+        return _KINDS[self.kind]
+
+
+@dataclass(frozen=True)
+class Table:
+    """One TOML table: its keys and the rules that tie keys together.
+
+    ``optional``: an absent table means 'none' (None) instead of 'all defaults'.  ``one_of``: groups
+    of keys of which exactly one must be given (an override setting one drops the others).
+    ``required_if_nonzero``: (key, condition) pairs, key required when the condition key is non-zero.
+    """
+
+    keys: tuple[Key, ...]
+    optional: bool = False
+    one_of: tuple[tuple[str, ...], ...] = ()
+    required_if_nonzero: tuple[tuple[str, str], ...] = ()
+
+    def key(self, name: str) -> Key | None:
+        return next((k for k in self.keys if k.name == name), None)
+
+
+def _first(registry: Mapping) -> str:
+    return next(iter(registry))
+
+
+#: The whole study-file schema, by dotted table path (SPEC sections 0-4).
+SCHEMA: dict[str, Table] = {
+    "study": Table((Key("title", "str", None), Key("description", "str", ""))),
+    "gear": Table((
+        Key("pins", "int", field="pins"),
+        Key("teeth", "int", field="teeth"),
+        Key("pin_circle_radius_mm", range=POSITIVE, field="pin_circle_radius"),
+        Key("pin_radius_mm", range=POSITIVE, field="pin_radius"),
+        Key("eccentricity_mm", range=POSITIVE, field="eccentricity"),
+        Key("face_width_mm", range=POSITIVE, field="face_width"),
+    )),
+    "material": Table((
+        Key("youngs_modulus_MPa", range=POSITIVE, field="youngs_modulus"),
+        Key("poisson_ratio", field="poisson_ratio"),
+    )),
+    "modification": Table((
+        Key("rotation_rad", default=None, range=NON_NEGATIVE, field="rotation"),
+        Key("rotation_side_clearance_mm", default=None, range=NON_NEGATIVE, field="rotation"),
+        Key("equidistant_mm", default=0.0, field="equidistant"),
+        Key("shift_mm", default=0.0, field="shift"),
+    ), one_of=(("rotation_rad", "rotation_side_clearance_mm"),)),
+    "modification.relief": Table((
+        Key("working_segment_deg", "list", [30.0, 135.0], Range(0, 180), scale=math.pi / 180,
+            field="working_segment", length=2, increasing=True,
+            allowed="two angles [start, end] with 0 < start < end < 180"),
+        Key("root_clearance_mm", range=NON_NEGATIVE, field="root_clearance"),
+        Key("tip_clearance_mm", range=NON_NEGATIVE, field="tip_clearance"),
+        Key("exponent_per_rad", range=POSITIVE, field="exponent"),
+        Key("fit", "str", _first(RELIEF_FITS), choices=RELIEF_FITS, field="fit"),
+    ), optional=True),
+    "load": Table((
+        Key("disc_torque_Nm", range=POSITIVE, scale=1e3, field="disc_torque"),
+        Key("rated_output_torque_Nm", range=POSITIVE, scale=1e3, field="rated_output_torque"),
+        Key("disc_share", default=0.55, range=Range(0, 1, hi_open=False), field="disc_share"),
+        Key("crank_bearing_clearance_mm", default=0.0, range=NON_NEGATIVE, field="crank_bearing_clearance"),
+        Key("crank_circle_radius_mm", default=None, range=POSITIVE, field="crank_circle_radius"),
+    ), required_if_nonzero=(("crank_circle_radius_mm", "crank_bearing_clearance_mm"),)),
+    "options": Table((
+        Key("clearance_model", "str", _first(CLEARANCE_MODELS), choices=CLEARANCE_MODELS,
+            field="clearance_model"),
+        Key("hertz", "str", _first(HERTZ_CONSTANTS), choices=HERTZ_CONSTANTS, field="hertz"),
+        Key("approach", "str", _first(APPROACHES), choices=APPROACHES, field="approach"),
+        Key("k1", "str", "a*zp/rp", choices=K1_DEFINITIONS, field="k1"),
+        Key("lost_motion_band", default=0.03, range=Range(0, 1), field="lost_motion_band"),
+    )),
+}
+
+
+@dataclass(frozen=True, kw_only=True)
+class LoadCase:
+    """Loads of a study (SPEC sections 3-4)."""
+
+    disc_torque: float
+    """Torque T_c on one disc for the load distribution [N*mm]."""
+    rated_output_torque: float
+    """Rated output torque T of the reducer, base of the lost-motion band [N*mm]."""
+    disc_share: float
+    """Share of the output torque carried by one disc, T_c = share*T [-]."""
+    crank_circle_radius: float | None
+    """Crank-circle radius R_k, None when there is no crank-bearing clearance [mm]."""
+    crank_bearing_clearance: float
+    """Crank-bearing radial clearance u [mm]."""
+
+
+@dataclass(frozen=True, kw_only=True)
+class Options:
+    """Model variants chosen by name (registries of model/) and report settings."""
+
+    clearance_model: str
+    """Name in model.clearance.CLEARANCE_MODELS [-]."""
+    hertz: str
+    """Name in model.load.HERTZ_CONSTANTS [-]."""
+    approach: str
+    """Name in model.load.APPROACHES [-]."""
+    k1: str
+    """Name in model.params.K1_DEFINITIONS [-]."""
+    lost_motion_band: float
+    """Lost-motion band as a fraction of the rated output torque [-]."""
+
+
+@dataclass(frozen=True, kw_only=True)
+class Study:
+    """A validated study: the model inputs in internal units plus where they came from."""
+
+    name: str                    # file stem, or the name given to load_study_text
+    path: Path | None            # None for text
+    source_sha256: str           # sha256 hex of the file bytes as read (before overrides)
+    document: dict = field(repr=False)  # the TOML document after the overrides, plain data
+    overrides: tuple[str, ...]   # the --set texts, in order
+    title: str                   # [study] title, or the name
+    gear: Gear
+    material: Material
+    modification: Modification
+    load: LoadCase
+    options: Options
+    rotation_key: str            # 'rotation_rad' or 'rotation_side_clearance_mm', as given
+    rotation_value: float        # its value as given, in its unit [rad or mm]
+
+
+# -- messages ---------------------------------------------------------------------------------
+
+def _show(value) -> str:
+    """A value as TOML would write it (for messages)."""
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, str):
+        return json.dumps(value)
+    if isinstance(value, float):
+        return "nan" if math.isnan(value) else {math.inf: "inf", -math.inf: "-inf"}.get(value, repr(value))
+    if isinstance(value, list):
+        return "[" + ", ".join(_show(v) for v in value) + "]"
+    if isinstance(value, dict):
+        return "a table"
+    return str(value)
+
+
+def _fail(message: str):
+    raise StudyError(message.replace("\r", " ").replace("\n", " "))
+
+
+def _suggest(name: str, candidates: Iterable[str], fmt=str) -> str:
+    candidates = list(candidates)
+    close = difflib.get_close_matches(name, candidates, n=1)
+    if close:
+        return f"; did you mean {fmt(close[0])}?"
+    return "; allowed: " + ", ".join(fmt(c) for c in candidates)
+
+
+def _children(path: str) -> list[str]:
+    """Names of the schema tables directly under ``path`` ('' for the top level)."""
+    depth = 0 if not path else path.count(".") + 1
+    return [t.split(".")[depth] for t in SCHEMA
+            if t.count(".") == depth and (not path or t.startswith(path + "."))]
+
+
+# -- validation -------------------------------------------------------------------------------
+
+def _convert(key: Key, value, where: str, fname: str):
+    """Type-check, range-check and convert one value; returns it in internal units."""
+    bad = f"[{where}] {key.name} = {_show(value)} in {fname}"
+    wanted = _KINDS[key.kind] + (f", {key.describe()}" if key.range or key.choices or key.allowed else "")
+    items = value if key.kind == "list" else [value]
+    if key.kind == "list" and (not isinstance(value, list) or len(value) != key.length):
+        _fail(f"{bad} has the wrong type; allowed: {key.describe()}")
+    if key.kind in ("float", "list"):
+        for v in items:
+            if isinstance(v, bool) or not isinstance(v, (int, float)):
+                _fail(f"{bad} has the wrong type ({type(v).__name__}); allowed: {wanted}")
+            if not math.isfinite(v):
+                _fail(f"{bad} is not finite; allowed: {key.describe()}")
+        items = [float(v) for v in items]
+    elif isinstance(value, bool) or not isinstance(value, {"int": int, "str": str}[key.kind]):
+        _fail(f"{bad} has the wrong type ({type(value).__name__}); allowed: {wanted}")
+    if key.choices is not None and value not in key.choices:
+        close = difflib.get_close_matches(value, list(key.choices), n=1)
+        hint = f"; did you mean {_show(close[0])}?" if close else ""
+        _fail(f"{bad} is not known; allowed: {key.describe()}{hint}")
+    if key.range is not None and not all(v in key.range for v in items):
+        _fail(f"{bad} is out of range; allowed: {key.describe()}")
+    if key.increasing and any(b <= a for a, b in zip(items, items[1:])):
+        _fail(f"{bad} is not increasing; allowed: {key.describe()}")
+    if key.kind == "list":
+        return tuple(v * key.scale for v in items)
+    return items[0] * key.scale if key.kind == "float" else value
+
+
+def _table_node(document: dict, path: str, fname: str) -> dict | None:
+    """The sub-dict of ``document`` at a dotted table path, None when absent."""
+    node = document
+    for depth, part in enumerate(path.split(".")):
+        if part not in node:
+            return None
+        node = node[part]
+        if not isinstance(node, dict):
+            where = ".".join(path.split(".")[:depth + 1])
+            _fail(f"[{where}] in {fname} must be a table, got {_show(node)}")
+    return node
+
+
+def _validate(document: dict, fname: str) -> dict[str, dict | None]:
+    """Check the document against SCHEMA; returns {table: {key: internal value}} (None: table absent)."""
+    tops = _children("")
+    for name in document:
+        if name not in tops:
+            _fail(f"unknown table [{name}] in {fname}{_suggest(name, tops, lambda t: f'[{t}]')}")
+    values: dict[str, dict | None] = {}
+    for path, table in SCHEMA.items():  # parents come before their children
+        raw = _table_node(document, path, fname)
+        if raw is None and table.optional:
+            values[path] = None
+        else:
+            values[path] = _validate_table(path, table, raw or {}, fname)
+    return values
+
+
+def _validate_table(path: str, table: Table, raw: dict, fname: str) -> dict:
+    names = [k.name for k in table.keys]
+    for name, value in raw.items():
+        if table.key(name) is None and name not in _children(path):
+            kind = "table" if isinstance(value, dict) else "key"
+            shown = f"[{path}.{name}]" if kind == "table" else f"[{path}] {name}"
+            _fail(f"unknown {kind} {shown} in {fname}{_suggest(name, names + _children(path))}")
+    out = {}
+    for key in table.keys:
+        if key.name in raw:
+            out[key.name] = _convert(key, raw[key.name], path, fname)
+        elif key.default is REQUIRED:
+            _fail(f"missing key [{path}] {key.name} in {fname}; required: {key.describe()}")
+        else:
+            out[key.name] = None if key.default is None else _convert(key, key.default, path, fname)
+    for group in table.one_of:
+        given = [k for k in group if k in raw]
+        if len(given) != 1:
+            problem = ("both given (" + ", ".join(f"{k} = {_show(raw[k])}" for k in given) + ")"
+                       if given else "missing")
+            _fail(f"[{path}] {' or '.join(group)} in {fname}: {problem}; allowed: exactly one of them")
+    for key, condition in table.required_if_nonzero:
+        if out[key] is None and out[condition]:
+            _fail(f"missing key [{path}] {key} in {fname}; required when {condition} = "
+                  f"{_show(raw[condition])} is not 0; allowed: {table.key(key).describe()}")
+    return out
+
+
+# -- building the model inputs ----------------------------------------------------------------
+
+def _fields(values: dict, path: str) -> dict:
+    """{model field: internal value} of one validated table, absent optional keys left out."""
+    return {k.field: values[path][k.name] for k in SCHEMA[path].keys
+            if k.field and values[path][k.name] is not None}
+
+
+def _construct(cls, kwargs: dict, path: str, fname: str, rename: Mapping[str, str] | None = None, note=""):
+    """``cls(**kwargs)``; a ModelInputError is re-raised as StudyError with the TOML key names."""
+    names = {k.field: k.name for k in SCHEMA[path].keys if k.field} | dict(rename or {})
+    try:
+        return cls(**kwargs)
+    except ModelInputError as exc:
+        pattern = r"(?<![\w.])(" + "|".join(map(re.escape, sorted(names, key=len, reverse=True))) + r")(?!\w)"
+        text = re.sub(pattern, lambda m: names[m.group(1)], str(exc))
+        _fail(f"[{path}] in {fname}: {text}{note}")
+
+
+def _build(values: dict, fname: str) -> dict:
+    options = Options(**_fields(values, "options"))
+    gear = _construct(Gear, _fields(values, "gear") | {"k1_definition": options.k1}, "gear", fname)
+    material = _construct(Material, _fields(values, "material"), "material", fname)
+    relief = None
+    if values["modification.relief"] is not None:
+        relief = _construct(Relief, _fields(values, "modification.relief"), "modification.relief", fname)
+    mod = values["modification"]
+    rotation_key = "rotation_rad" if mod["rotation_rad"] is not None else "rotation_side_clearance_mm"
+    kwargs, note = _fields(values, "modification") | {"relief": relief}, ""
+    if rotation_key == "rotation_side_clearance_mm":  # Delta-delta = side clearance / r'_c (SPEC section 4)
+        kwargs["rotation"] = mod[rotation_key] / float(gear.pitch_radius)
+        note = (f" (rotation = rotation_side_clearance_mm / r'_c"
+                f" = {mod[rotation_key]:g} mm / {float(gear.pitch_radius):g} mm)")
+    modification = _construct(Modification, kwargs, "modification", fname,
+                              {"rotation": "rotation" if note else "rotation_rad"}, note)
+    load = LoadCase(**{"crank_circle_radius": None} | _fields(values, "load"))
+    return dict(gear=gear, material=material, modification=modification, load=load, options=options,
+                rotation_key=rotation_key, rotation_value=mod[rotation_key])
+
+
+# -- overrides --------------------------------------------------------------------------------
+
+def _paths() -> dict[str, tuple[str, ...]]:
+    """Every settable dotted path of the schema."""
+    return {f"{t}.{k.name}": (*t.split("."), k.name) for t, table in SCHEMA.items() for k in table.keys}
+
+
+def _finite(value) -> bool:
+    if isinstance(value, list):
+        return all(_finite(v) for v in value)
+    return not isinstance(value, float) or math.isfinite(value)
+
+
+def parse_override(text: str) -> tuple[tuple[str, ...], Any]:
+    """Parse ``section.key=value`` into (path tuple, value).
+
+    The value is read as the TOML value of ``v = VALUE``; a bare word that is not valid TOML
+    (``paper``, ``a*zc/rp``) is taken as a string.  inf and nan are refused; the path must be
+    a key of :data:`SCHEMA`.
+    """
+    if not isinstance(text, str) or "=" not in text:
+        _fail(f"override {text!r} must read section.key=value, e.g. options.clearance_model=paper")
+    dotted, raw = (part.strip() for part in text.split("=", 1))
+    paths = _paths()
+    if dotted not in paths:
+        _fail(f"unknown override path {dotted} in {text!r}{_suggest(dotted, paths)}")
+    if not raw:
+        _fail(f"override {text!r} has no value after '='")
+    try:
+        parsed = tomllib.loads(f"v = {raw}")
+        value = parsed["v"] if set(parsed) == {"v"} else raw
+    except tomllib.TOMLDecodeError:
+        value = raw
+    if not _finite(value):
+        table, key = dotted.rsplit(".", 1)
+        _fail(f"override [{table}] {key} = {raw} in {text!r} is not finite; "
+              f"allowed: {SCHEMA[table].key(key).describe()}, finite")
+    return paths[dotted], value
+
+
+def _format_override(item) -> str:
+    if isinstance(item, str):
+        return item
+    path, value = item
+    return ".".join(path) + "=" + _show(value)
+
+
+def apply_overrides(document: dict, overrides: Iterable) -> dict:
+    """A new document with the overrides (texts or parsed (path, value) pairs) applied in order.
+
+    Missing tables on the path are created; setting one key of a ``one_of`` group (the two
+    rotation keys) drops the others.  ``document`` itself is not changed.
+    """
+    doc = copy.deepcopy(document)
+    for item in overrides:
+        path, value = parse_override(item) if isinstance(item, str) else item
+        node = doc
+        for depth, part in enumerate(path[:-1]):
+            node = node.setdefault(part, {})
+            if not isinstance(node, dict):
+                _fail(f"override {_format_override(item)}: [{'.'.join(path[:depth + 1])}] is not a table")
+        node[path[-1]] = value
+        table = SCHEMA.get(".".join(path[:-1]))
+        for other in (k for group in (table.one_of if table else ()) if path[-1] in group for k in group):
+            if other != path[-1]:
+                node.pop(other, None)
+    return doc
+
+
+# -- loading ----------------------------------------------------------------------------------
+
+def _load(data: bytes, name: str, path: Path | None, fname: str, overrides: Iterable) -> Study:
+    overrides = tuple(_format_override(o) for o in ([overrides] if isinstance(overrides, str) else overrides))
+    try:
+        document = tomllib.loads(data.decode("utf-8"))
+    except UnicodeDecodeError as exc:
+        _fail(f"{fname} is not UTF-8 text: {exc}")
+    except tomllib.TOMLDecodeError as exc:
+        _fail(f"TOML syntax error in {fname}: {exc}")
+    document = apply_overrides(document, overrides)
+    where = f"{fname} (with --set {' '.join(overrides)})" if overrides else fname
+    values = _validate(document, where)
+    parts = _build(values, where)
+    return Study(name=name, path=path, source_sha256=hashlib.sha256(data).hexdigest(), document=document,
+                 overrides=overrides, title=values["study"]["title"] or name, **parts)
+
+
+def load_study(path, overrides: Iterable[str] = ()) -> Study:
+    """Read, override, validate and convert a study file (see the module docstring)."""
+    path = Path(path)
+    try:
+        data = path.read_bytes()
+    except OSError as exc:
+        _fail(f"cannot read study file {path}: {exc.strerror or exc}")
+    return _load(data, path.stem, path, path.name, overrides)
+
+
+def load_study_text(text: str, name: str = "study", overrides: Iterable[str] = ()) -> Study:
+    """:func:`load_study` of TOML text (hash of its UTF-8 bytes, path None)."""
+    return _load(text.encode("utf-8"), name, None, f"<{name}>", overrides)
