@@ -54,8 +54,8 @@ class Clearance:
 
     @property
     def interference(self) -> np.ndarray:
-        """True where the disc does not fit (negative dead band)."""
-        return self.dead_band < 0
+        """True where the disc does not fit: negative dead band, or a flank no rotation frees (-inf)."""
+        return ~(self.dead_band >= 0)
 
 
 def _col(x):
@@ -72,22 +72,26 @@ def _relief_at(mod: Modification, phi_right):
     return 0.0 if mod.relief is None else relief_offset(phi_right, fit_relief(mod.relief))
 
 
-def closed_form_gap(gear: Gear, mod: Modification, phi, flank) -> np.ndarray:
+def closed_form_gap(gear: Gear, mod: Modification, phi, flank, *, root_s=None, lever=None) -> np.ndarray:
     """`consistent` gap before take-up, g0_i = sum of the SPEC section 2 g0 column [mm].
 
     Parameters
     ----------
     phi, flank : array ``batch + (z_p,)`` or ``(z_p,)``
         Mesh angles [rad] and flank numbers of the pins.
+    root_s, lever : arrays like ``phi``, optional
+        sqrt(S(phi)) and |l(phi)| when the caller has them already.
     """
     k1 = _col(gear.k1)
-    s = mesh.shape_factor(gear.k1, phi)
-    phi_r = mirrored_phi(phi, flank)
-    lever = np.abs(mesh.force_arm(gear, phi))
-    g0 = (_col(mod.equidistant)
-          + _relief_at(mod, phi_r)
-          - _col(mod.shift) * (1.0 - k1 * np.cos(phi)) / np.sqrt(s)
-          + _col(mod.rotation) * lever)
+    if root_s is None:
+        root_s = np.sqrt(mesh.shape_factor(gear.k1, phi))
+    if lever is None:
+        lever = _col(gear.pitch_radius) * np.abs(np.sin(phi)) / root_s
+    g0 = _col(mod.equidistant) + _col(mod.rotation) * lever
+    if np.any(mod.shift != 0):
+        g0 = g0 - _col(mod.shift) * (1.0 - k1 * np.cos(phi)) / root_s
+    if mod.relief is not None:
+        g0 = g0 + _relief_at(mod, mirrored_phi(phi, flank))
     return g0
 
 
@@ -105,8 +109,12 @@ def _take_up(gap, lever, flank):
     """theta per sense = min over the flank's pins of g0/l; closing angle of each pin."""
     with np.errstate(divide="ignore", invalid="ignore"):
         beta = np.where(flank != 0, gap / lever, np.nan)
-    theta = np.stack([np.min(np.where(flank == s, beta, np.inf), axis=-1) for s in (1, -1)], axis=-1)
-    return beta, theta
+    return beta, flank_minimum(beta, flank)
+
+
+def flank_minimum(values, flank) -> np.ndarray:
+    """Minimum over the pins of each flank, ``batch + (2,)``: [right, left]; inf where a flank has none."""
+    return np.stack([np.min(np.where(flank == s, values, np.inf), axis=-1) for s in (1, -1)], axis=-1)
 
 
 def _per_pin_theta(theta, flank):
@@ -116,9 +124,10 @@ def _per_pin_theta(theta, flank):
 def _consistent(gear: Gear, mod: Modification, phase=0.0, extra_gap=None) -> Clearance:
     phi = mesh.mesh_angles(gear.pins, phase)
     flank = mesh.flank_of(phi)
-    arm = mesh.force_arm(gear, phi)
+    root_s = np.sqrt(mesh.shape_factor(gear.k1, phi))
+    arm = _col(gear.pitch_radius) * np.sin(phi) / root_s  # l_i, SPEC section 2
     lever = np.abs(arm)
-    gap = closed_form_gap(gear, mod, phi, flank)
+    gap = closed_form_gap(gear, mod, phi, flank, root_s=root_s, lever=lever)
     if extra_gap is not None:
         gap = gap + extra_gap
     shape = np.broadcast_shapes(gap.shape, arm.shape)

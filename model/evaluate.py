@@ -15,15 +15,11 @@ import numpy as np
 
 from . import backlash as bl
 from .clearance import Clearance, clearance
-from .load import LoadResult, load_distribution
+from .load import LoadResult, elastic_approach, load_distribution
+from .batch import batch_shape, chunked
 from .params import Gear, Material, Modification
-from .profile import curvature_radius
 
-__all__ = ["StageResult", "evaluate_stage", "flank_load", "OPTIONS_DEFAULTS"]
-
-#: Default variant of every switch (the first entry of each registry).
-OPTIONS_DEFAULTS = dict(clearance_model="exact", hertz="corrected", approach="puttock-thwaite")
-
+__all__ = ["StageResult", "evaluate_stage", "flank_load", "flank_windup"]
 
 @dataclass(frozen=True)
 class StageResult:
@@ -61,12 +57,16 @@ def flank_load(gear: Gear, material: Material, clr: Clearance, torque, sense: in
                ) -> LoadResult:
     """Load distribution of one sense (+1: clockwise torque, right flank) for disc torque ``torque`` > 0."""
     lever = np.where(clr.flank == sense, np.abs(clr.arm), 0.0)
-    rho_ref = curvature_radius(gear, gear.phi0)
-    rho_pins = curvature_radius(gear, clr.phi)
-    if np.ndim(rho_ref):
-        rho_ref = rho_ref[..., 0] if np.ndim(rho_ref) > np.ndim(gear.phi0) else rho_ref
     return load_distribution(gear, material, lever, np.where(clr.flank == sense, clr.clearance, np.nan), torque,
-                             rho_ref=rho_ref, rho_pins=rho_pins, hertz=hertz, approach=approach)
+                             phi=clr.phi, hertz=hertz, approach=approach)
+
+
+def flank_windup(gear: Gear, material: Material, clr: Clearance, torque, sense: int, *, hertz, approach):
+    """Elastic wind-up beta_el = delta_max/r'_c of one sense at disc torque ``torque`` > 0 [rad]."""
+    lever = np.where(clr.flank == sense, np.abs(clr.arm), 0.0)
+    delta, _ = elastic_approach(gear, material, lever, np.where(clr.flank == sense, clr.clearance, np.nan), torque,
+                                phi=clr.phi, hertz=hertz, approach=approach)
+    return delta / np.asarray(gear.pitch_radius)
 
 
 def _mask(result: LoadResult, bad) -> LoadResult:
@@ -95,16 +95,33 @@ def evaluate_stage(gear: Gear, material: Material, mod: Modification, *, disc_to
         B = band x rated output torque x disc share, disc torque of the lost motion [N*mm].
     phase : ``()`` or ``(S,)``
         Crank phase psi [rad].
+
+    Large batches are evaluated in cache-sized chunks of samples (:mod:`model.batch`).
     """
+    args = (gear, material, mod)
+    kwargs = dict(disc_torque=np.asarray(disc_torque, float), band_torque=np.asarray(band_torque, float),
+                  crank_bearing_clearance=np.asarray(crank_bearing_clearance, float),
+                  crank_circle_radius=None if crank_circle_radius is None else np.asarray(crank_circle_radius, float),
+                  phase=np.asarray(phase, float), clearance_model=clearance_model, hertz=hertz, approach=approach,
+                  **clearance_kwargs)
+    shape = batch_shape(*args, *(v for v in kwargs.values() if isinstance(v, np.ndarray)))
+    if not shape:
+        return _evaluate(*args, **kwargs)
+    return chunked(_evaluate, shape[0], *args, **kwargs)
+
+
+def _evaluate(gear: Gear, material: Material, mod: Modification, *, disc_torque, band_torque,
+              crank_bearing_clearance=0.0, crank_circle_radius=None, phase=0.0,
+              clearance_model: str = "exact", hertz: str = "corrected", approach: str = "puttock-thwaite",
+              **clearance_kwargs) -> StageResult:
+    """:func:`evaluate_stage` on one chunk."""
     clr = clearance(gear, mod, phase, model=clearance_model, **clearance_kwargs)
     bad = clr.interference
     play = bl.series_play(crank_bearing_clearance, crank_circle_radius)
     load_pos = flank_load(gear, material, clr, disc_torque, 1, hertz=hertz, approach=approach)
     load_neg = flank_load(gear, material, clr, disc_torque, -1, hertz=hertz, approach=approach)
-    band_pos = flank_load(gear, material, clr, band_torque, 1, hertz=hertz, approach=approach)
-    band_neg = flank_load(gear, material, clr, band_torque, -1, hertz=hertz, approach=approach)
-    rc = gear.pitch_radius
-    windup = np.stack([band_pos.max_deformation / rc, band_neg.max_deformation / rc], axis=-1)
+    windup = np.stack([flank_windup(gear, material, clr, band_torque, s, hertz=hertz, approach=approach)
+                       for s in (1, -1)], axis=-1)
     windup = np.where(bad[..., None], np.nan, windup)
     lm = bl.lost_motion(clr.free_angle, windup[..., 0], windup[..., 1], play)
     return StageResult(clearance=clr, load=_mask(load_pos, bad), load_negative=_mask(load_neg, bad),

@@ -37,7 +37,7 @@ import numpy as np
 from scipy.optimize import elementwise
 
 from . import mesh
-from .clearance import Clearance
+from .clearance import Clearance, flank_minimum
 from .errors import ConvergenceWarning, GeometryError, describe
 from .params import K1_DEFINITIONS, Gear, Modification
 from .profile import curve
@@ -280,8 +280,11 @@ def _nearest_on_pieces(prof: ClosedProfile, px, py, guess=None, max_iter: int = 
             bb = np.where(g > 0, xa, b[active])
             with np.errstate(divide="ignore", invalid="ignore"):
                 newton = xa - g / h
-            bad = ~(h > 0) | ~(newton > aa) | ~(newton < bb)
-            new = np.where(bad, 0.5 * (aa + bb), newton)
+            # a Newton step just past a bracket end is clipped to it (the end is then within the step's
+            # quadratic error of the root); one far outside, or a non-convex point, bisects
+            width = bb - aa
+            bad = ~(h > 0) | ~(newton > aa - 0.5 * width) | ~(newton < bb + 0.5 * width)
+            new = np.where(bad, 0.5 * (aa + bb), np.clip(newton, aa, bb))
             x[active], a[active], b[active] = new, aa, bb
             # 1e-10 rad on the parameter leaves ~1e-17 mm on the distance (quadratic in the error)
             keep = (np.abs(new - xa) > PARAM_TOL) & (bb - aa > PARAM_TOL)
@@ -375,27 +378,32 @@ def exact_clearance(gear: Gear, mod: Modification, phase=0.0, *, tol: float = 1e
     on = flank != 0
     with np.errstate(divide="ignore", invalid="ignore"):
         beta = np.where(on, gap0 / lever, np.nan)
-    theta = np.stack([np.min(np.where(flank == s, beta, np.inf), axis=-1) for s in (1, -1)], axis=-1)
+    theta = flank_minimum(beta, flank)
     per_pin = lambda th: np.where(flank > 0, th[:, :1], np.where(flank < 0, th[:, 1:], 0.0))
-    converged = np.zeros(size, bool)
+    # A flank whose pins still overlap the disc after turning it back by a quarter of a tooth pitch is
+    # jammed: no rotation frees it (the tooth space is narrower than the pin); its free angle is -inf.
+    jam_limit = -0.5 * np.pi / gear.teeth
+    settled = np.zeros((size, 2), bool)
     for _ in range(max_iter):
-        clear, guess = gaps(per_pin(theta), guess)
+        clear, guess = gaps(per_pin(np.where(np.isfinite(theta), theta, 0.0)), guess)
         with np.errstate(divide="ignore", invalid="ignore"):
             step = np.where(on, clear / lever, np.inf)
-        worst = np.stack([np.min(np.where(flank == s, clear, np.inf), axis=-1) for s in (1, -1)], axis=-1)
-        ok = np.all(np.abs(worst) < tol, axis=-1)
-        converged = ok
-        if ok.all():
+        worst = flank_minimum(clear, flank)
+        settled = settled | (np.abs(worst) < tol)
+        jammed = ~settled & (worst < 0) & (theta < jam_limit)
+        theta = np.where(jammed, -np.inf, theta)
+        settled = settled | jammed
+        if settled.all():
             break
-        corr = np.stack([np.min(np.where(flank == s, step, np.inf), axis=-1) for s in (1, -1)], axis=-1)
-        theta = np.where(ok[:, None], theta, theta + corr)
+        theta = np.where(settled, theta, theta + flank_minimum(step, flank))
+    converged = settled.all(axis=-1)
     if not converged.all():
         warnings.warn(f"exact take-up did not converge in {max_iter} iterations for "
                       f"{int((~converged).sum())} of {size} samples", ConvergenceWarning, stacklevel=2)
     with np.errstate(divide="ignore", invalid="ignore"):
         beta = np.where(on, per_pin(theta) + clear / lever, np.nan)
     if refine_closing:
-        g_beta, _ = gaps(np.where(on, beta, 0.0), guess)
+        g_beta, _ = gaps(np.where(on & np.isfinite(beta), beta, 0.0), guess)
         with np.errstate(divide="ignore", invalid="ignore"):
             beta = np.where(on, beta + g_beta / lever, np.nan)
     gap0 = np.where(on, gap0, np.nan)

@@ -24,9 +24,10 @@ import numpy as np
 
 from .errors import ConvergenceWarning, ModelInputError, describe
 from .params import Gear, Material, choose
+from .profile import curvature_radius
 
 __all__ = ["HERTZ_CONSTANTS", "APPROACHES", "reduced_radius", "half_width", "contact_approach",
-           "contact_stress", "LoadResult", "load_distribution"]
+           "contact_stress", "LoadResult", "load_distribution", "elastic_approach"]
 
 
 def _corrected_c2_per_force(compliance, face_width, r_star):
@@ -127,7 +128,145 @@ class LoadResult:
         return first, last
 
 
-def load_distribution(gear: Gear, material: Material, lever, clearance, torque, *, rho_ref, rho_pins,
+#: Samples per block of the load solve: small enough to keep the per-pin arrays in cache.
+CHUNK = 4096
+
+
+def _solve(unit, lev, clr, torque, alpha, beta, tol, max_iter):
+    """Bracketed Newton in x = ln F_max on ``(n, P)`` arrays; returns x, iterations, converged.
+
+    The pins are sorted by the approach at which they start to carry load,
+    tau_i = Delta_i/(l_i/r'_c); with k pins in contact at approach delta the
+    stiffness sum is G(delta) = delta*A_k - B_k (cumulative sums over the sorted
+    pins), so one residual costs a comparison and two gathers per pin.  h is
+    increasing in x; the bracket starts at every pin in contact with zero
+    clearance (h <= 0) and grows until h > 0.
+    """
+    n, pins = lev.shape
+    with np.errstate(divide="ignore", invalid="ignore"):
+        tau = np.where(lev > 0, clr / unit, np.inf)
+    order = np.argsort(tau, axis=-1)
+    rows = np.arange(n)[:, None]
+    tau = tau[rows, order]
+    big_a = np.zeros((n, pins + 1))
+    big_b = np.zeros((n, pins + 1))
+    np.cumsum((unit * lev)[rows, order], axis=-1, out=big_a[:, 1:])
+    np.cumsum((np.where(lev > 0, clr, 0.0) * lev)[rows, order], axis=-1, out=big_b[:, 1:])
+    flat_a, flat_b = big_a.ravel(), big_b.ravel()
+    base = np.arange(n) * (pins + 1)
+
+    def residual(x):
+        """h(x) = F*G(W)/W - T_c and dh/dx."""
+        force = np.exp(x)
+        w = alpha * force * (beta - x)
+        dw = w - alpha * force  # dW/dx
+        k = base + np.count_nonzero(tau < w[:, None], axis=-1)
+        a_k, b_k = flat_a[k], flat_b[k]
+        g = w * a_k - b_k
+        ratio = force / w  # F/W
+        return ratio * g - torque, (ratio - ratio * dw / w) * g + ratio * a_k * dw
+
+    lo = np.log(torque / big_a[:, -1])  # h(lo) <= 0: every pin in contact with zero clearance
+    hi = lo + np.log(1.5)
+    h_hi, _ = residual(hi)
+    for _ in range(200):
+        grow = h_hi <= 0
+        if not grow.any():
+            break
+        lo = np.where(grow, hi, lo)
+        hi = np.where(grow, hi + np.log(2.0), hi)
+        h_hi, _ = residual(hi)
+    x = 0.5 * (lo + hi)
+    done = np.zeros(n, bool)
+    iterations = np.zeros(n, int)
+    for _ in range(max_iter):
+        h, dh = residual(x)
+        solved = np.abs(h) <= tol * torque
+        lo = np.where(h < 0, x, lo)
+        hi = np.where(h > 0, x, hi)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            newton = x - h / dh
+        bad = ~np.isfinite(newton) | (newton < lo) | (newton > hi)
+        new = np.where(bad, 0.5 * (lo + hi), newton)
+        iterations += ~done
+        keep = done | solved
+        small = np.abs(new - x) < tol
+        x = np.where(keep, x, new)
+        done = keep | small
+        if done.all():
+            break
+    return x, iterations, done
+
+
+def _prepare(gear: Gear, material: Material, lever, clearance, torque, phi, hertz, approach):
+    """Flatten the batch, keep the pin columns any sample loads, and set up W(F) = alpha*F*(beta - ln F)."""
+    choose(hertz, HERTZ_CONSTANTS, "hertz")
+    const = choose(approach, APPROACHES, "approach")
+    torque = np.asarray(torque, float)
+    if np.any(~(torque > 0)):
+        raise ModelInputError(f"disc torque = {describe(torque)} N*mm must be > 0")
+    lever = np.asarray(lever, float)
+    clearance = np.asarray(clearance, float)
+    phi = np.asarray(phi, float)
+    zp = lever.shape[-1]
+    gear_params = (gear.pin_circle_radius, gear.pin_radius, gear.eccentricity, gear.face_width)
+    batch = np.broadcast_shapes(lever.shape[:-1], clearance.shape[:-1], phi.shape[:-1], torque.shape,
+                                *(np.shape(v) for v in gear_params), np.shape(material.compliance))
+    size = int(np.prod(batch)) if batch else 1
+    flat = lambda v: np.broadcast_to(np.asarray(v, float), batch).reshape(size)
+    flat2 = lambda v: np.broadcast_to(v, batch + v.shape[-1:]).reshape(size, v.shape[-1])
+    usable = np.isfinite(clearance) & np.isfinite(lever) & (lever > 0)
+    columns = np.flatnonzero(usable.reshape(-1, zp).any(axis=0))
+    if columns.size == 0:
+        raise ModelInputError("no pin of the loaded flank has a positive force arm")
+    usable = flat2(usable[..., columns])
+    rp, r_rp, ecc, width = (flat(v) for v in gear_params)
+    k1 = flat(gear.k1)
+    compliance = flat(material.compliance)
+    lev = np.where(usable, flat2(lever[..., columns]), 0.0)
+    cgear = _ColumnGear(rp, r_rp, k1, gear.pins)
+    rho_ref = curvature_radius(cgear, np.arccos(k1)[:, None])[:, 0]  # the simple method: rho(phi0)
+    c2f = HERTZ_CONSTANTS[hertz](compliance, width, reduced_radius(r_rp, rho_ref))
+    return dict(batch=batch, size=size, zp=zp, columns=columns, lev=lev, unit=lev / (ecc * gear.teeth)[:, None],
+                clr=np.where(usable, flat2(clearance[..., columns]), np.inf), phi=flat2(phi[..., columns]),
+                torque=flat(torque), alpha=compliance / (np.pi * width),
+                beta=const + np.log(16.0 * r_rp * np.abs(rho_ref) / c2f), cgear=cgear, compliance=compliance,
+                width=width)
+
+
+def _solve_chunks(p, tol, max_iter, per_chunk=None):
+    """Run :func:`_solve` on cache-sized chunks; ``per_chunk(sl, x)`` adds per-pin results."""
+    size = p["size"]
+    x = np.empty(size)
+    iterations = np.empty(size, int)
+    done = np.empty(size, bool)
+    for start in range(0, size, CHUNK):
+        sl = slice(start, start + CHUNK)
+        x[sl], iterations[sl], done[sl] = _solve(p["unit"][sl], p["lev"][sl], p["clr"][sl], p["torque"][sl],
+                                                 p["alpha"][sl], p["beta"][sl], tol, max_iter)
+        if per_chunk is not None:
+            per_chunk(sl, x[sl])
+    if not done.all():
+        warnings.warn(f"load distribution did not converge in {max_iter} iterations for "
+                      f"{int((~done).sum())} of {done.size} samples", ConvergenceWarning, stacklevel=3)
+    return x, iterations, done
+
+
+def elastic_approach(gear: Gear, material: Material, lever, clearance, torque, *, phi,
+                     hertz: str = "corrected", approach: str = "puttock-thwaite", tol: float = 1e-12,
+                     max_iter: int = 60):
+    """delta_max = W_max(F_max) of the load distribution [mm] and the convergence flag, shape ``batch``.
+
+    The same solve as :func:`load_distribution` without the per-pin results
+    (for the elastic wind-up beta_el = delta_max/r'_c of SPEC section 4).
+    """
+    p = _prepare(gear, material, lever, clearance, torque, phi, hertz, approach)
+    x, _, done = _solve_chunks(p, tol, max_iter)
+    w = p["alpha"] * np.exp(x) * (p["beta"] - x)
+    return w.reshape(p["batch"]), done.reshape(p["batch"])
+
+
+def load_distribution(gear: Gear, material: Material, lever, clearance, torque, *, phi,
                       hertz: str = "corrected", approach: str = "puttock-thwaite",
                       tol: float = 1e-12, max_iter: int = 60) -> LoadResult:
     """Solve the load distribution of SPEC section 3 on the whole batch.
@@ -140,91 +279,45 @@ def load_distribution(gear: Gear, material: Material, lever, clearance, torque, 
         Clearance after take-up Delta_i [mm]; NaN or inf excludes a pin.
     torque : array ``()`` or ``(S,)``
         Disc torque T_c > 0 [N*mm].
-    rho_ref : array ``()`` or ``(S,)``
-        Curvature radius used in W_max, signed [mm] (the simple method: rho(phi0)).
-    rho_pins : array ``batch + (z_p,)``
-        Curvature radius at each pin for the contact stress, signed [mm].
+    phi : array ``(z_p,)`` or ``batch + (z_p,)``
+        Mesh angles of the pins [rad]: the curvature rho(phi_i) of the standard
+        profile gives the contact stress; W_max uses rho(phi0) (the simple method).
     """
-    choose(hertz, HERTZ_CONSTANTS, "hertz")
-    const = choose(approach, APPROACHES, "approach")
-    torque = np.asarray(torque, float)
-    if np.any(~(torque > 0)):
-        raise ModelInputError(f"disc torque = {describe(torque)} N*mm must be > 0")
-    col = lambda x: np.asarray(x, float)[..., None] if np.ndim(x) else np.asarray(x, float)
-    rc = gear.pitch_radius
-    lever = np.asarray(lever, float)
-    usable = np.isfinite(clearance) & np.isfinite(lever) & (lever > 0)
-    lev = np.where(usable, lever, 0.0)
-    clr = np.where(usable, clearance, np.inf)
-    batch = np.broadcast_shapes(lev.shape[:-1], clr.shape[:-1], np.shape(torque), np.shape(rc),
-                                np.shape(rho_ref), np.shape(material.compliance), np.shape(gear.face_width))
-    lev = np.broadcast_to(lev, batch + lev.shape[-1:])
-    clr = np.broadcast_to(clr, batch + clr.shape[-1:])
-    unit = lev / col(np.broadcast_to(rc, batch))  # l_i / r'_c
+    p = _prepare(gear, material, lever, clearance, torque, phi, hertz, approach)
+    lev, unit, clr, alpha, beta = p["lev"], p["unit"], p["clr"], p["alpha"], p["beta"]
+    forces_c = np.empty(lev.shape)
+    stress_c = np.empty(lev.shape)
 
-    # W(F) = alpha*F*(beta - ln F)
-    r_star_ref = reduced_radius(gear.pin_radius, rho_ref)
-    c2f = HERTZ_CONSTANTS[hertz](material.compliance, gear.face_width, r_star_ref)
-    alpha = np.broadcast_to(material.compliance / (np.pi * gear.face_width), batch)
-    beta = np.broadcast_to(const + np.log(16.0 * gear.pin_radius * np.abs(rho_ref) / c2f), batch)
-    torque = np.broadcast_to(torque, batch)
+    def per_pin(sl, x):
+        force, w = np.exp(x), alpha[sl] * np.exp(x) * (beta[sl] - x)
+        excess = unit[sl] * w[:, None] - clr[sl]
+        forces_c[sl] = np.where(excess > 0, force[:, None] * excess / w[:, None], 0.0)
+        cg = p["cgear"]
+        rho = curvature_radius(_ColumnGear(cg.pin_circle_radius[sl], cg.pin_radius[sl], cg.k1[sl], cg.pins),
+                               p["phi"][sl])
+        r_star = reduced_radius(cg.pin_radius[sl, None], rho)
+        stress_c[sl] = np.sqrt(forces_c[sl] / (np.pi * p["compliance"][sl, None] * p["width"][sl, None] * r_star))
 
-    def residual(x):
-        """h(x) = F*G(W)/W - T_c and its derivative in x = ln F."""
-        force = np.exp(x)
-        w = alpha * force * (beta - x)
-        dw = alpha * force * (beta - x - 1.0)  # dW/dx
-        excess = unit * w[..., None] - clr
-        on = excess > 0
-        g = np.sum(np.where(on, excess, 0.0) * lev, axis=-1)
-        dg = np.sum(np.where(on, unit * lev, 0.0), axis=-1) * dw
-        ratio = force / w  # F/W
-        dratio = ratio - force * dw / w**2
-        return ratio * g - torque, dratio * g + ratio * dg
-
-    total = np.sum(unit * lev, axis=-1)
-    if np.any(total <= 0):
-        raise ModelInputError("no pin of the loaded flank has a positive force arm")
-    lo = np.log(torque / total)  # h(lo) <= 0: every pin in contact with zero clearance
-    hi = lo + np.log(2.0)
-    h_hi, _ = residual(hi)
-    for _ in range(200):
-        grow = h_hi <= 0
-        if not grow.any():
-            break
-        hi = np.where(grow, hi + np.log(4.0), hi)
-        h_hi, _ = residual(hi)
-    x = hi.copy()
-    done = np.zeros(batch, bool)
-    iterations = np.zeros(batch, int)
-    for _ in range(max_iter):
-        h, dh = residual(x)
-        solved = np.abs(h) <= tol * torque
-        lo = np.where(h < 0, x, lo)
-        hi = np.where(h > 0, x, hi)
-        with np.errstate(divide="ignore", invalid="ignore"):
-            newton = x - h / dh
-        bad = ~np.isfinite(newton) | (newton < lo) | (newton > hi)
-        new = np.where(bad, 0.5 * (lo + hi), newton)
-        iterations = iterations + ~done
-        keep = done | solved
-        small = np.abs(new - x) < tol
-        x = np.where(keep, x, new)
-        done = keep | small
-        if done.all():
-            break
-    if not done.all():
-        warnings.warn(f"load distribution did not converge in {max_iter} iterations for "
-                      f"{int((~done).sum())} of {done.size} samples", ConvergenceWarning, stacklevel=2)
+    x, iterations, done = _solve_chunks(p, tol, max_iter, per_pin)
     force_ref = np.exp(x)
     w = alpha * force_ref * (beta - x)
-    excess = unit * w[..., None] - clr
-    contact = excess > 0
-    forces = np.where(contact, force_ref[..., None] * excess / w[..., None], 0.0)
-    res = np.sum(forces * lev, axis=-1) - torque
-    r_star = reduced_radius(gear.pin_radius if np.ndim(gear.pin_radius) == 0 else gear.pin_radius[..., None],
-                            rho_pins)
-    stress = np.sqrt(forces / (np.pi * col(material.compliance) * col(gear.face_width) * r_star))
-    return LoadResult(reference_force=force_ref, forces=forces, contact=contact, max_deformation=w,
-                      stress=np.where(contact, stress, 0.0), residual=res, iterations=iterations, converged=done)
+    res = np.sum(forces_c * lev, axis=-1) - p["torque"]
+    columns, size, zp, batch = p["columns"], p["size"], p["zp"], p["batch"]
+    if columns[-1] - columns[0] + 1 == columns.size:  # contiguous: a slice, much cheaper than fancy indexing
+        columns = slice(columns[0], columns[-1] + 1)
+    forces = np.zeros((size, zp))
+    stress = np.zeros((size, zp))
+    contact = np.zeros((size, zp), bool)
+    forces[:, columns], stress[:, columns], contact[:, columns] = forces_c, stress_c, forces_c > 0
+    shape2 = batch + (zp,)
+    return LoadResult(reference_force=force_ref.reshape(batch), forces=forces.reshape(shape2),
+                      contact=contact.reshape(shape2), max_deformation=w.reshape(batch),
+                      stress=stress.reshape(shape2), residual=res.reshape(batch),
+                      iterations=iterations.reshape(batch), converged=done.reshape(batch))
 
+
+class _ColumnGear:
+    """The few Gear fields :func:`model.profile.curvature_radius` reads, for flattened batches."""
+
+    def __init__(self, rp, r_rp, k1, pins):
+        self.pin_circle_radius, self.pin_radius, self.k1, self.pins = rp, r_rp, k1, pins

@@ -116,11 +116,13 @@ def modified_profile(gear: Gear, mod: Modification, t):
 def curvature_radius(gear: Gear, phi) -> np.ndarray:
     """Curvature radius of the standard actual profile, + concave, - convex [mm] (SPEC section 1).
 
+    ``phi`` ``(P,)`` or ``(S, P)``: the points on the last axis, batch parameters as columns.
+
     rho = r_p*S^(3/2) / [K1(1 + z_p) cos(phi) - (1 + z_p K1^2)] + r_rp.
     """
     k1, rp = _col(gear.k1), _col(gear.pin_circle_radius)
     s = 1.0 + k1**2 - 2.0 * k1 * np.cos(phi)
-    return rp * s**1.5 / (k1 * (1 + gear.pins) * np.cos(phi) - (1 + gear.pins * k1**2)) + _col(gear.pin_radius)
+    return rp * s * np.sqrt(s) / (k1 * (1 + gear.pins) * np.cos(phi) - (1 + gear.pins * k1**2)) + _col(gear.pin_radius)
 
 
 def curvature_radius_numeric(gear: Gear, t) -> np.ndarray:

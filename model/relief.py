@@ -126,11 +126,12 @@ def relief_offset(phi, shape: ReliefShape | None, *, derivatives: bool = False):
 
     Parameters
     ----------
-    phi : array, shape broadcastable with ``shape``'s fields padded on the right
-        Mesh angle on the right flank [rad]; the caller mirrors left-flank angles.
+    phi : array ``(P,)`` or ``(S, P)``
+        Mesh angles on the right flank [rad], the points on the last axis; the
+        caller mirrors left-flank angles.
     shape : ReliefShape or None
-        Fitted relief with fields ``()`` or ``(S,)``, broadcast against ``phi``'s
-        leading axis; None means no relief (zero).
+        Fitted relief with fields ``()`` or ``(S,)`` (taken as columns against
+        the points); None means no relief (zero).
     derivatives : bool
         Also return the first and second derivative in phi [mm/rad, mm/rad^2].
     """
@@ -141,7 +142,7 @@ def relief_offset(phi, shape: ReliefShape | None, *, derivatives: bool = False):
 
     def pad(x):
         x = np.asarray(x, dtype=float)
-        return x.reshape(x.shape + (1,) * (phi.ndim - x.ndim)) if x.ndim and phi.ndim > x.ndim else x
+        return x[:, None] if x.ndim == 1 else x  # a batch parameter (S,) against points (..., P)
 
     kappa, phi1, phi2 = pad(shape.kappa), pad(shape.phi1), pad(shape.phi2)
     up, down = _basis(phi, kappa)

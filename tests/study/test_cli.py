@@ -1,0 +1,157 @@
+"""The ``topomod`` CLI in process (``main(argv) -> int``), with tmp_path; bad input exits 2, writes nothing."""
+
+from __future__ import annotations
+
+import json
+import math
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from study.cli import main
+
+ROOT = Path(__file__).resolve().parents[2]
+SEED = ROOT / "study" / "seed.toml"
+
+
+def run_cli(capsys, *argv):
+    status = main(list(argv))
+    out, err = capsys.readouterr()
+    return status, out, err
+
+
+def evaluate_json(capsys, *extra):
+    status, out, err = run_cli(capsys, "evaluate", str(SEED), "--json", *extra)
+    assert status == 0, err
+    return json.loads(out)
+
+
+def test_evaluate_paper_reproduces_spec_v6(capsys):
+    """SPEC V6 with the `paper` clearance: 15 pins in contact, pins 2..16, F_max = 296.5 N (1 % per the issue)."""
+    s = evaluate_json(capsys, "--set", "options.clearance_model=paper")
+    assert s["clearance_model"] == "paper"
+    assert (s["teeth_in_contact"], s["first_pin"], s["last_pin"]) == (15, 2, 16)
+    assert s["max_contact_force_N"] == pytest.approx(296.5, rel=0.01)
+    assert s["max_contact_force_N"] == pytest.approx(296.515, abs=0.01)  # our value to 0.01 N, SPEC gives 296.5
+
+
+def test_evaluate_consistent_and_johnson(capsys):
+    """SPEC V6: `consistent` 14 pins (3..16), 344.1 N; with the Johnson approach 13 pins, 345.5 N."""
+    s = evaluate_json(capsys, "--set", "options.clearance_model=consistent")
+    assert (s["teeth_in_contact"], s["first_pin"], s["last_pin"]) == (14, 3, 16)
+    assert s["max_contact_force_N"] == pytest.approx(344.1, abs=0.05)
+    s = evaluate_json(capsys, "--set", "options.clearance_model=consistent", "--set", "options.approach=johnson")
+    assert s["teeth_in_contact"] == 13
+    assert s["max_contact_force_N"] == pytest.approx(345.5, abs=0.05)
+
+
+def test_evaluate_json_keys_and_per_pin_lists(capsys):
+    """Every key the issue lists; per-pin lists cover pins 1..19 (0 < phi < pi) in order; units in names."""
+    s = evaluate_json(capsys)
+    keys = {"K1", "relief_m1_mm", "relief_m2_mm", "teeth_in_contact", "first_pin", "last_pin",
+            "max_contact_force_N", "max_pin_force_N", "max_deformation_um", "max_contact_stress_MPa",
+            "contact_forces_N", "clearance_um", "free_angle_per_side_arcmin", "free_angle_left_arcmin",
+            "dead_band_arcmin", "backlash_arcmin", "lost_motion_arcmin", "interference", "converged"}
+    assert keys <= set(s)
+    assert s["pins"] == list(range(1, 20))
+    assert len(s["contact_forces_N"]) == len(s["clearance_um"]) == 19
+    assert s["clearance_model"] == "exact" and s["converged"] and not s["interference"]
+    assert s["K1"] == pytest.approx(0.768559, abs=1e-6)
+    assert s["relief_m1_mm"] == pytest.approx(9.0044e-12, rel=1e-4)
+    assert s["relief_m2_mm"] == pytest.approx(0.039976, rel=1e-5)
+    # rotation-only take-up (SPEC section 4): theta = Delta-delta = 0.02 mm / r'_c per side
+    assert s["free_angle_per_side_arcmin"] == pytest.approx(math.degrees(0.02 / 85.8) * 60, rel=1e-9)
+    assert s["dead_band_arcmin"] == pytest.approx(2 * s["free_angle_per_side_arcmin"], rel=1e-12)
+    assert s["max_pin_force_N"] < s["max_contact_force_N"]
+
+
+def test_evaluate_continuous_fit_has_null_coefficients(capsys):
+    s = evaluate_json(capsys, "--set", "modification.relief.fit=continuous")
+    assert s["relief_m1_mm"] is None and s["relief_m2_mm"] is None
+
+
+@pytest.mark.parametrize("overrides, dead_band", [
+    # no rotation, the disc 3 um too fat: a finite negative dead band (the flanks open when turned back)
+    (["modification.equidistant_mm=-0.003", "modification.rotation_rad=0.0"], "negative"),
+    # 30 um too fat against a 20 um rotation gap: the pins near the root are jammed, no rotation frees them
+    (["modification.equidistant_mm=-0.03"], "null"),
+])
+def test_interference_gives_null_load_keys(capsys, overrides, dead_band):
+    """A disc that does not fit gets the interference flag and no load results (SPEC section 2)."""
+    s = evaluate_json(capsys, *(arg for o in overrides for arg in ("--set", o)))
+    assert s["interference"] is True and s["converged"] is True
+    if dead_band == "negative":
+        assert s["dead_band_arcmin"] < 0
+    else:
+        assert s["dead_band_arcmin"] is None and s["free_angle_per_side_arcmin"] is None
+    for key in ("teeth_in_contact", "max_contact_force_N", "contact_forces_N", "lost_motion_arcmin"):
+        assert s[key] is None
+
+
+def test_evaluate_text_output(capsys):
+    status, out, _ = run_cli(capsys, "evaluate", str(SEED))
+    assert status == 0
+    assert "teeth in contact  14 (pins 3..16)" in out
+    assert out.count("\n") > 20
+
+
+@pytest.mark.parametrize("argv, fragment", [
+    (["evaluate", "missing.toml"], "cannot read study file"),
+    (["evaluate", str(SEED), "--set", "gear.pin_radus_mm=3"], "did you mean gear.pin_radius_mm"),
+    (["evaluate", str(SEED), "--set", "options.hertz=wrong"], "corrected"),
+    (["evaluate", str(SEED), "--set", "gear.pin_radius_mm=inf"], "pin_radius_mm"),
+    (["evaluate", str(SEED), "--set", "gear.teeth=40"], "teeth"),
+    (["evaluate", str(SEED), "--set", "gear.eccentricity_mm=3.0"], "K1"),
+    (["evaluate", str(SEED), "--set", "gear.pin_radius_mm=9.5"], "overlap"),
+    (["evaluate", str(SEED), "--set", "modification.relief.working_segment_deg=[120, 30]"], "working_segment_deg"),
+    (["evaluate", str(SEED), "--set", "load.disc_torque_Nm=0"], "disc_torque_Nm"),
+    (["run", str(SEED), "--seed", "-1"], "--seed"),
+    (["bogus"], "invalid choice"),
+])
+def test_bad_input_exits_2_with_one_line(capsys, argv, fragment):
+    status, out, err = run_cli(capsys, *argv)
+    assert status == 2
+    assert fragment in err
+    assert "Traceback" not in err
+    assert len(err.strip().splitlines()) == 1
+    assert out == ""
+
+
+def test_bad_run_writes_nothing(capsys, tmp_path):
+    out = tmp_path / "report"
+    status, _, err = run_cli(capsys, "run", str(SEED), "--out", str(out), "--set", "material.poisson_ratio=0.7")
+    assert status == 2 and "poisson_ratio" in err
+    assert not out.exists()
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_run_writes_report(capsys, tmp_path):
+    out = tmp_path / "report"
+    status, stdout, err = run_cli(capsys, "run", str(SEED), "--fast", "--out", str(out), "--seed", "7")
+    assert status == 0, err
+    assert str(out / "index.html") in stdout
+    for name in ("index.html", "report.md", "summary.json", "manifest.json"):
+        assert (out / name).is_file(), name
+    assert list((out / "figures").glob("*.png")) and list((out / "tables").glob("*.csv"))
+    summary = json.loads((out / "summary.json").read_text())
+    status, evaluated, _ = run_cli(capsys, "evaluate", str(SEED), "--json")
+    assert summary == json.loads(evaluated)
+    manifest = json.loads((out / "manifest.json").read_text())
+    assert manifest["seed"] == 7 and manifest["fast"] is True
+    assert len(manifest["study"]["sha256"]) == 64
+    assert {"numpy", "scipy", "python"} <= set(manifest["versions"])
+    assert "commit" in manifest["code"] and manifest["command"][:2] == ["topomod", "run"]
+    # a second run into the same, now non-empty folder is refused and changes nothing
+    before = sorted(p.name for p in out.iterdir())
+    status, _, err = run_cli(capsys, "run", str(SEED), "--fast", "--out", str(out))
+    assert status == 2 and "not empty" in err
+    assert sorted(p.name for p in out.iterdir()) == before
+
+
+def test_python_dash_m_study_is_the_same_command():
+    proc = subprocess.run([sys.executable, "-m", "study", "evaluate", str(SEED), "--json"], capture_output=True,
+                          text=True, cwd=ROOT, timeout=120)
+    assert proc.returncode == 0, proc.stderr
+    assert json.loads(proc.stdout)["teeth_in_contact"] == 14
