@@ -19,7 +19,8 @@ import pandas as pd
 
 from model import mesh
 from model.clearance import CLEARANCE_MODELS, clearance
-from model.evaluate import StageResult, evaluate_stage, flank_load
+from model.backlash import torque_angle
+from model.evaluate import StageResult, evaluate_stage, flank_windup
 from model.load import contact_approach, half_width
 from model.params import Gear, Modification
 from model.profile import curvature_radius, curve, modified_profile, standard_profile
@@ -190,12 +191,9 @@ def _torque_angle(study, result: StageResult, points: int) -> tuple[pd.DataFrame
     clr = result.clearance
     angle = np.full(frac.shape, np.nan)
     if not bool(result.interference):
-        pos = flank_load(gear, material, clr, disc, 1, hertz=opts.hertz, approach=opts.approach)
-        neg = flank_load(gear, material, clr, disc, -1, hertz=opts.hertz, approach=opts.approach)
-        rc = float(gear.pitch_radius)
-        play = float(result.play)
-        angle = np.where(frac > 0, clr.free_angle[0] + pos.max_deformation / rc + play,
-                         -(clr.free_angle[1] + neg.max_deformation / rc + play))
+        pos, neg = (flank_windup(gear, material, clr, disc, s, hertz=opts.hertz, approach=opts.approach)
+                    for s in (1, -1))
+        angle = torque_angle(frac, clr.free_angle, pos, neg, float(result.play))
     table = pd.DataFrame({"output_torque_Nm": frac * load.rated_output_torque / 1e3,
                           "disc_torque_Nm": np.sign(frac) * disc / 1e3, "angle_arcmin": angle * ARCMIN})
     band = opts.lost_motion_band * load.rated_output_torque
