@@ -41,14 +41,13 @@ from .clearance import Clearance, flank_minimum
 from .errors import ConvergenceWarning, GeometryError, describe
 from .params import K1_DEFINITIONS, Gear, Modification
 from .profile import curve
-from .relief import fit_relief
+from .relief import SEGMENT_TOL, fit_relief
 
 __all__ = ["ClosedProfile", "close_profile", "pin_gaps", "exact_clearance"]
 
-PIECES = ("root", "working", "tip")
-
-#: Newton on the nearest-point parameter stops below this step [rad].
-PARAM_TOL = 1e-10
+#: Newton on the nearest-point parameter stops after a step below this [rad]: the step just taken
+#: leaves an error of order step^2 (quadratic convergence), ~1e-14 rad, ~1e-20 mm on the distance.
+PARAM_TOL = 1e-7
 
 
 @dataclass(frozen=True)
@@ -135,11 +134,12 @@ def close_profile(gear: Gear, mod: Modification) -> ClosedProfile:
         phi1, phi2 = flat(shape.phi1), flat(shape.phi2)
 
     cols = (radius, ecc, k1, ratio, rotation, base, kappa)
+
     def flank(phi, *args):
         """Right flank with the piecewise relief; args = the columns then phi1, phi2 and coefficients."""
         radius_, ecc_, k1_, rot_, base_, kappa_, p1, p2, *cf = args
-        inside = (phi >= p1 - 1e-12) & (phi <= p2 + 1e-12)
-        below = phi < p1 - 1e-12
+        inside = (phi >= p1 - SEGMENT_TOL) & (phi <= p2 + SEGMENT_TOL)
+        below = phi < p1 - SEGMENT_TOL
         c0 = np.where(inside, 0.0, np.where(below, cf[0], cf[3]))
         b1 = np.where(inside, 0.0, np.where(below, cf[1], cf[4]))
         b2 = np.where(inside, 0.0, np.where(below, cf[2], cf[5]))
@@ -286,7 +286,6 @@ def _nearest_on_pieces(prof: ClosedProfile, px, py, guess=None, max_iter: int = 
             bad = ~(h > 0) | ~(newton > aa - 0.5 * width) | ~(newton < bb + 0.5 * width)
             new = np.where(bad, 0.5 * (aa + bb), np.clip(newton, aa, bb))
             x[active], a[active], b[active] = new, aa, bb
-            # 1e-10 rad on the parameter leaves ~1e-17 mm on the distance (quadratic in the error)
             keep = (np.abs(new - xa) > PARAM_TOL) & (bb - aa > PARAM_TOL)
             active = active[keep]
             if active.size == 0:

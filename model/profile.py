@@ -35,8 +35,9 @@ def curve(t, *, radius, eccentricity, k1, ratio, offset, d_offset=0.0, dd_offset
 
     Returns ``(x, y)``, or ``(x, y, x', y')`` or ``(x, y, x', y', x'', y'')`` [mm, mm/rad, mm/rad^2].
     """
-    s = 1.0 + k1**2 - 2.0 * k1 * np.cos(t)
-    q = s**-0.5
+    cos_t = np.cos(t)
+    s = 1.0 + k1 * k1 - 2.0 * k1 * cos_t
+    q = 1.0 / np.sqrt(s)
     w = offset * q
     alpha = (1.0 - ratio) * t - rotation
     theta = ratio * t + rotation
@@ -49,15 +50,16 @@ def curve(t, *, radius, eccentricity, k1, ratio, offset, d_offset=0.0, dd_offset
         return x, y
     p = 1.0 - ratio
     ds = 2.0 * k1 * np.sin(t)
-    dq = -0.5 * s**-1.5 * ds
+    q3 = q * q * q
+    dq = -0.5 * q3 * ds
     dw = d_offset * q + offset * dq
     da, db = -dw, -k1 * dw
     dx = da * sa + big_a * p * ca + db * st + big_b * ratio * ct
     dy = da * ca - big_a * p * sa - db * ct + big_b * ratio * st
     if derivatives == 1:
         return x, y, dx, dy
-    dds = 2.0 * k1 * np.cos(t)
-    ddq = 0.75 * s**-2.5 * ds**2 - 0.5 * s**-1.5 * dds
+    dds = 2.0 * k1 * cos_t
+    ddq = 0.75 * q3 * q * q * ds * ds - 0.5 * q3 * dds
     ddw = dd_offset * q + 2.0 * d_offset * dq + offset * ddq
     dda, ddb = -ddw, -k1 * ddw
     ddx = (dda * sa + 2.0 * da * p * ca - big_a * p**2 * sa
