@@ -24,6 +24,10 @@ from .relief import fit_relief, relief_offset
 __all__ = ["Clearance", "CLEARANCE_MODELS", "clearance", "closed_form_gap", "side_clearance", "radial_clearance"]
 
 
+#: A dead band above -1e-10 rad (2e-5 arcsec) is round-off of a zero-clearance design, not interference.
+INTERFERENCE_TOL = 1e-10
+
+
 @dataclass(frozen=True)
 class Clearance:
     """Clearance of every pin before and after take-up; per-pin arrays ``batch + (z_p,)``."""
@@ -54,8 +58,8 @@ class Clearance:
 
     @property
     def interference(self) -> np.ndarray:
-        """True where the disc does not fit: negative dead band, or a flank no rotation frees (-inf)."""
-        return ~(self.dead_band >= 0)
+        """True where the disc does not fit: dead band below -INTERFERENCE_TOL, or a flank no rotation frees."""
+        return ~(self.dead_band >= -INTERFERENCE_TOL)
 
 
 def _col(x):

@@ -117,7 +117,8 @@ class LoadResult:
     @property
     def max_stress(self) -> np.ndarray:
         """Largest Hertz stress over the pins [MPa]."""
-        return np.max(np.where(self.contact, self.stress, 0.0), axis=-1)
+        top = np.max(np.where(self.contact, self.stress, 0.0), axis=-1)
+        return np.where(np.isnan(self.reference_force), np.nan, top)
 
     def pin_range(self):
         """(first, last) pin index in contact, -1 where none; shape ``batch`` each."""

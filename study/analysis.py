@@ -166,8 +166,9 @@ def _profile_table(study, points: int) -> pd.DataFrame:
     xm, ym = modified_profile(gear, mod, t)
     _, _, dx, dy = curve(t, radius=gear.pin_circle_radius, eccentricity=gear.eccentricity, k1=gear.k1,
                          ratio=gear.ratio, offset=gear.pin_radius, derivatives=1)
-    # outward normal of the standard profile: the tangent (t runs clockwise) turned to the left
-    nx, ny = -dy, dx
+    # outward normal of the standard profile: t runs clockwise about O_c, so the tangent turned
+    # clockwise by 90 degrees points out of the disc
+    nx, ny = dy, -dx
     norm = np.hypot(nx, ny)
     deviation = ((xm - xs) * nx + (ym - ys) * ny) / norm  # + = excess material (ISO sign)
     return pd.DataFrame({"t_rad": t, "phi_deg": np.degrees(np.mod(t, 2 * np.pi)), "x_standard_mm": xs,
@@ -260,7 +261,7 @@ def _seed_tables(study, result: StageResult) -> tuple[pd.DataFrame, pd.DataFrame
     comparison = pd.DataFrame([
         ("K1", f"{SEED_PUBLISHED['k1']:.6f} (a*zc/rp)", f"{float(gear.k1):.6f} (a*zp/rp)", "E1"),
         ("Envelope of the standard profile on the pins [um]", f"{envelope_um:+.2f} with the seed's K1",
-         f"{ours_envelope_um:.1e}", "E1, V2"),
+         "< 1e-6" if ours_envelope_um < 1e-6 else f"{ours_envelope_um:.2e}", "E1, V2"),
         ("Rotation for 0.02 mm side clearance [rad]", f"{rot_seed} (\"about 0.02 mm\")",
          f"{0.02 / rc:.4e} (0.005 rad gives {rot_seed * rc:.3f} mm, {rot_seed * ARCMIN:.2f}')", "E6"),
         ("Relief m1 [mm]", f"{SEED_PUBLISHED['relief_m1_mm']:.4g}",
@@ -297,7 +298,9 @@ def _seed_tables(study, result: StageResult) -> tuple[pd.DataFrame, pd.DataFrame
         ("E3", "a and A", "one eccentricity a", "none (notation)"),
         ("E4", "i_H called the transmission ratio", "relative ratio z_p/z_c", f"i_H = {gear.ratio:.6f}"),
         ("E5", "one rotation on the whole profile", "rotation per flank",
-         "a rigid rotation: theta+ = +dd, theta- = -dd, dead band 0"),
+         f"one rotation would only turn the disc rigidly (theta+ = +dd, theta- = -dd, dead band 0); "
+         f"per flank it gives {s['dead_band_arcmin']:.4f}' of dead band here"
+         if s["dead_band_arcmin"] is not None else "per-flank rotation"),
         ("E6", "0.005 rad gives about 0.02 mm", "0.005 rad gives dd*r'_c",
          f"{rot_seed * rc:.3f} mm and {rot_seed * ARCMIN:.2f}' per side; 0.02 mm needs {0.02 / rc:.4e} rad"),
         ("E7", "three-term relief zero at the limits", "two terms, steps at the limits",
