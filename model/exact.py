@@ -335,13 +335,16 @@ def _disc_frame(cx, cy, angle):
 
 def exact_clearance(gear: Gear, mod: Modification, phase=0.0, *, tol: float = 1e-11, max_iter: int = 12,
                     refine_closing: bool = True, pin_dx=0.0, pin_dy=0.0, pin_radius_delta=0.0,
-                    disc_dx=0.0, disc_dy=0.0) -> Clearance:
+                    disc_dx=0.0, disc_dy=0.0, pin_rotation=0.0) -> Clearance:
     """Exact clearance of every pin at crank phase ``phase`` (``()`` or ``(S,)``) [rad].
 
     ``pin_dx, pin_dy`` (``batch + (z_p,)`` or broadcastable) move the pin centres in
     the crank frame and ``pin_radius_delta`` changes their radii [mm]; ``disc_dx,
     disc_dy`` move the disc centre O_c in the crank frame [mm].  These hooks carry
-    the manufacturing and assembly errors of SPEC section 5 without linearisation.
+    the manufacturing and assembly errors of SPEC section 5 without linearisation;
+    ``pin_rotation`` (``batch + (z_p,)``) turns the disc clockwise for that pin only
+    (the tooth the pin meets turned by its pitch error) [rad].  See
+    :func:`model.deviations.exact_arguments`.
     """
     prof = close_profile(gear, mod)
     phase = np.asarray(phase, float)
@@ -349,6 +352,7 @@ def exact_clearance(gear: Gear, mod: Modification, phase=0.0, *, tol: float = 1e
                                 np.shape(pin_dx)[:-1] if np.ndim(pin_dx) > 1 else (),
                                 np.shape(pin_dy)[:-1] if np.ndim(pin_dy) > 1 else (),
                                 np.shape(pin_radius_delta)[:-1] if np.ndim(pin_radius_delta) > 1 else (),
+                                np.shape(pin_rotation)[:-1] if np.ndim(pin_rotation) > 1 else (),
                                 np.shape(disc_dx), np.shape(disc_dy))
     size = int(np.prod(batch)) if batch else 1
     zp = gear.pins
@@ -367,7 +371,7 @@ def exact_clearance(gear: Gear, mod: Modification, phase=0.0, *, tol: float = 1e
     arm = rc * np.sin(phi) / np.sqrt(1.0 + k1**2 - 2.0 * k1 * np.cos(phi))
     lever = np.abs(arm)
     sense = flank.astype(float)  # +1: clockwise closes, -1: counter-clockwise closes
-    base_angle = gear.ratio * psi
+    base_angle = gear.ratio * psi + to2(pin_rotation)
 
     def gaps(theta_pin, guess):
         x, y = _disc_frame(cx, cy, base_angle + sense * theta_pin)

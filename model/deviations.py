@@ -1,0 +1,159 @@
+"""Manufacturing and assembly errors of the stage (SPEC section 5), for both clearance paths.
+
+:class:`Deviations` holds one batch of errors.  A per-pin error is ``(S, z_p)``
+(pin i = column i), a per-tooth error ``(S, z_c)`` (tooth k = column k - 1), a
+common error ``()`` or ``(S,)``.  Signs (SPEC section 0 and 5): a larger pin,
+an outward pin, a clockwise pin or tooth are positive; the housing offset is a
+vector fixed to the housing (it turns clockwise by psi with the pins); the
+eccentricity error and the tangential shift of the disc centre are fixed to the
+crank.
+
+* :func:`first_order_gap` is the closed form: the change e_j of the normal gap
+  at every pin (+ = more clearance), added to the `consistent` g0.
+* :func:`exact_arguments` turns the same errors into geometry for
+  :func:`model.exact.exact_clearance`: moved pin centres and radii, a moved disc
+  centre, each pin's extra rotation relative to the tooth it meets (tooth pitch),
+  and the profile size and shift as equidistant and shift modifications.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import ArrayLike
+
+from . import mesh
+from .errors import ModelInputError
+from .params import Gear, Modification
+
+__all__ = ["Deviations", "tooth_of_pin", "first_order_gap", "exact_arguments"]
+
+
+@dataclass(frozen=True, kw_only=True)
+class Deviations:
+    """One batch of manufacturing and assembly errors; every field defaults to zero."""
+
+    pin_radius: ArrayLike = 0.0
+    """Pin radius error delta-r_j, larger + [mm]; per pin ``(S, z_p)`` or common."""
+    pin_radial: ArrayLike = 0.0
+    """Pin radial position error delta-R_j, outward + [mm]."""
+    pin_angular: ArrayLike = 0.0
+    """Pin angular position error delta-theta_j, clockwise + [rad]."""
+    housing_offset_x: ArrayLike = 0.0
+    """Housing (pin-ring) centre offset d, x in the housing frame (the crank frame at psi = 0) [mm]."""
+    housing_offset_y: ArrayLike = 0.0
+    """Housing centre offset d, y [mm]."""
+    eccentricity: ArrayLike = 0.0
+    """Eccentricity error delta-a [mm]."""
+    disc_shift: ArrayLike = 0.0
+    """Shift d_t of the disc centre along +x, fixed to the crank (crank phase error) [mm]."""
+    profile_size: ArrayLike = 0.0
+    """Equidistant (size) error of the ground profile delta-e, + removes material [mm]."""
+    profile_shift: ArrayLike = 0.0
+    """Shift error of the ground profile delta-s, - removes material [mm]."""
+    tooth_pitch: ArrayLike = 0.0
+    """Tooth pitch error gamma_k, tooth turned clockwise + [rad]; per tooth ``(S, z_c)`` or common."""
+
+    def __post_init__(self):
+        for f in dataclasses.fields(self):
+            value = np.asarray(getattr(self, f.name), float)
+            if value.ndim > 2 or not np.all(np.isfinite(value)):
+                raise ModelInputError(f"deviation {f.name} must be finite with at most 2 dimensions "
+                                      f"(samples, pins or teeth), got shape {value.shape}")
+            object.__setattr__(self, f.name, value)
+
+    @property
+    def has_tooth_errors(self) -> bool:
+        """True when any tooth pitch error is non-zero (outputs then depend on the output turn)."""
+        return bool(np.any(self.tooth_pitch != 0))
+
+
+def _per(value, count: int, name: str) -> np.ndarray:
+    """A per-pin / per-tooth field as ``(..., count)``: a common value gets a trailing axis."""
+    value = np.asarray(value, float)
+    if value.ndim == 2:
+        if value.shape[1] != count:
+            raise ModelInputError(f"deviation {name} has {value.shape[1]} columns; expected {count}")
+        return value
+    return value[..., None] if value.ndim == 1 else value
+
+
+def tooth_of_pin(gear: Gear, phase) -> np.ndarray:
+    """Index k - 1 (0 ... z_c - 1) of the tooth that pin i meets at crank phase psi, ``(z_p,)`` or ``(S, z_p)``.
+
+    Pin i touches the profile at t_i = -2*pi*i*z_c/z_p + psi (SPEC section 0); tooth k spans
+    t in [2*pi*(k - 1), 2*pi*k).
+    """
+    t = -2.0 * np.pi * np.arange(gear.pins) * gear.teeth / gear.pins + mesh._col(phase)
+    return np.mod(np.floor(t / (2.0 * np.pi) + 1e-12), gear.teeth).astype(int)
+
+
+def _housing_vector(dev: Deviations, phase):
+    """The housing offset in the crank frame: turned clockwise by psi."""
+    psi = np.asarray(phase, float)
+    c, s = np.cos(psi), np.sin(psi)
+    dx, dy = dev.housing_offset_x, dev.housing_offset_y
+    return dx * c + dy * s, -dx * s + dy * c
+
+
+def _tooth_error(gear: Gear, dev: Deviations, phase) -> np.ndarray:
+    """gamma of the tooth each pin meets, ``(..., z_p)`` [rad]."""
+    gamma = _per(dev.tooth_pitch, gear.teeth, "tooth_pitch")
+    if gamma.ndim < 2 or gamma.shape[-1] == 1:  # common to all teeth
+        return gamma
+    idx = tooth_of_pin(gear, phase)
+    idx = np.broadcast_to(idx, np.broadcast_shapes(idx.shape, gamma.shape[:-1] + (gear.pins,)))
+    return np.take_along_axis(np.broadcast_to(gamma, idx.shape[:-1] + gamma.shape[-1:]), idx, axis=-1)
+
+
+def first_order_gap(gear: Gear, dev: Deviations, phase=0.0) -> np.ndarray:
+    """Change e_j of the normal gap of every pin to first order, + = more clearance [mm] (SPEC section 5).
+
+    Returns ``batch + (z_p,)``; add it to the `consistent` gap before take-up.
+    """
+    col = mesh._col
+    phi = mesh.mesh_angles(gear.pins, phase)
+    k1 = col(gear.k1)
+    root_s = np.sqrt(mesh.shape_factor(gear.k1, phi))
+    arm = mesh.force_arm(gear, phi)
+    # unit normal at the contact, from the disc into the pin: (C - P)/(r_p sqrt S), P the pitch point
+    nx = np.sin(phi) / root_s
+    ny = (np.cos(phi) - k1) / root_s
+    hx, hy = _housing_vector(dev, phase)
+    e = (-_per(dev.pin_radius, gear.pins, "pin_radius")
+         + _per(dev.pin_radial, gear.pins, "pin_radial") * (1.0 - k1 * np.cos(phi)) / root_s
+         + _per(dev.pin_angular, gear.pins, "pin_angular") * gear.pins / gear.teeth * arm
+         + col(hx) * nx + col(hy) * ny
+         + col(dev.eccentricity) * (k1 - np.cos(phi)) / root_s
+         - col(dev.disc_shift) / col(gear.pitch_radius) * arm
+         + col(dev.profile_size)
+         - col(dev.profile_shift) * (1.0 - k1 * np.cos(phi)) / root_s
+         - _tooth_error(gear, dev, phase) * arm)
+    return e
+
+
+def exact_arguments(gear: Gear, mod: Modification, dev: Deviations, phase=0.0):
+    """The errors as geometry: (modification with the profile errors, keyword arguments of exact_clearance).
+
+    Pin radial and angular errors and the housing offset move the pin centres in
+    the crank frame; the eccentricity error moves the pin ring by -delta-a along y
+    (equivalently O_c by +delta-a), the disc shift moves O_c along +x; a tooth pitch
+    error turns the pin's tooth, i.e. the pin by -gamma relative to it.  The exact
+    path is exact for each tooth's own flanks; at a root junction between teeth of
+    different pitch errors it treats the neighbour as turned with the pin's tooth
+    (see docs/model.md).
+    """
+    col = mesh._col
+    phi = mesh.mesh_angles(gear.pins, phase)
+    radial = _per(dev.pin_radial, gear.pins, "pin_radial")
+    tangential = _per(dev.pin_angular, gear.pins, "pin_angular") * col(gear.pin_circle_radius)
+    hx, hy = _housing_vector(dev, phase)
+    pin_dx = radial * np.sin(phi) + tangential * np.cos(phi) + col(hx)
+    pin_dy = radial * np.cos(phi) - tangential * np.sin(phi) + col(hy) - col(dev.eccentricity)
+    as_ground = dataclasses.replace(mod, equidistant=mod.equidistant + dev.profile_size,
+                                    shift=mod.shift + dev.profile_shift)
+    kwargs = dict(pin_dx=pin_dx, pin_dy=pin_dy, pin_radius_delta=_per(dev.pin_radius, gear.pins, "pin_radius"),
+                  disc_dx=dev.disc_shift, disc_dy=0.0, pin_rotation=_tooth_error(gear, dev, phase))
+    return as_ground, kwargs
