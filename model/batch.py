@@ -23,7 +23,7 @@ def _fields(obj):
 
 
 def batch_shape(*objs) -> tuple:
-    """Broadcast batch shape of the array fields of parameter dataclasses and arrays (``()`` or ``(S,)``)."""
+    """Batch shape ``()`` or ``(S,)`` of parameter dataclasses and arrays: the broadcast of their leading axes."""
     shapes = []
     for obj in objs:
         if obj is None or isinstance(obj, (str, bool, int)):
@@ -33,7 +33,7 @@ def batch_shape(*objs) -> tuple:
         elif isinstance(obj, tuple):
             shapes.append(batch_shape(*obj))
         else:
-            shapes.append(np.shape(obj))
+            shapes.append(np.shape(obj)[:1])  # the sample axis leads; per-pin columns follow it
     return np.broadcast_shapes(*shapes) if shapes else ()
 
 
@@ -52,6 +52,8 @@ def take(obj, sl: slice):
 def concat(parts: list):
     """Concatenate chunk results (dataclasses of arrays, arrays, or scalars shared by all chunks)."""
     first = parts[0]
+    if isinstance(first, dict):
+        return {k: concat([p[k] for p in parts]) for k in first}
     if dataclasses.is_dataclass(first):
         return dataclasses.replace(first, **{f.name: concat([getattr(p, f.name) for p in parts])
                                              for f in dataclasses.fields(first)})

@@ -9,17 +9,20 @@ NaN load results and ``interference = True``; it is never clipped.
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 
 import numpy as np
 
 from . import backlash as bl
 from .clearance import Clearance, clearance
+from .deviations import exact_arguments, first_order_gap
+from .errors import ModelInputError
 from .load import LoadResult, elastic_approach, load_distribution
 from .batch import batch_shape, chunked
 from .params import Gear, Material, Modification
 
-__all__ = ["StageResult", "evaluate_stage", "flank_load", "flank_windup"]
+__all__ = ["StageResult", "evaluate_stage", "stage_outputs", "OUTPUTS", "flank_load", "flank_windup"]
 
 @dataclass(frozen=True)
 class StageResult:
@@ -127,3 +130,57 @@ def _evaluate(gear: Gear, material: Material, mod: Modification, *, disc_torque,
     return StageResult(clearance=clr, load=_mask(load_pos, bad), load_negative=_mask(load_neg, bad),
                        windup_band=windup, play=np.asarray(play), backlash=bl.backlash(clr.free_angle, play),
                        lost_motion=lm)
+
+
+#: Scalar outputs of :func:`stage_outputs`, internal units (rad, N, MPa, count).
+OUTPUTS = ("free_angle_right", "free_angle_left", "dead_band", "backlash", "lost_motion", "teeth_in_contact",
+           "max_contact_force", "max_pin_force", "max_contact_stress", "interference", "converged")
+
+
+def stage_outputs(gear: Gear, material: Material, mod: Modification, *, disc_torque, band_torque,
+                  deviations=None, crank_bearing_clearance=0.0, crank_circle_radius=None, phase=0.0,
+                  clearance_model: str = "consistent", hertz: str = "corrected",
+                  approach: str = "puttock-thwaite") -> dict:
+    """Per-sample scalar outputs of the stage (no per-pin arrays kept): the Monte Carlo forward model.
+
+    ``deviations`` (:class:`model.deviations.Deviations`) enter as the SPEC
+    section 5 first-order gap change with the `consistent` model and as moved
+    geometry with `exact`.  The load results are NaN and ``interference`` True
+    where the disc does not fit.  Returns a dict of ``batch`` arrays (keys
+    ``OUTPUTS``); evaluated in cache-sized chunks.
+    """
+    if deviations is not None and clearance_model == "paper":
+        raise ModelInputError("clearance_model = 'paper' has no manufacturing-error terms; "
+                              "allowed with deviations: 'consistent', 'exact'")
+    args = (gear, material, mod)
+    kwargs = dict(disc_torque=np.asarray(disc_torque, float), band_torque=np.asarray(band_torque, float),
+                  deviations=deviations, crank_bearing_clearance=np.asarray(crank_bearing_clearance, float),
+                  crank_circle_radius=None if crank_circle_radius is None else np.asarray(crank_circle_radius, float),
+                  phase=np.asarray(phase, float), clearance_model=clearance_model, hertz=hertz, approach=approach)
+    shape = batch_shape(*args, *(v for v in kwargs.values() if isinstance(v, np.ndarray) or
+                                 dataclasses.is_dataclass(v)))
+    if not shape:
+        return _outputs(*args, **kwargs)
+    return chunked(_outputs, shape[0], *args, **kwargs)
+
+
+def _outputs(gear, material, mod, *, disc_torque, band_torque, deviations, crank_bearing_clearance,
+             crank_circle_radius, phase, clearance_model, hertz, approach) -> dict:
+    if deviations is None:
+        clr = clearance(gear, mod, phase, model=clearance_model)
+    elif clearance_model == "consistent":
+        clr = clearance(gear, mod, phase, model="consistent", extra_gap=first_order_gap(gear, deviations, phase))
+    else:
+        as_ground, kwargs = exact_arguments(gear, mod, deviations, phase)
+        clr = clearance(gear, as_ground, phase, model=clearance_model, refine_closing=False, **kwargs)
+    bad = clr.interference
+    play = bl.series_play(crank_bearing_clearance, crank_circle_radius)
+    load = _mask(flank_load(gear, material, clr, disc_torque, 1, hertz=hertz, approach=approach), bad)
+    windup = [flank_windup(gear, material, clr, band_torque, s, hertz=hertz, approach=approach) for s in (1, -1)]
+    lost = np.where(bad, np.nan, bl.lost_motion(clr.free_angle, windup[0], windup[1], play))
+    return {"free_angle_right": clr.free_angle[..., 0], "free_angle_left": clr.free_angle[..., 1],
+            "dead_band": clr.dead_band, "backlash": bl.backlash(clr.free_angle, play), "lost_motion": lost,
+            "teeth_in_contact": np.where(bad, np.nan, load.teeth_in_contact),
+            "max_contact_force": load.reference_force, "max_pin_force": np.where(bad, np.nan, load.max_pin_force),
+            "max_contact_stress": load.max_stress, "interference": bad,
+            "converged": clr.converged & load.converged}

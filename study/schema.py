@@ -167,7 +167,30 @@ SCHEMA: dict[str, Table] = {
         Key("k1", "str", "a*zp/rp", choices=K1_DEFINITIONS, field="k1"),
         Key("lost_motion_band", default=0.03, range=Range(0, 1), field="lost_motion_band"),
     )),
+    "monte_carlo": Table((
+        Key("samples", "int", 10000, Range(1, None, lo_open=False), field="samples"),
+        Key("phases", "int", 8, Range(1, 1024, lo_open=False, hi_open=False), field="phases"),
+        Key("method", "str", "mc", choices={"mc": None, "qmc": None}, field="method"),
+        Key("sobol_samples", "int", 512, Range(16, None, lo_open=False), field="sobol_samples"),
+        Key("stop_halfwidth", default=None, range=Range(0, 0.5), field="stop_halfwidth"),
+        Key("seed", "int", 0, Range(0, None, lo_open=False), field="seed"),
+        Key("clearance_model", "str", "consistent", choices={"consistent": None, "exact": None},
+            field="clearance_model"),
+    )),
+    "allocation": Table((
+        Key("target", default=0.01, range=Range(0, 1), field="target"),
+        Key("lower", default=0.25, range=Range(0, 1, hi_open=False), field="lower"),
+        Key("upper", default=4.0, range=Range(1, None, lo_open=False), field="upper"),
+        Key("cost_exponent", default=1.0, range=POSITIVE, field="cost_exponent"),
+        Key("samples", "int", 2048, Range(64, None, lo_open=False), field="samples"),
+        Key("phases", "int", 4, Range(1, 1024, lo_open=False, hi_open=False), field="phases"),
+        Key("verify_factor", default=4.0, range=Range(4, None, lo_open=False), field="verify_factor"),
+        Key("smoothing", default=0.005, range=Range(0, 1), field="smoothing"),
+    )),
 }
+
+#: Tables parsed by study.tolerances (their keys are names of errors and outputs, not fixed keys).
+EXTENSION_TABLES = ("tolerances", "correlations", "requirements", "allocation.cost")
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -219,6 +242,38 @@ class Study:
     options: Options
     rotation_key: str            # 'rotation_rad' or 'rotation_side_clearance_mm', as given
     rotation_value: float        # its value as given, in its unit [rad or mm]
+    monte_carlo: "MonteCarloOptions" = None      # [monte_carlo]
+    allocation: "AllocationOptions" = None       # [allocation] with [allocation.cost]
+    tolerances: object = None    # study.tolerances.ToleranceModel, None without [tolerances]
+    requirements: tuple = ()     # study.tolerances.Requirement entries
+
+
+@dataclass(frozen=True, kw_only=True)
+class MonteCarloOptions:
+    """[monte_carlo]: sample counts, crank phases per sample, plain or quasi Monte Carlo."""
+
+    samples: int
+    phases: int
+    method: str
+    sobol_samples: int
+    stop_halfwidth: float | None
+    seed: int
+    clearance_model: str
+
+
+@dataclass(frozen=True, kw_only=True)
+class AllocationOptions:
+    """[allocation]: target probability, width bounds (x stated), cost model, sample sizes."""
+
+    target: float
+    lower: float
+    upper: float
+    cost_exponent: float
+    samples: int
+    phases: int
+    verify_factor: float
+    smoothing: float
+    cost: dict = field(default_factory=dict)
 
 
 # -- messages ---------------------------------------------------------------------------------
@@ -303,7 +358,7 @@ def _table_node(document: dict, path: str, fname: str) -> dict | None:
 
 def _validate(document: dict, fname: str) -> dict[str, dict | None]:
     """Check the document against SCHEMA; returns {table: {key: internal value}} (None: table absent)."""
-    tops = _children("")
+    tops = _children("") + [t for t in EXTENSION_TABLES if "." not in t]
     for name in document:
         if name not in tops:
             _fail(f"unknown table [{name}] in {fname}{_suggest(name, tops, lambda t: f'[{t}]')}")
@@ -320,7 +375,7 @@ def _validate(document: dict, fname: str) -> dict[str, dict | None]:
 def _validate_table(path: str, table: Table, raw: dict, fname: str) -> dict:
     names = [k.name for k in table.keys]
     for name, value in raw.items():
-        if table.key(name) is None and name not in _children(path):
+        if table.key(name) is None and name not in _children(path) and f"{path}.{name}" not in EXTENSION_TABLES:
             kind = "table" if isinstance(value, dict) else "key"
             shown = f"[{path}.{name}]" if kind == "table" else f"[{path}] {name}"
             _fail(f"unknown {kind} {shown} in {fname}{_suggest(name, names + _children(path))}")
@@ -381,8 +436,34 @@ def _build(values: dict, fname: str) -> dict:
     modification = _construct(Modification, kwargs, "modification", fname,
                               {"rotation": "rotation" if note else "rotation_rad"}, note)
     load = LoadCase(**{"crank_circle_radius": None} | _fields(values, "load"))
-    return dict(gear=gear, material=material, modification=modification, load=load, options=options,
-                rotation_key=rotation_key, rotation_value=mod[rotation_key])
+    parts = dict(gear=gear, material=material, modification=modification, load=load, options=options,
+                 rotation_key=rotation_key, rotation_value=mod[rotation_key],
+                 monte_carlo=MonteCarloOptions(**_fields(values, "monte_carlo") | {"stop_halfwidth": values[
+                     "monte_carlo"]["stop_halfwidth"]}))
+    return parts
+
+
+def _build_extensions(document: dict, values: dict, parts: dict, fname: str) -> dict:
+    """Tolerances, correlations, requirements and allocation costs (study.tolerances)."""
+    from study.tolerances import ERRORS, parse_requirements, parse_tolerances
+
+    values = values["allocation"]
+    tolerances = parse_tolerances(document.get("tolerances"), document.get("correlations"), parts, fname)
+    cost = document.get("allocation", {}).get("cost", {})
+    if not isinstance(cost, dict):
+        _fail(f"[allocation.cost] in {fname} must be a table of error = weight")
+    for name, weight in cost.items():
+        if tolerances is None or name not in {t.name for t in tolerances.tolerances}:
+            known = [] if tolerances is None else [t.name for t in tolerances.tolerances]
+            _fail(f"[allocation.cost] {name} in {fname} is not an error of [tolerances]"
+                  f"{_suggest(name, known or ERRORS)}")
+        if isinstance(weight, bool) or not isinstance(weight, (int, float)) or not weight > 0 \
+                or not math.isfinite(weight):
+            _fail(f"[allocation.cost] {name} = {_show(weight)} in {fname}; allowed: a finite weight > 0")
+    allocation = AllocationOptions(**{k.field: values[k.name] for k in SCHEMA["allocation"].keys},
+                                   cost={k: float(v) for k, v in cost.items()})
+    requirements = parse_requirements(document.get("requirements"), fname, allocation.target)
+    return dict(tolerances=tolerances, requirements=requirements, allocation=allocation)
 
 
 # -- overrides --------------------------------------------------------------------------------
@@ -409,6 +490,9 @@ def parse_override(text: str) -> tuple[tuple[str, ...], Any]:
         _fail(f"override {text!r} must read section.key=value, e.g. options.clearance_model=paper")
     dotted, raw = (part.strip() for part in text.split("=", 1))
     paths = _paths()
+    free = [t for t in EXTENSION_TABLES if dotted.startswith(t + ".") and dotted.count(".") >= 1]
+    if free:  # keys of the extension tables are checked when the tables are parsed
+        paths[dotted] = tuple(dotted.split("."))
     if dotted not in paths:
         _fail(f"unknown override path {dotted} in {text!r}{_suggest(dotted, paths)}")
     if not raw:
@@ -420,8 +504,9 @@ def parse_override(text: str) -> tuple[tuple[str, ...], Any]:
         value = raw
     if not _finite(value):
         table, key = dotted.rsplit(".", 1)
+        known = SCHEMA.get(table) and SCHEMA[table].key(key)
         _fail(f"override [{table}] {key} = {raw} in {text!r} is not finite; "
-              f"allowed: {SCHEMA[table].key(key).describe()}, finite")
+              f"allowed: {known.describe() + ', ' if known else ''}finite")
     return paths[dotted], value
 
 
@@ -468,6 +553,12 @@ def _load(data: bytes, name: str, path: Path | None, fname: str, overrides: Iter
     where = f"{fname} (with --set {' '.join(overrides)})" if overrides else fname
     values = _validate(document, where)
     parts = _build(values, where)
+    try:
+        parts |= _build_extensions(document, values, parts, where)
+    except ModelInputError as exc:
+        if isinstance(exc, StudyError):
+            raise
+        _fail(str(exc))
     return Study(name=name, path=path, source_sha256=hashlib.sha256(data).hexdigest(), document=document,
                  overrides=overrides, title=values["study"]["title"] or name, **parts)
 

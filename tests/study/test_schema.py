@@ -184,7 +184,9 @@ def test_unknown_key_suggests_nearest(tmp_path):
 
 def test_unknown_and_malformed_tables():
     assert "unknown table [gaer] in <seed>; did you mean [gear]?" in error(SEED_TEXT + "\n[gaer]\nx = 1\n")
-    assert "unknown table [tolerances]" in error(SEED_TEXT + "\n[tolerances]\nx = 1\n")
+    assert "unknown table [tolerance] in <seed>; did you mean [tolerances]?" in error(
+        SEED_TEXT + "\n[tolerance]\nx = 1\n")
+    assert "unknown error [tolerances.x]" in error(SEED_TEXT + "\n[tolerances.x]\ntolerance_um = 1\n")
     assert "unknown table [modification.extra]" in error(SEED_TEXT + "\n[modification.extra]\nx = 1\n")
     assert "[gear] in <seed> must be a table, got 5" in error("gear = 5\n" + drop_table(SEED_TEXT, "gear", "material"))
 

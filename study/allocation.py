@@ -1,0 +1,179 @@
+"""Tolerance allocation: the cheapest widths whose violation probabilities meet their targets (nlopt COBYLA).
+
+Design variables: the width of every tolerance as a factor s_k of its stated width
+(log s_k within [log lower, log upper]).  Cost: sum c_k / s_k^p, c_k from
+``[allocation.cost]`` (default 1) and p = ``cost_exponent``, so the stated widths
+cost sum c_k and doubling a width halves its term.  The draws are fixed (common
+random numbers): the error values are the inverse CDFs of the same uniforms with
+the widths scaled about each distribution's centre, so every probability is a
+smooth function of the widths once the violation indicator 1[y beyond the limit] is
+replaced by a logistic of width h = smoothing x |limit| (for the integer teeth
+in contact: centred half a tooth beyond the limit, width 0.1 tooth).  Interference counts as a violation of every requirement.  The
+constraint is on the one-sided 95 % Wilson upper bound of each smoothed
+probability.  The optimum is then checked with an independent, fresh Monte Carlo
+run ``verify_factor`` (>= 4) times larger, with the plain indicator: the allocation
+passes when every fresh point estimate meets its target.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import nlopt
+import numpy as np
+from scipy import special
+
+from .montecarlo import CHUNK, ChunkSpec, crank_phases, evaluate_draws, run_chunk
+
+__all__ = ["AllocationResult", "allocate", "wilson_upper"]
+
+Z_ONE_SIDED_95 = 1.6448536269514722
+
+
+def wilson_upper(p, n, z=Z_ONE_SIDED_95):
+    """One-sided Wilson upper bound of a proportion p observed on n samples."""
+    p = np.asarray(p, float)
+    centre = (p + z * z / (2 * n)) / (1 + z * z / n)
+    half = z * np.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / (1 + z * z / n)
+    return centre + half
+
+
+@dataclass(frozen=True)
+class AllocationResult:
+    """Widths before and after, cost, probabilities (optimised, smoothed bound, fresh verification)."""
+
+    names: tuple
+    units: tuple
+    stated: tuple
+    """Stated widths in the file's units (3 sigma or half range)."""
+    scales: tuple
+    """Chosen width factors s_k."""
+    cost_before: float
+    cost_after: float
+    requirements: tuple
+    """Requirement output names."""
+    targets: tuple
+    smoothed_upper: tuple
+    """95 % upper bound of the smoothed probability at the optimum (the constraint)."""
+    verified: tuple
+    """Fresh Monte Carlo point estimates at the optimum."""
+    verified_upper: tuple
+    """Their 95 % Wilson upper bounds."""
+    feasible: bool
+    """True when the optimiser met every constraint."""
+    passed: bool
+    """True when every fresh point estimate meets its target."""
+    binding: str | None
+    """The requirement with the largest constraint value (binding at an infeasible optimum)."""
+    evaluations: int
+    optimiser: str
+    samples: int
+    verify_samples: int
+
+    def to_dict(self) -> dict:
+        return {
+            "tolerances": [{"name": n, "unit": u, "stated": s0, "scale": s, "allocated": s0 * s}
+                           for n, u, s0, s in zip(self.names, self.units, self.stated, self.scales)],
+            "cost_before": self.cost_before, "cost_after": self.cost_after,
+            "requirements": [{"output": r, "target": t, "smoothed_upper95": su, "verified": v, "verified_upper95": vu}
+                             for r, t, su, v, vu in zip(self.requirements, self.targets, self.smoothed_upper,
+                                                        self.verified, self.verified_upper)],
+            "feasible": self.feasible, "passed": self.passed, "binding": self.binding,
+            "evaluations": self.evaluations, "optimiser": self.optimiser, "samples": self.samples,
+            "verify_samples": self.verify_samples,
+        }
+
+
+def _violation_soft(values, req, smoothing):
+    """Logistic violation of each sample; NaN (interference) is 1.
+
+    The integer teeth in contact violates 'min = m' at m - 1 or fewer: the logistic is
+    centred half a tooth below the limit, with width 0.1 tooth.
+    """
+    limit, h = req.limit, (smoothing * abs(req.limit) if req.limit else smoothing)
+    if req.output == "teeth_in_contact":
+        limit, h = (limit - 0.5, 0.1) if req.sense == "min" else (limit + 0.5, 0.1)
+    excess = (values - limit) if req.sense == "max" else (limit - values)
+    soft = special.expit(excess / h)
+    return np.where(np.isnan(values), 1.0, soft)
+
+
+def _draws(study, samples, seed):
+    spec = ChunkSpec(study=study, method="qmc", seed=seed, phases=np.zeros(1), samples=samples)
+    from .montecarlo import draws
+    return np.concatenate([draws(spec, i) for i in range(spec.chunks)])
+
+
+def allocate(study, *, seed: int = 0, executor=None, progress=None) -> AllocationResult:
+    """Run the allocation of the study's ``[allocation]`` (see the module docstring)."""
+    opts, tol = study.allocation, study.tolerances
+    reqs = study.requirements
+    names = tuple(t.name for t in tol.tolerances)
+    cost_w = np.array([opts.cost.get(n, 1.0) for n in names])
+    phases = crank_phases(study.gear.pins, study.gear.teeth, opts.phases,
+                          tooth_errors="tooth_pitch" in names)
+    u = _draws(study, opts.samples, seed)
+    targets = np.array([r.target if r.target is not None else opts.target for r in reqs])
+    cache = {}
+
+    def constraints(x):
+        key = tuple(np.round(x, 12))
+        if key not in cache:
+            scales = dict(zip(names, np.exp(x)))
+            out = evaluate_draws(study, u, phases, scales)
+            soft = np.array([_violation_soft(out[r.output], r, opts.smoothing).mean() for r in reqs])
+            cache[key] = wilson_upper(soft, u.shape[0]) - targets
+            if progress:
+                progress(len(cache))
+        return cache[key]
+
+    def cost(x):
+        return float(np.sum(cost_w * np.exp(-opts.cost_exponent * np.asarray(x))))
+
+    n = len(names)
+    opt = nlopt.opt(nlopt.LN_COBYLA, n)
+    opt.set_lower_bounds([math.log(opts.lower)] * n)
+    opt.set_upper_bounds([math.log(opts.upper)] * n)
+    opt.set_min_objective(lambda x, grad: cost(x))
+    opt.add_inequality_mconstraint(lambda result, x, grad: result.__setitem__(slice(None), constraints(x)),
+                                   [1e-4] * len(reqs))
+    opt.set_xtol_rel(1e-3)
+    opt.set_maxeval(150)
+    opt.set_initial_step([0.3] * n)
+    try:
+        opt.optimize(np.zeros(n))
+    except nlopt.RoundoffLimited:  # COBYLA stalls on the noise floor; the points seen are still valid
+        pass
+    # the best feasible point COBYLA saw, else the least infeasible
+    points = [(np.array(k), v) for k, v in cache.items()]
+    feasible_points = [(cost(p), p) for p, v in points if np.all(v <= 1e-4)]
+    if feasible_points:
+        x = min(feasible_points, key=lambda t: t[0])[1]
+        feasible = True
+    else:
+        x = min(points, key=lambda t: np.max(t[1]))[0]
+        feasible = False
+    g = constraints(x)
+    scales = dict(zip(names, np.exp(x)))
+    verify = int(opts.verify_factor * opts.samples)
+    verify = CHUNK * math.ceil(verify / CHUNK)
+    spec = ChunkSpec(study=study, method="mc", seed=seed + 1_000_003, phases=phases, samples=verify,
+                     scales=scales)
+    counts = np.zeros(len(reqs))
+    seen = 0
+    chunks = (run_chunk(spec, i) for i in range(spec.chunks)) if executor is None else \
+        (r for _, r in executor.map_ordered(run_chunk, spec, range(spec.chunks)))
+    for result in chunks:
+        for j, r in enumerate(reqs):
+            counts[j] += np.sum(r.violated(result[r.output]))
+        seen += result["interference"].size
+    verified = counts / seen
+    return AllocationResult(
+        names=names, units=tuple(t.unit for t in tol.tolerances), stated=tuple(t.width() for t in tol.tolerances),
+        scales=tuple(float(s) for s in np.exp(x)), cost_before=float(cost_w.sum()), cost_after=cost(x),
+        requirements=tuple(r.output for r in reqs), targets=tuple(float(t) for t in targets),
+        smoothed_upper=tuple(float(v) for v in g + targets), verified=tuple(float(v) for v in verified),
+        verified_upper=tuple(float(v) for v in wilson_upper(verified, seen)), feasible=feasible,
+        passed=bool(np.all(verified <= targets)), binding=reqs[int(np.argmax(g))].output,
+        evaluations=len(cache), optimiser="nlopt LN_COBYLA", samples=int(u.shape[0]), verify_samples=int(seen))

@@ -1,0 +1,141 @@
+"""Monte Carlo propagation of the tolerances: draws, crank phases, worst case, chunk tasks.
+
+A run is a sequence of chunks of :data:`CHUNK` samples (a power of two, never
+dependent on the number of workers).  Chunk ``i`` of a plain Monte Carlo run draws
+from its own stream ``SeedSequence(seed, spawn_key=(i,))`` (the i-th child of
+``SeedSequence(seed).spawn``); chunk ``i`` of a quasi Monte Carlo run is the
+segment ``[i*CHUNK, (i+1)*CHUNK)`` of one scrambled Sobol sequence
+(``fast_forward``).  Each sample is evaluated at K crank phases
+psi_k = (2 pi/z_p)(floor(k N/K) + (k + 1/2)/K), N = z_p over one crank turn or
+z_p*z_c over one output turn when tooth errors are on, and keeps its worst case.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.stats import qmc
+
+from model.evaluate import stage_outputs
+
+from .tolerances import REQUIREMENT_OUTPUTS
+
+__all__ = ["CHUNK", "crank_phases", "ChunkSpec", "draws", "evaluate_draws", "run_chunk", "OUTPUT_NAMES"]
+
+#: Samples per chunk (a power of two: Sobol segments stay balanced).
+CHUNK = 4096
+
+#: Outputs of every sample, in the units of ``topomod evaluate --json``.
+OUTPUT_NAMES = tuple(REQUIREMENT_OUTPUTS)
+
+
+def crank_phases(pins: int, teeth: int, count: int, tooth_errors: bool) -> np.ndarray:
+    """The K crank phases of the issue: psi_k = (2 pi/z_p)(floor(k N/K) + (k + 1/2)/K) [rad]."""
+    turns = pins * teeth if tooth_errors else pins
+    k = np.arange(count)
+    return 2.0 * np.pi / pins * (np.floor(k * turns / count) + (k + 0.5) / count)
+
+
+@dataclass(frozen=True)
+class ChunkSpec:
+    """Everything a chunk task needs (sent once per worker)."""
+
+    study: object
+    """study.schema.Study with tolerances."""
+    method: str
+    """'mc' or 'qmc'."""
+    seed: int
+    phases: np.ndarray
+    """Crank phases of every sample [rad]."""
+    samples: int
+    """Total samples of the run (the last chunk may be shorter)."""
+    scales: dict | None = None
+    """Width factor per error (allocation), None for the stated widths."""
+    keep_inputs: int = 0
+    """Samples at the start of the run whose error values are returned (regression)."""
+    clearance_model: str | None = None
+    """Clearance model of the run; None: the study's (paper is replaced by consistent)."""
+
+    @property
+    def chunks(self) -> int:
+        return math.ceil(self.samples / CHUNK)
+
+
+def draws(spec: ChunkSpec, index: int) -> np.ndarray:
+    """Uniform draws ``(n, D)`` of chunk ``index``."""
+    tol = spec.study.tolerances
+    n = min(CHUNK, spec.samples - index * CHUNK)
+    if spec.method == "qmc":
+        engine = qmc.Sobol(d=tol.dimension, scramble=True, seed=np.random.default_rng(spec.seed))
+        if index:  # fast_forward(0) is refused by scipy
+            engine.fast_forward(index * CHUNK)
+        return engine.random(n)
+    rng = np.random.default_rng(np.random.SeedSequence(spec.seed, spawn_key=(index,)))
+    return rng.random((n, tol.dimension))
+
+
+def model_for(study, requested=None) -> str:
+    """The clearance model of a tolerance run: ``requested`` or ``[monte_carlo] clearance_model``."""
+    return requested or study.monte_carlo.clearance_model
+
+
+def evaluate_draws(study, u: np.ndarray, phases: np.ndarray, scales=None, clearance_model=None) -> dict:
+    """Worst case over the crank phases of every sample's outputs, ``(n,)`` each, JSON units.
+
+    Interference at any phase makes the sample interfering: its load outputs are NaN.
+    """
+    tol = study.tolerances
+    dev, mod, crank_clearance = tol.errors(u, study, scales)
+    n, k = u.shape[0], phases.size
+    rows = np.repeat(np.arange(n), k)
+    load = study.load
+    out = stage_outputs(
+        take_rows(study.gear, rows, n), study.material, take_rows(mod, rows, n),
+        deviations=take_rows(dev, rows, n), disc_torque=load.disc_torque,
+        band_torque=study.options.lost_motion_band * load.rated_output_torque * load.disc_share,
+        crank_bearing_clearance=np.repeat(np.broadcast_to(crank_clearance, (n,)), k),
+        crank_circle_radius=load.crank_circle_radius, phase=np.tile(phases, n),
+        clearance_model=model_for(study, clearance_model), hertz=study.options.hertz,
+        approach=study.options.approach)
+    result = {}
+    interference = out["interference"].reshape(n, k).any(axis=1)
+    for name, (worst, key, factor) in REQUIREMENT_OUTPUTS.items():
+        values = out[key].reshape(n, k) * factor
+        with np.errstate(invalid="ignore"):
+            reduced = np.max(values, axis=1) if worst == "max" else np.min(values, axis=1)
+        result[name] = np.where(interference, np.nan, reduced)
+    result["interference"] = interference
+    result["converged"] = out["converged"].reshape(n, k).all(axis=1)
+    return result
+
+
+def take_rows(obj, rows: np.ndarray, n: int):
+    """Repeat the samples of a parameter dataclass for the phases: fields with a leading axis n are indexed."""
+    if obj is None or not dataclasses.is_dataclass(obj):
+        return obj
+    changes = {}
+    for f in dataclasses.fields(obj):
+        value = getattr(obj, f.name)
+        if dataclasses.is_dataclass(value):
+            changes[f.name] = take_rows(value, rows, n)
+        elif isinstance(value, tuple):
+            changes[f.name] = tuple(v[rows] if np.ndim(v) >= 1 and np.shape(v)[0] == n else v for v in value)
+        elif isinstance(value, np.ndarray) and value.ndim >= 1 and value.shape[0] == n:
+            changes[f.name] = value[rows]
+    return dataclasses.replace(obj, **changes) if changes else obj
+
+
+def run_chunk(spec: ChunkSpec, index: int) -> dict:
+    """The task of one chunk: draws, evaluation, worst case; plus the error values of the first samples."""
+    u = draws(spec, index)
+    result = evaluate_draws(spec.study, u, spec.phases, spec.scales, spec.clearance_model)
+    start = index * CHUNK
+    if start < spec.keep_inputs:
+        keep = min(u.shape[0], spec.keep_inputs - start)
+        values = spec.study.tolerances.values(u[:keep], spec.scales)
+        result["inputs"] = np.concatenate([values[t.name] for t in spec.study.tolerances.tolerances], axis=1)
+    result["index"] = index
+    return result

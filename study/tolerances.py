@@ -1,0 +1,410 @@
+"""Tolerances, correlations and requirements of a study; mapping uniform draws to errors.
+
+Study-file tables (units in the key names, SPEC section 5 for the meanings):
+
+``[tolerances.NAME]`` with NAME one of :data:`ERRORS`:
+  ``distribution = "normal"`` with ``tolerance_<unit>`` (= +-3 sigma) or ``sigma_<unit>``,
+  optional ``mean_<unit>`` (default 0); ``"uniform"`` with ``min_<unit>``, ``max_<unit>``;
+  ``"truncnormal"`` with ``min_<unit>``, ``max_<unit>``, optional ``mean_<unit>`` (default
+  the midpoint) and ``sigma_<unit>`` (default (max - min)/6).  ``per = "pin" | "tooth" |
+  "all"``: independent per pin (or tooth), or one value common to all.  Units: lengths
+  ``um``/``mm``, angles ``arcsec``/``arcmin``/``deg``/``rad``, the relief exponent
+  ``per_rad``.  Values are deviations from nominal, except ``crank_bearing_clearance``,
+  which adds to ``[load] crank_bearing_clearance_mm`` and must stay >= 0.
+``[[correlations]]`` ``errors = [A, B]``, ``coefficient = rho``: a Gaussian copula between
+  two errors with the same ``per`` (pin-wise for per-pin errors); correlated errors form one
+  sensitivity group.
+``[requirements]`` ``OUTPUT = { max = X }`` or ``{ min = X }`` with OUTPUT a key of
+  ``topomod evaluate --json`` (:data:`REQUIREMENT_OUTPUTS`); optional ``target = p``, the
+  allowed violation probability for the allocation (default ``[allocation] target``).
+
+Every sample draws its uniform numbers u in [0, 1)^D from a plain or scrambled-Sobol
+stream; :meth:`ToleranceModel.errors` turns them into model inputs through the
+copula and the inverse CDFs, optionally with every width scaled (common random
+numbers for the allocation).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import difflib
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from scipy import special, stats
+
+from model.deviations import Deviations
+from model.errors import ModelInputError
+
+__all__ = ["ERRORS", "UNITS", "REQUIREMENT_OUTPUTS", "Tolerance", "Requirement", "ToleranceModel",
+           "parse_tolerances", "parse_requirements"]
+
+
+class ToleranceError(ModelInputError):
+    """A tolerance, correlation or requirement is invalid."""
+
+
+#: Unit suffixes by kind of quantity, to internal units (mm, rad, 1/rad).
+UNITS = {
+    "length": {"um": 1e-3, "mm": 1.0},
+    "angle": {"arcsec": math.pi / 648000.0, "arcmin": math.pi / 10800.0, "deg": math.pi / 180.0, "rad": 1.0},
+    "per_rad": {"per_rad": 1.0},
+}
+
+#: Errors by name: (kind of unit, allowed `per`, default `per`, components, bounds of the nominal + value).
+ERRORS = {
+    "pin_radius": ("length", ("pin", "all"), "pin", 1, None),
+    "pin_radial_position": ("length", ("pin", "all"), "pin", 1, None),
+    "pin_angular_position": ("angle", ("pin", "all"), "pin", 1, None),
+    "housing_offset": ("length", ("all",), "all", 2, None),  # x and y, independent, same distribution
+    "eccentricity": ("length", ("all",), "all", 1, None),
+    "crank_phase": ("length", ("all",), "all", 1, None),  # tangential shift d_t of the disc centre
+    "crank_bearing_clearance": ("length", ("all",), "all", 1, (0.0, None)),
+    "profile_size": ("length", ("all",), "all", 1, None),
+    "profile_shift": ("length", ("all",), "all", 1, None),
+    "tooth_pitch": ("angle", ("tooth", "all"), "tooth", 1, None),
+    "rotation": ("angle", ("all",), "all", 1, (0.0, None)),
+    "root_clearance": ("length", ("all",), "all", 1, (0.0, None)),
+    "tip_clearance": ("length", ("all",), "all", 1, (0.0, None)),
+    "exponent": ("per_rad", ("all",), "all", 1, (0.0, None)),
+    "working_segment": ("angle", ("all",), "all", 2, (0.0, math.pi)),  # start and end, independent
+}
+
+#: Outputs a requirement may name: JSON key -> (worst case over crank phases, factor from internal units).
+ARCMIN = 180.0 * 60.0 / math.pi
+REQUIREMENT_OUTPUTS = {
+    "dead_band_arcmin": ("max", "dead_band", ARCMIN),
+    "backlash_arcmin": ("max", "backlash", ARCMIN),
+    "lost_motion_arcmin": ("max", "lost_motion", ARCMIN),
+    "free_angle_per_side_arcmin": ("max", "free_angle_right", ARCMIN),
+    "free_angle_left_arcmin": ("max", "free_angle_left", ARCMIN),
+    "teeth_in_contact": ("min", "teeth_in_contact", 1.0),
+    "max_contact_force_N": ("max", "max_contact_force", 1.0),
+    "max_pin_force_N": ("max", "max_pin_force", 1.0),
+    "max_contact_stress_MPa": ("max", "max_contact_stress", 1.0),
+}
+DISTRIBUTIONS = ("normal", "uniform", "truncnormal")
+
+
+def _fail(message):
+    raise ToleranceError(message)
+
+
+def _suggest(name, options):
+    close = difflib.get_close_matches(name, list(options), n=1)
+    return f"; did you mean {close[0]}?" if close else ""
+
+
+@dataclass(frozen=True)
+class Tolerance:
+    """One error's distribution in internal units (mm, rad or 1/rad)."""
+
+    name: str
+    distribution: str
+    mean: float
+    sigma: float | None
+    low: float | None
+    high: float | None
+    per: str
+    unit: str
+    """The unit the study file used (for reports)."""
+    factor: float
+    """Internal value per study-file unit."""
+
+    def width(self) -> float:
+        """The stated width in the file's unit: 3 sigma (normal) or half the range, for reports and costs."""
+        if self.distribution == "normal":
+            return 3.0 * self.sigma / self.factor
+        return 0.5 * (self.high - self.low) / self.factor
+
+    def ppf(self, u: np.ndarray, scale: float = 1.0) -> np.ndarray:
+        """Inverse CDF at uniform draws ``u``, with the width scaled by ``scale`` about the centre."""
+        if self.distribution == "normal":
+            return self.mean + scale * self.sigma * special.ndtri(u)
+        if self.distribution == "uniform":
+            centre, half = 0.5 * (self.low + self.high), 0.5 * (self.high - self.low)
+            return centre + scale * half * (2.0 * u - 1.0)
+        a, b = (self.low - self.mean) / self.sigma, (self.high - self.mean) / self.sigma
+        return self.mean + scale * self.sigma * stats.truncnorm.ppf(u, a, b)
+
+
+@dataclass(frozen=True)
+class Requirement:
+    """An output limit: ``output`` (JSON key) must stay <= ``limit`` (max) or >= (min)."""
+
+    output: str
+    sense: str
+    limit: float
+    target: float | None
+
+    def violated(self, values: np.ndarray) -> np.ndarray:
+        """Violation flags of output values; NaN (no result: interference) always violates."""
+        ok = values <= self.limit if self.sense == "max" else values >= self.limit
+        return ~ok
+
+
+def _tolerance(name: str, raw: dict, nominal: dict, where: str) -> Tolerance:
+    if name not in ERRORS:
+        _fail(f"unknown error [tolerances.{name}] in {where}{_suggest(name, ERRORS)}; allowed: {', '.join(ERRORS)}")
+    kind, pers, per_default, _, bounds = ERRORS[name]
+    table = f"[tolerances.{name}]"
+    if not isinstance(raw, dict):
+        _fail(f"{table} in {where} must be a table")
+    dist = raw.get("distribution", "normal")
+    if dist not in DISTRIBUTIONS:
+        _fail(f"{table} distribution = {dist!r} in {where} is not known; allowed: {', '.join(DISTRIBUTIONS)}"
+              f"{_suggest(str(dist), DISTRIBUTIONS)}")
+    per = raw.get("per", per_default)
+    if per not in pers:
+        _fail(f"{table} per = {per!r} in {where} is not allowed for this error; allowed: {', '.join(pers)}")
+    units = UNITS[kind]
+    stems = ("tolerance", "sigma", "mean", "min", "max")
+    allowed = [f"{s}_{u}" for s in stems for u in units]
+    values, unit = {}, None
+    for key, value in raw.items():
+        if key in ("distribution", "per"):
+            continue
+        stem, _, suffix = key.partition("_")
+        if stem not in stems or suffix not in units:
+            _fail(f"unknown key {table} {key} in {where}{_suggest(key, allowed)}; allowed: {', '.join(allowed)}, "
+                  f"distribution, per")
+        if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+            _fail(f"{table} {key} = {value!r} in {where} must be a finite number")
+        if unit is not None and suffix != unit:
+            _fail(f"{table} in {where} mixes units {unit} and {suffix}; use one unit per error")
+        unit = suffix
+        values[stem] = float(value) * units[suffix]
+    factor = units[unit] if unit else 1.0
+    need = {"normal": (), "uniform": ("min", "max"), "truncnormal": ("min", "max")}[dist]
+    for stem in need:
+        if stem not in values:
+            _fail(f"missing key {table} {stem}_<unit> in {where}; required for distribution = {dist!r}")
+    extra = set(values) - ({"tolerance", "sigma", "mean"} if dist == "normal" else {"min", "max", "mean", "sigma"}
+                           if dist == "truncnormal" else {"min", "max"})
+    if extra:
+        _fail(f"{table} in {where}: {', '.join(sorted(extra))} not used by distribution = {dist!r}")
+    mean = sigma = low = high = None
+    if dist == "normal":
+        if ("tolerance" in values) == ("sigma" in values):
+            _fail(f"{table} in {where}: give exactly one of tolerance_<unit> (= 3 sigma) or sigma_<unit>")
+        sigma = values["sigma"] if "sigma" in values else values["tolerance"] / 3.0
+        if sigma < 0:
+            _fail(f"{table} in {where}: negative width {sigma / factor * (1 if 'sigma' in values else 3):g} "
+                  f"{unit}; allowed: >= 0")
+        mean = values.get("mean", 0.0)
+    else:
+        low, high = values["min"], values["max"]
+        if not low < high:
+            _fail(f"{table} in {where}: min = {low / factor:g} {unit} must be < max = {high / factor:g} {unit}")
+        if dist == "truncnormal":
+            mean = values.get("mean", 0.5 * (low + high))
+            sigma = values.get("sigma", (high - low) / 6.0)
+            if not sigma > 0 or not low <= mean <= high:
+                _fail(f"{table} in {where}: truncnormal needs sigma > 0 and min <= mean <= max")
+    tol = Tolerance(name, dist, mean if mean is not None else 0.0, sigma, low, high, per, unit or "", factor)
+    if bounds is not None:
+        _check_support(tol, nominal.get(name), bounds, where, allocation_scale=4.0)
+    return tol
+
+
+def _check_support(tol: Tolerance, nominal, bounds, where, allocation_scale):
+    """Refuse distributions that can leave the physical range (nominal + error) even at 4x the width."""
+    if nominal is None:
+        return
+    lo_b, hi_b = bounds
+    for nom in np.atleast_1d(nominal):
+        if tol.distribution == "normal":
+            lo, hi = tol.mean - 8 * tol.sigma * allocation_scale, tol.mean + 8 * tol.sigma * allocation_scale
+        else:
+            centre = 0.5 * (tol.low + tol.high)
+            lo, hi = (centre + allocation_scale * (tol.low - centre), centre + allocation_scale * (tol.high - centre))
+        if (lo_b is not None and nom + lo < lo_b) or (hi_b is not None and nom + hi > hi_b):
+            _fail(f"[tolerances.{tol.name}] in {where}: nominal {nom:g} plus the error range "
+                  f"[{lo:g}, {hi:g}] (8 sigma, at 4x the width for the allocation) leaves the allowed range "
+                  f"[{lo_b}, {hi_b}] (internal units); use uniform or truncnormal bounds inside it")
+
+
+def parse_requirements(raw, where: str, default_target=None) -> tuple[Requirement, ...]:
+    """The ``[requirements]`` table."""
+    out = []
+    for name, spec in (raw or {}).items():
+        if name not in REQUIREMENT_OUTPUTS:
+            _fail(f"unknown requirement [requirements] {name} in {where}: the model cannot evaluate it"
+                  f"{_suggest(name, REQUIREMENT_OUTPUTS)}; allowed: {', '.join(REQUIREMENT_OUTPUTS)}")
+        if not isinstance(spec, dict) or len(set(spec) & {"max", "min"}) != 1 or set(spec) - {"max", "min", "target"}:
+            _fail(f"[requirements] {name} = {spec!r} in {where}: allowed: {{ max = X }} or {{ min = X }}, "
+                  f"optional target = probability")
+        sense = "max" if "max" in spec else "min"
+        limit, target = spec[sense], spec.get("target", default_target)
+        if isinstance(limit, bool) or not isinstance(limit, (int, float)) or not math.isfinite(limit):
+            _fail(f"[requirements] {name} {sense} = {limit!r} in {where} must be a finite number")
+        if target is not None and not (isinstance(target, (int, float)) and 0 < target < 1):
+            _fail(f"[requirements] {name} target = {target!r} in {where}; allowed: 0 < target < 1")
+        out.append(Requirement(name, sense, float(limit), None if target is None else float(target)))
+    return tuple(out)
+
+
+@dataclass(frozen=True)
+class ToleranceModel:
+    """The tolerances of a study and the layout of their uniform draws."""
+
+    tolerances: tuple
+    """Tolerance entries in study order."""
+    pins: int
+    teeth: int
+    correlations: tuple = ()
+    """(name_a, name_b, rho) pairs."""
+
+    def columns(self, tol: Tolerance) -> int:
+        """Number of uniform draws one sample needs for this error."""
+        count = {"pin": self.pins, "tooth": self.teeth, "all": 1}[tol.per]
+        return count * ERRORS[tol.name][3]
+
+    @property
+    def layout(self) -> dict:
+        """name -> slice of the draw columns."""
+        out, start = {}, 0
+        for tol in self.tolerances:
+            out[tol.name] = slice(start, start + self.columns(tol))
+            start += self.columns(tol)
+        return out
+
+    @property
+    def dimension(self) -> int:
+        return sum(self.columns(t) for t in self.tolerances)
+
+    @property
+    def groups(self) -> list:
+        """Independent groups for sensitivity: (label, [names]); correlated errors share one."""
+        parent = {t.name: t.name for t in self.tolerances}
+
+        def root(n):
+            while parent[n] != n:
+                n = parent[n]
+            return n
+        for a, b, _ in self.correlations:
+            parent[root(b)] = root(a)
+        groups = {}
+        for t in self.tolerances:
+            groups.setdefault(root(t.name), []).append(t.name)
+        return [("+".join(names), names) for names in groups.values()]
+
+    def _correlate(self, u: np.ndarray) -> np.ndarray:
+        """Gaussian copula: correlate the normal scores of the paired errors, column by column."""
+        if not self.correlations:
+            return u
+        layout = self.layout
+        z = special.ndtri(np.clip(u, 1e-16, 1 - 1e-16))
+        for label, members in self.groups:
+            if len(members) < 2:
+                continue
+            corr = np.eye(len(members))
+            for a, b, rho in self.correlations:
+                if a in members:
+                    i, j = members.index(a), members.index(b)
+                    corr[i, j] = corr[j, i] = rho
+            w, v = np.linalg.eigh(corr)
+            root_c = v * np.sqrt(np.clip(w, 0.0, None))
+            block = np.stack([z[:, layout[m]] for m in members], axis=-1)  # (n, cols, members)
+            mixed = block @ root_c.T
+            for k, m in enumerate(members):
+                z[:, layout[m]] = mixed[..., k]
+        out = u.copy()
+        for label, members in self.groups:
+            if len(members) > 1:
+                for m in members:
+                    out[:, layout[m]] = special.ndtr(z[:, layout[m]])
+        return out
+
+    def values(self, u: np.ndarray, scales=None) -> dict:
+        """Error values in internal units: name -> ``(n, columns)``; ``scales`` name -> width factor."""
+        u = self._correlate(np.asarray(u, float))
+        scales = scales or {}
+        layout = self.layout
+        return {t.name: t.ppf(u[:, layout[t.name]], scales.get(t.name, 1.0)) for t in self.tolerances}
+
+    def errors(self, u: np.ndarray, study, scales=None):
+        """Model inputs for draws ``u`` ``(n, D)``: (Deviations, as-ground Modification, crank clearance, d_t)."""
+        v = self.values(u, scales)
+        n = u.shape[0]
+        def common(name):
+            return v[name][:, 0] if name in v else 0.0
+
+        def per(name):
+            if name not in v:
+                return 0.0
+            return v[name] if v[name].shape[1] > 1 else v[name][:, 0]
+        dev = Deviations(pin_radius=per("pin_radius"), pin_radial=per("pin_radial_position"),
+                         pin_angular=per("pin_angular_position"),
+                         housing_offset_x=v["housing_offset"][:, 0] if "housing_offset" in v else 0.0,
+                         housing_offset_y=v["housing_offset"][:, 1] if "housing_offset" in v else 0.0,
+                         eccentricity=common("eccentricity"), disc_shift=common("crank_phase"),
+                         profile_size=common("profile_size"), profile_shift=common("profile_shift"),
+                         tooth_pitch=per("tooth_pitch"))
+        mod = study.modification
+        changes = {}
+        if "rotation" in v:
+            changes["rotation"] = mod.rotation + v["rotation"][:, 0]
+        relief = mod.relief
+        if relief is not None and {"root_clearance", "tip_clearance", "exponent", "working_segment"} & set(v):
+            seg = relief.working_segment
+            if "working_segment" in v:
+                seg = (seg[0] + v["working_segment"][:, 0], seg[1] + v["working_segment"][:, 1])
+            relief = dataclasses.replace(relief, root_clearance=relief.root_clearance + common("root_clearance"),
+                                         tip_clearance=relief.tip_clearance + common("tip_clearance"),
+                                         exponent=relief.exponent + common("exponent"), working_segment=seg)
+            changes["relief"] = relief
+        as_ground = dataclasses.replace(mod, **changes) if changes else mod
+        clearance = study.load.crank_bearing_clearance + (v["crank_bearing_clearance"][:, 0]
+                                                          if "crank_bearing_clearance" in v else np.zeros(n))
+        return dev, as_ground, clearance
+
+
+def parse_tolerances(raw_tolerances, raw_correlations, study_parts: dict, where: str) -> ToleranceModel | None:
+    """The ``[tolerances.*]`` tables and ``[[correlations]]``; None when the study has no tolerances."""
+    if not raw_tolerances:
+        if raw_correlations:
+            _fail(f"[[correlations]] in {where} without [tolerances]")
+        return None
+    if not isinstance(raw_tolerances, dict):
+        _fail(f"[tolerances] in {where} must hold tables [tolerances.NAME]")
+    gear, mod, load = study_parts["gear"], study_parts["modification"], study_parts["load"]
+    relief = mod.relief
+    nominal = {"rotation": float(mod.rotation), "crank_bearing_clearance": load.crank_bearing_clearance}
+    if relief is not None:
+        nominal |= {"root_clearance": float(relief.root_clearance), "tip_clearance": float(relief.tip_clearance),
+                    "exponent": float(relief.exponent),
+                    "working_segment": [float(x) for x in relief.working_segment]}
+    for name in ("root_clearance", "tip_clearance", "exponent", "working_segment"):
+        if name in raw_tolerances and relief is None:
+            _fail(f"[tolerances.{name}] in {where} needs a [modification.relief] table")
+    if "crank_bearing_clearance" in raw_tolerances and load.crank_circle_radius is None:
+        _fail(f"[tolerances.crank_bearing_clearance] in {where} needs [load] crank_circle_radius_mm")
+    tols = tuple(_tolerance(name, raw, nominal, where) for name, raw in raw_tolerances.items())
+    names = {t.name: t for t in tols}
+    pairs = []
+    for k, item in enumerate(raw_correlations or []):
+        errs, rho = item.get("errors"), item.get("coefficient")
+        if (not isinstance(errs, list) or len(errs) != 2 or errs[0] == errs[1]
+                or any(e not in names for e in errs)):
+            _fail(f"[[correlations]] entry {k + 1} in {where}: errors = {errs!r} must name two different "
+                  f"errors of [tolerances]")
+        if isinstance(rho, bool) or not isinstance(rho, (int, float)) or not -1 <= rho <= 1:
+            _fail(f"[[correlations]] entry {k + 1} in {where}: coefficient = {rho!r}; allowed: -1 <= rho <= 1")
+        a, b = (names[e] for e in errs)
+        if a.per != b.per or ERRORS[a.name][3] != ERRORS[b.name][3]:
+            _fail(f"[[correlations]] {errs} in {where}: both errors need the same per (got {a.per}, {b.per})")
+        pairs.append((a.name, b.name, float(rho)))
+    model = ToleranceModel(tols, gear.pins, gear.teeth, tuple(pairs))
+    for label, members in model.groups:
+        if len(members) > 1:
+            corr = np.eye(len(members))
+            for a, b, rho in pairs:
+                if a in members:
+                    i, j = members.index(a), members.index(b)
+                    corr[i, j] = corr[j, i] = rho
+            if np.linalg.eigvalsh(corr).min() < -1e-12:
+                _fail(f"[[correlations]] among {', '.join(members)} in {where}: the correlation matrix is not "
+                      f"positive semi-definite (smallest eigenvalue {np.linalg.eigvalsh(corr).min():.3g})")
+    return model
