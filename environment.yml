@@ -1,7 +1,8 @@
 # Conda environment for topomod: `conda env create -f environment.yml`.
 # The same packages and lower bounds as pyproject.toml's dependencies plus its `test` extra
-# (tests/test_packaging.py checks this).  The optional `dask` extra is not listed: install it
-# with `conda install -c conda-forge dask` or `pip install -e '.[dask]'` when needed.
+# (tests/test_packaging.py checks this).  The optional `dask` extra is listed because the `test`
+# extra has it too: pip's dask[distributed] is conda-forge's dask (a metapackage that already
+# pulls in distributed) plus distributed, named with the same bound.
 name: topomod
 channels:
   - conda-forge
@@ -19,6 +20,8 @@ dependencies:
   # test
   - pytest>=8.0
   - hypothesis>=6.100
+  - dask>=2024.8
+  - distributed>=2024.8
   - pip
   - pip:
       - -e .

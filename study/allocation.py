@@ -134,7 +134,9 @@ def allocate(study, *, seed: int = 0, executor=None, progress=None) -> Allocatio
     n = len(names)
     opt = nlopt.opt(nlopt.LN_COBYLA, n)
     opt.set_lower_bounds([math.log(opts.lower)] * n)
-    opt.set_upper_bounds([math.log(opts.upper)] * n)
+    # a bounded error (a clearance, the relief) may not widen past its physical range
+    upper = [math.log(min(opts.upper, tol.max_scales.get(name, math.inf))) for name in names]
+    opt.set_upper_bounds(upper)
     opt.set_min_objective(lambda x, grad: cost(x))
     opt.add_inequality_mconstraint(lambda result, x, grad: result.__setitem__(slice(None), constraints(x)),
                                    [1e-4] * len(reqs))

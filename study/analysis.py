@@ -135,6 +135,12 @@ class Records:
     """Band torque and lost motion marks for the torque-angle figure."""
     notes: list = field(default_factory=list)
     """Flags worth a sentence in the report (interference, non-convergence)."""
+    tolerance: object = None
+    """study.propagation.ToleranceResult of the plain Monte Carlo run, None without [tolerances]."""
+    tolerance_qmc: object = None
+    """The same study with scrambled Sobol points (estimate against sample count), no Sobol indices."""
+    allocation: object = None
+    """study.allocation.AllocationResult, None without [requirements]."""
 
 
 def _pin_table(study, result: StageResult) -> pd.DataFrame:
@@ -322,8 +328,33 @@ def _seed_tables(study, result: StageResult) -> tuple[pd.DataFrame, pd.DataFrame
     return comparison, errata, readings
 
 
-def build_records(study, *, fast: bool = False) -> Records:
-    """All result records of a study.  ``fast`` uses coarser curves and fewer phases (CI)."""
+#: Tolerance-study sizes of ``--fast`` runs (the golden report uses them).
+FAST_TOLERANCE = dict(samples=4096, sobol_samples=64, allocation_samples=512)
+
+
+def tolerance_records(study, *, fast: bool, seed: int | None = None, executor=None):
+    """(plain MC result, QMC result, allocation) of a study with tolerances; sizes from [monte_carlo]."""
+    from study.allocation import allocate
+    from study.propagation import run_tolerance
+
+    mc = study.monte_carlo
+    seed = mc.seed if seed is None else seed
+    samples = FAST_TOLERANCE["samples"] if fast else mc.samples
+    common = dict(samples=samples, phases=mc.phases, seed=seed, executor=executor,
+                  stop_halfwidth=mc.stop_halfwidth)
+    plain = run_tolerance(study, method="mc", sobol_samples=FAST_TOLERANCE["sobol_samples"] if fast
+                          else mc.sobol_samples, **common)
+    quasi = run_tolerance(study, method="qmc", sobol=False, **common)
+    allocation = None
+    if study.requirements:
+        if fast:
+            study = replace(study, allocation=replace(study.allocation, samples=FAST_TOLERANCE["allocation_samples"]))
+        allocation = allocate(study, seed=seed, executor=executor)
+    return plain, quasi, allocation
+
+
+def build_records(study, *, fast: bool = False, seed: int | None = None, executor=None) -> Records:
+    """All result records of a study.  ``fast`` uses coarser curves, fewer phases and samples (CI)."""
     result = evaluate_study(study)
     s = summary(study, result)
     pins = _pin_table(study, result)
@@ -337,6 +368,10 @@ def build_records(study, *, fast: bool = False) -> Records:
         notes.append("The disc interferes with the pins (negative dead band): no load results.")
     if not s["converged"] or not bool(sweep.converged.all()):
         notes.append("An iterative solver did not converge for some evaluations; their values are flagged.")
+    tolerance = tolerance_qmc = allocation = None
+    if study.tolerances is not None:
+        tolerance, tolerance_qmc, allocation = tolerance_records(study, fast=fast, seed=seed, executor=executor)
     return Records(study=study, summary=s, pins=pins, profile=profile, relief=relief, torque_angle=torque_angle,
                    phase_sweep=sweep, seed_comparison=comparison, errata=errata, readings=readings,
-                   lost_motion=marks, notes=notes)
+                   lost_motion=marks, notes=notes, tolerance=tolerance, tolerance_qmc=tolerance_qmc,
+                   allocation=allocation)

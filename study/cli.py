@@ -15,7 +15,7 @@ from model.errors import ModelInputError
 
 __all__ = ["main", "COMMANDS"]
 
-EXIT_OK, EXIT_BAD_INPUT = 0, 2
+EXIT_OK, EXIT_BAD_INPUT, EXIT_INFEASIBLE = 0, 2, 3
 
 
 class _Parser(argparse.ArgumentParser):
@@ -73,15 +73,96 @@ def cmd_run(args) -> int:
     from study.schema import load_study
 
     study = load_study(args.study, args.overrides)
-    run = mf.run_id(study, args.seed)
+    seed = study.monte_carlo.seed if args.seed is None else args.seed
+    run = mf.run_id(study, seed)
     out = args.out if args.out is not None else Path("reports") / study.name / run
     if out.exists() and any(out.iterdir()):
         raise ModelInputError(f"--out {out} exists and is not empty; choose a new folder")
-    records = build_records(study, fast=args.fast)
-    manifest = mf.build_manifest(study, seed=args.seed, command=mf.command_line(args.argv), run=run, fast=args.fast)
+    from study.executors import make_executor
+
+    with make_executor(args.workers, args.scheduler) as executor:
+        records = build_records(study, fast=args.fast, seed=seed, executor=executor)
+    manifest = mf.build_manifest(study, seed=seed, command=mf.command_line(args.argv), run=run, fast=args.fast)
     path = write_report(records, out, manifest)
     print(f"report: {path / 'index.html'}")
     print(f"        {path / 'report.md'}")
+    return EXIT_OK
+
+
+def _with_tolerances(args):
+    from study.schema import load_study
+
+    study = load_study(args.study, args.overrides)
+    if study.tolerances is None:
+        raise ModelInputError(f"{args.study} has no [tolerances] tables; a tolerance study needs at least one")
+    return study
+
+
+def cmd_tolerance(args) -> int:
+    from study.executors import make_executor
+    from study.propagation import run_tolerance
+
+    study = _with_tolerances(args)
+    mc = study.monte_carlo
+    with make_executor(args.workers, args.scheduler) as executor:
+        result = run_tolerance(study, samples=args.samples or mc.samples, method="qmc" if args.qmc else mc.method,
+                               phases=args.phases or mc.phases, seed=mc.seed if args.seed is None else args.seed,
+                               executor=executor, stop_halfwidth=args.stop_halfwidth or mc.stop_halfwidth,
+                               sobol_samples=args.sobol_samples or mc.sobol_samples, sobol=not args.no_sobol)
+    s = result.summary
+    if args.json:
+        print(json.dumps(s, indent=2, allow_nan=False))
+        return EXIT_OK
+    print(f"study {s['study']}: {s['samples']} samples x {s['phases']} crank phases ({s['method']}, "
+          f"{s['clearance_model']} clearance), interval {s['interval']}")
+    print(f"  interference  p = {s['interference']['p']:.5f}  {_interval(s['interference'])}")
+    for name, r in s["requirements"].items():
+        print(f"  {name} {r['sense']} {r['limit']:g}: p = {r['p']:.5f}  {_interval(r)}")
+    print(f"  any requirement: p = {s['any_violation']['p']:.5f}  {_interval(s['any_violation'])}")
+    print("  output                        mean        sd       p01       p50       p99")
+    for name, o in s["outputs"].items():
+        cells = "".join(f"{o[k]:10.4g}" if o.get(k) is not None else f"{'-':>10}" for k in
+                        ("mean", "sd", "p01", "p50", "p99"))
+        print(f"  {name:26s}{cells}")
+    return EXIT_OK
+
+
+def _interval(record) -> str:
+    low, high = record["interval"]
+    return f"[{low:.5f}, {high:.5f}]"
+
+
+def cmd_allocate(args) -> int:
+    from study import manifest as mf
+    from study.allocation import allocate
+    from study.executors import make_executor
+
+    study = _with_tolerances(args)
+    if not study.requirements:
+        raise ModelInputError(f"{args.study} has no [requirements]; the allocation needs at least one")
+    seed = study.monte_carlo.seed if args.seed is None else args.seed
+    with make_executor(args.workers, args.scheduler) as executor:
+        result = allocate(study, seed=seed, executor=executor)
+    record = result.to_dict()
+    text = mf.dumps(record)
+    if args.out is not None:
+        mf.write_text_atomic(args.out, text)
+    if args.json:
+        print(text, end="")
+    else:
+        print(f"allocation ({record['optimiser']}, {record['evaluations']} evaluations of {record['samples']} "
+              f"samples): cost {record['cost_before']:.4g} -> {record['cost_after']:.4g}, "
+              f"{'feasible' if result.feasible else 'INFEASIBLE'}")
+        for t in record["tolerances"]:
+            print(f"  {t['name']:24s} {t['stated']:8.4g} -> {t['allocated']:8.4g} {t['unit']} (x{t['scale']:.3f})")
+        for r in record["requirements"]:
+            print(f"  {r['output']:24s} target {r['target']:.4g}: fresh {record['verify_samples']} samples "
+                  f"p = {r['verified']:.5f} (upper95 {r['verified_upper95']:.5f})")
+        print(f"  verification {'passed' if result.passed else 'FAILED'}; binding requirement: {result.binding}")
+    if not result.feasible:
+        print(f"topomod: the allocation is infeasible: {result.binding} cannot meet its target within the "
+              f"width bounds; the best allocation found is marked infeasible", file=sys.stderr)
+        return EXIT_INFEASIBLE
     return EXIT_OK
 
 
@@ -103,14 +184,67 @@ def _setup_evaluate(p):
 def _setup_run(p):
     _add_study(p)
     p.add_argument("--out", type=Path, default=None, help="output folder (default reports/<study>/<run_id>/)")
-    p.add_argument("--seed", type=_seed, default=0, help="random seed, recorded in the manifest (default 0)")
-    p.add_argument("--fast", action="store_true", help="coarser curves and fewer crank phases (CI)")
+    p.add_argument("--seed", type=_seed, default=None,
+                   help="random seed of the tolerance study (default [monte_carlo] seed), in the manifest")
+    p.add_argument("--fast", action="store_true", help="coarser curves, fewer crank phases and samples (CI)")
+    p.add_argument("--workers", type=_positive, default=None, help="local worker processes (default: in process)")
+    p.add_argument("--scheduler", default=None, metavar="ADDRESS", help="Dask scheduler address (tcp://host:port)")
+
+
+def _positive(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} must be a positive integer") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"{value} must be a positive integer")
+    return value
+
+
+def _halfwidth(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        value = float("nan")
+    if not 0 < value < 0.5:
+        raise argparse.ArgumentTypeError(f"--stop-halfwidth {text!r} must be a number in (0, 0.5)")
+    return value
+
+
+def _setup_scale_out(p):
+    p.add_argument("--seed", type=_seed, default=None, help="random seed (default [monte_carlo] seed)")
+    p.add_argument("--workers", type=_positive, default=None, help="local worker processes (default: in process)")
+    p.add_argument("--scheduler", default=None, metavar="ADDRESS", help="Dask scheduler address (tcp://host:port)")
+
+
+def _setup_tolerance(p):
+    _add_study(p)
+    p.add_argument("--samples", type=_positive, default=None, help="samples of the errors (default [monte_carlo])")
+    p.add_argument("--qmc", action="store_true", help="scrambled Sobol points instead of plain Monte Carlo")
+    p.add_argument("--phases", type=_positive, default=None, help="crank phases per sample (default 8)")
+    p.add_argument("--sobol-samples", type=_positive, default=None, help="rows of the Sobol-index design")
+    p.add_argument("--no-sobol", action="store_true", help="skip the Sobol indices")
+    p.add_argument("--stop-halfwidth", type=_halfwidth, default=None,
+                   help="stop once the 95 %% interval of P(any violation) is narrower than +-H")
+    _setup_scale_out(p)
+    p.add_argument("--json", action="store_true", help="print one JSON object")
+
+
+def _setup_allocate(p):
+    _add_study(p)
+    _setup_scale_out(p)
+    p.add_argument("--out", type=Path, default=None, help="also write the allocation JSON to this file")
+    p.add_argument("--json", action="store_true", help="print one JSON object")
 
 
 #: Subcommands: name -> (help, argument setup, handler).
 COMMANDS = {
     "evaluate": ("evaluate the nominal design at crank phase 0", _setup_evaluate, cmd_evaluate),
     "run": ("run the study and write the report", _setup_run, cmd_run),
+    "tolerance": ("propagate the tolerances by Monte Carlo: distributions, violations, Sobol indices",
+                  _setup_tolerance, cmd_tolerance),
+    "allocate": ("allocate tolerance widths at the lowest cost (nlopt COBYLA), verified by a fresh run",
+                 _setup_allocate, cmd_allocate),
 }
 
 
@@ -132,6 +266,9 @@ def main(argv=None) -> int:
         args.argv = argv
         return args.handler(args)
     except ModelInputError as exc:
+        print(f"topomod: error: {exc}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    except ImportError as exc:  # an optional dependency (dask) is missing
         print(f"topomod: error: {exc}", file=sys.stderr)
         return EXIT_BAD_INPUT
     except (FileExistsError, FileNotFoundError, IsADirectoryError, PermissionError) as exc:

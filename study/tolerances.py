@@ -204,25 +204,41 @@ def _tolerance(name: str, raw: dict, nominal: dict, where: str) -> Tolerance:
                 _fail(f"{table} in {where}: truncnormal needs sigma > 0 and min <= mean <= max")
     tol = Tolerance(name, dist, mean if mean is not None else 0.0, sigma, low, high, per, unit or "", factor)
     if bounds is not None:
-        _check_support(tol, nominal.get(name), bounds, where, allocation_scale=4.0)
+        _check_support(tol, nominal.get(name), bounds, where)
     return tol
 
 
-def _check_support(tol: Tolerance, nominal, bounds, where, allocation_scale):
-    """Refuse distributions that can leave the physical range (nominal + error) even at 4x the width."""
-    if nominal is None:
-        return
+def _support(tol: Tolerance, scale: float):
+    """Range of the error at ``scale`` x the stated width (8 sigma for a normal)."""
+    if tol.distribution == "normal":
+        return tol.mean - 8 * tol.sigma * scale, tol.mean + 8 * tol.sigma * scale
+    centre = 0.5 * (tol.low + tol.high)
+    return centre + scale * (tol.low - centre), centre + scale * (tol.high - centre)
+
+
+def _max_scale(tol: Tolerance, nominal, bounds) -> float:
+    """The largest width factor whose error range keeps nominal + error inside ``bounds`` (inf if unbounded)."""
+    if nominal is None or bounds is None:
+        return math.inf
     lo_b, hi_b = bounds
+    best = math.inf
     for nom in np.atleast_1d(nominal):
-        if tol.distribution == "normal":
-            lo, hi = tol.mean - 8 * tol.sigma * allocation_scale, tol.mean + 8 * tol.sigma * allocation_scale
-        else:
-            centre = 0.5 * (tol.low + tol.high)
-            lo, hi = (centre + allocation_scale * (tol.low - centre), centre + allocation_scale * (tol.high - centre))
-        if (lo_b is not None and nom + lo < lo_b) or (hi_b is not None and nom + hi > hi_b):
-            _fail(f"[tolerances.{tol.name}] in {where}: nominal {nom:g} plus the error range "
-                  f"[{lo:g}, {hi:g}] (8 sigma, at 4x the width for the allocation) leaves the allowed range "
-                  f"[{lo_b}, {hi_b}] (internal units); use uniform or truncnormal bounds inside it")
+        lo1, hi1 = _support(tol, 1.0)
+        centre = tol.mean if tol.distribution == "normal" else 0.5 * (tol.low + tol.high)
+        if lo_b is not None and lo1 < centre:
+            best = min(best, (nom + centre - lo_b) / (centre - lo1) if nom + centre > lo_b else 0.0)
+        if hi_b is not None and hi1 > centre:
+            best = min(best, (hi_b - nom - centre) / (hi1 - centre) if nom + centre < hi_b else 0.0)
+    return best
+
+
+def _check_support(tol: Tolerance, nominal, bounds, where):
+    """Refuse a distribution whose range (8 sigma for a normal) leaves the physical range of nominal + error."""
+    if _max_scale(tol, nominal, bounds) < 1.0:
+        lo, hi = _support(tol, 1.0)
+        _fail(f"[tolerances.{tol.name}] in {where}: nominal {np.atleast_1d(nominal).tolist()} plus the error "
+              f"range [{lo:g}, {hi:g}] (internal units; 8 sigma for a normal) leaves the allowed range "
+              f"[{bounds[0]}, {bounds[1]}]; use uniform or truncnormal bounds inside it")
 
 
 def parse_requirements(raw, where: str, default_target=None) -> tuple[Requirement, ...]:
@@ -255,6 +271,8 @@ class ToleranceModel:
     teeth: int
     correlations: tuple = ()
     """(name_a, name_b, rho) pairs."""
+    max_scales: dict = dataclasses.field(default_factory=dict)
+    """name -> largest width factor that keeps nominal + error physical (bounded errors only)."""
 
     def columns(self, tol: Tolerance) -> int:
         """Number of uniform draws one sample needs for this error."""
@@ -396,7 +414,9 @@ def parse_tolerances(raw_tolerances, raw_correlations, study_parts: dict, where:
         if a.per != b.per or ERRORS[a.name][3] != ERRORS[b.name][3]:
             _fail(f"[[correlations]] {errs} in {where}: both errors need the same per (got {a.per}, {b.per})")
         pairs.append((a.name, b.name, float(rho)))
-    model = ToleranceModel(tols, gear.pins, gear.teeth, tuple(pairs))
+    limits = {t.name: _max_scale(t, nominal.get(t.name), ERRORS[t.name][4]) for t in tols}
+    model = ToleranceModel(tols, gear.pins, gear.teeth, tuple(pairs),
+                           {k: v for k, v in limits.items() if math.isfinite(v)})
     for label, members in model.groups:
         if len(members) > 1:
             corr = np.eye(len(members))

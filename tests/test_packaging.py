@@ -16,10 +16,17 @@ import pytest
 
 ROOT = Path(__file__).resolve().parent.parent
 
-# pip name -> conda-forge name, where they differ (none do today).
-CONDA_NAME: dict[str, str] = {}
+# pip requirement, as "name" or "name[extra,...]" (normalised) -> the conda-forge packages that
+# stand for it, each with the pip bound, where they differ from (name,).  A requirement with
+# extras needs an entry: conda has no extras, so what an extra pulls in must be named.
+# conda-forge's dask is a metapackage that already depends on distributed; listing distributed
+# too says what we use and bounds it (dask and distributed release in lockstep).
+CONDA_PACKAGES: dict[str, tuple[str, ...]] = {
+    "dask[distributed]": ("dask", "distributed"),
+}
 
-# pyproject extras deliberately left out of environment.yml (see the comment at its top).
+# pyproject extras that environment.yml does not install as such (see the comment at its top):
+# their packages are listed there only where the `test` extra has them too.
 EXTRAS_NOT_IN_CONDA = {"dask"}
 
 _REQUIREMENT = re.compile(r"^\s*([A-Za-z0-9][A-Za-z0-9._-]*)\s*(\[[^\]]*\])?\s*(.*?)\s*$")
@@ -44,6 +51,17 @@ def parse_requirement(text: str) -> tuple[str, str]:
     name, _extras, spec = match.groups()
     clauses = sorted(c.replace(" ", "") for c in spec.split(",") if c.strip())
     return _normalise_name(name), ",".join(clauses)
+
+
+def conda_packages(text: str) -> dict[str, str]:
+    """The conda-forge packages (name -> specifier) that stand for the pip requirement ``text``."""
+    name, spec = parse_requirement(text)
+    extras = sorted(_normalise_name(e) for e in (_REQUIREMENT.match(text).group(2) or "[]")[1:-1].split(",")
+                    if e.strip())
+    key = f"{name}[{','.join(extras)}]" if extras else name
+    if key not in CONDA_PACKAGES and extras:
+        raise ValueError(f"{text!r} has extras: say in CONDA_PACKAGES which conda packages stand for {key!r}")
+    return {conda: spec for conda in CONDA_PACKAGES.get(key, (name,))}
 
 
 def _strip_comment(line: str) -> str:
@@ -132,6 +150,13 @@ def test_parse_requirement():
     assert parse_requirement("tqdm") == ("tqdm", "")
 
 
+def test_conda_packages():
+    assert conda_packages("tqdm>=4.66") == {"tqdm": ">=4.66"}
+    assert conda_packages("dask[distributed] >= 2024.8") == {"dask": ">=2024.8", "distributed": ">=2024.8"}
+    with pytest.raises(ValueError, match="CONDA_PACKAGES"):
+        conda_packages("foo[bar]>=1")
+
+
 def test_parse_environment_yml():
     text = (
         "name: env  # comment\n"
@@ -160,8 +185,9 @@ def test_environment_matches_pyproject(pyproject, environment):
     project = pyproject["project"]
     wanted: dict[str, str] = {}
     for text in project["dependencies"] + project["optional-dependencies"]["test"]:
-        name, spec = parse_requirement(text)
-        wanted[CONDA_NAME.get(name, name)] = spec
+        for name, spec in conda_packages(text).items():
+            assert wanted.get(name, spec) == spec, f"pyproject.toml bounds {name!r} twice, differently"
+            wanted[name] = spec
 
     listed: dict[str, str] = {}
     for text in environment["dependencies"]:
@@ -172,18 +198,23 @@ def test_environment_matches_pyproject(pyproject, environment):
         listed[name] = spec
 
     left_out = {
-        parse_requirement(text)[0]: extra
+        name: (extra, spec)
         for extra in EXTRAS_NOT_IN_CONDA
         for text in project["optional-dependencies"].get(extra, [])
+        for name, spec in conda_packages(text).items()
     }
 
-    problems = []
+    problems = [
+        f"{name}: the {extra!r} extra has {spec!r}, the 'test' extra {wanted[name]!r}"
+        for name, (extra, spec) in sorted(left_out.items())
+        if name in wanted and wanted[name] != spec
+    ]
     for name in sorted(wanted.keys() | listed.keys()):
         if name not in listed:
             problems.append(f"{name}: in pyproject.toml ({wanted[name] or 'no bound'}), missing from environment.yml")
         elif name in left_out and name not in wanted:
             problems.append(
-                f"{name}: in environment.yml, but the {left_out[name]!r} extra is deliberately left out "
+                f"{name}: in environment.yml, but the {left_out[name][0]!r} extra is deliberately left out "
                 "of it (EXTRAS_NOT_IN_CONDA)"
             )
         elif name not in wanted:

@@ -1,0 +1,189 @@
+"""The tolerance study: Monte Carlo run, violation probabilities, Sobol indices, contribution table.
+
+:func:`run_tolerance` maps the chunk tasks of :mod:`study.montecarlo` over an
+executor (:mod:`study.executors`), reduces them strictly in chunk order
+(:mod:`study.statistics`), so that every executor gives the same numbers bit
+for bit and the stopping rule stops every executor at the same sample.
+Statistics are over the non-interfering samples (NaN outputs); the interference
+probability is reported beside them and counts as a violation of every
+requirement.  Sobol indices use their own pick-freeze sample (``sobol_samples``
+rows of a scrambled Sobol design, A and B from its two halves of columns), one
+group per independent tolerance (correlated ones share a group).  The
+contribution table regresses each output on the error values of the first
+samples of the Monte Carlo run (at most ``REGRESSION_SAMPLES``).
+"""
+
+from __future__ import annotations
+
+import math
+import sys
+from dataclasses import dataclass, field
+
+import numpy as np
+import pandas as pd
+from scipy.stats import qmc
+
+from .executors import InProcess
+from .montecarlo import CHUNK, OUTPUT_NAMES, ChunkSpec, crank_phases, evaluate_draws, model_for, run_chunk
+from .sensitivity import ab_matrix, regression_contributions, sobol_indices
+from .statistics import Reduction, stop_rule
+
+__all__ = ["ToleranceResult", "run_tolerance", "REGRESSION_SAMPLES", "sobol_study"]
+
+#: Samples of the Monte Carlo run used for the regression contribution table.
+REGRESSION_SAMPLES = 16384
+
+
+@dataclass
+class ToleranceResult:
+    """Everything the JSON and the report show of a tolerance study."""
+
+    summary: dict
+    """JSON record: settings, per output mean/sd/p01/p50/p99, violations with intervals, Sobol indices."""
+    histograms: dict = field(default_factory=dict)
+    """output -> (counts, edges)."""
+    history: pd.DataFrame | None = None
+    """Estimate of P(any violation) against the sample count, with its interval."""
+    sobol: pd.DataFrame | None = None
+    """Sobol indices, one row per (output, group)."""
+    contributions: pd.DataFrame | None = None
+    """Regression contribution table, one row per (output, group), with R^2."""
+
+
+def _progress(total: int, label: str):
+    if not sys.stderr.isatty():
+        return None
+    from tqdm import tqdm
+
+    return tqdm(total=total, desc=label, unit="sample", file=sys.stderr, leave=False)
+
+
+def _violations(study, chunk):
+    flags = {r.output: r.violated(chunk[r.output]) for r in study.requirements}
+    flags["interference"] = chunk["interference"]
+    return flags
+
+
+def run_tolerance(study, *, samples: int, method: str = "mc", phases: int = 8, seed: int = 0, executor=None,
+                  stop_halfwidth: float | None = None, sobol_samples: int = 512, sobol: bool = True,
+                  clearance_model: str | None = None) -> ToleranceResult:
+    """Propagate the study's tolerances; see the module docstring.
+
+    ``samples`` counts model evaluations per crank phase, i.e. samples of the errors;
+    a QMC run rounds it up to a power of two.
+    """
+    tol = study.tolerances
+    tooth = any(t.name == "tooth_pitch" for t in tol.tolerances)
+    psi = crank_phases(study.gear.pins, study.gear.teeth, phases, tooth)
+    requested = samples
+    if method == "qmc":
+        samples = 1 << max(0, math.ceil(math.log2(samples)))
+    spec = ChunkSpec(study=study, method=method, seed=seed, phases=psi, samples=samples,
+                     keep_inputs=min(samples, REGRESSION_SAMPLES), clearance_model=clearance_model)
+    executor = executor or InProcess()
+    reduction = Reduction()
+    kept_x, kept_y = [], {name: [] for name in OUTPUT_NAMES}
+    bar = _progress(samples, "tolerance")
+    stopped_at = None
+    results = executor.map_ordered(run_chunk, spec, range(spec.chunks))
+    try:
+        for index, chunk in results:
+            reduction.add_chunk({"outputs": {name: chunk[name] for name in OUTPUT_NAMES},
+                                 "violations": _violations(study, chunk)})
+            if "inputs" in chunk:
+                kept_x.append(chunk["inputs"])
+                for name in OUTPUT_NAMES:
+                    kept_y[name].append(chunk[name][: chunk["inputs"].shape[0]])
+            if bar is not None:
+                bar.update(chunk["interference"].size)
+            if stop_halfwidth is not None and stop_rule(reduction.violations, halfwidth=stop_halfwidth):
+                stopped_at = reduction.violations.samples
+                break
+    finally:
+        close = getattr(results, "close", None)
+        if close is not None:
+            close()
+        if bar is not None:
+            bar.close()
+    record = reduction.to_dict()
+    outputs = {name: {k: s[k] for k in ("n", "n_nan", "mean", "sd", "min", "max", "p01", "p05", "p50", "p95",
+                                          "p99", "exact_percentiles", "resolution") if k in s}
+               for name, s in record["outputs"].items()}
+    violations = record["violations"]
+    requirements = {r.output: {"sense": r.sense, "limit": r.limit, **violations[r.output]}
+                    for r in study.requirements}
+    summary = {
+        "study": study.name, "method": method, "seed": seed, "samples_requested": requested,
+        "samples": record["samples"], "stopped_early": stopped_at is not None,
+        "stop_halfwidth": stop_halfwidth, "phases": phases, "phases_deg": [float(np.degrees(p)) for p in psi],
+        "phase_span": "output turn" if tooth else "crank turn", "chunk": CHUNK,
+        "clearance_model": model_for(study, clearance_model), "executor": repr(executor),
+        "interval": f"{record['interval_method']} {record['confidence']:.0%}",
+        "outputs": outputs, "requirements": requirements, "any_violation": violations["any"],
+        "interference": violations["interference"],
+        "tolerances": [{"name": t.name, "distribution": t.distribution, "per": t.per, "unit": t.unit,
+                        "width": t.width()} for t in tol.tolerances],
+    }
+    result = ToleranceResult(summary=summary,
+                             histograms={n: reduction.outputs[n].histogram() for n in OUTPUT_NAMES},
+                             history=reduction.violations.estimate_history("any"))
+    if kept_x:
+        result.contributions = _contributions(study, np.concatenate(kept_x),
+                                              {k: np.concatenate(v) for k, v in kept_y.items()})
+    if sobol:
+        result.sobol = sobol_study(study, sobol_samples, psi, seed, clearance_model)
+        summary["sobol"] = _sobol_record(result.sobol)
+        summary["sobol_samples"] = sobol_samples
+    return result
+
+
+def _groups_columns(study):
+    tol = study.tolerances
+    layout = tol.layout
+    return [(label, np.concatenate([np.arange(layout[m].start, layout[m].stop) for m in members]))
+            for label, members in tol.groups]
+
+
+def _contributions(study, x, y) -> pd.DataFrame:
+    groups = _groups_columns(study)
+    rows = []
+    for name in OUTPUT_NAMES:
+        values = y[name]
+        ok = np.isfinite(values)
+        if ok.sum() <= x.shape[1] + 1 or np.nanstd(values) == 0:
+            continue
+        table, r2 = regression_contributions(x[ok], values[ok], groups)
+        for _, row in table.iterrows():
+            rows.append({"output": name, "group": row["group"], "share": row["share"], "r2": r2,
+                         "samples": int(ok.sum())})
+    return pd.DataFrame(rows)
+
+
+def sobol_study(study, n: int, phases: np.ndarray, seed: int, clearance_model=None) -> pd.DataFrame:
+    """First- and total-order Sobol indices of every output for every tolerance group."""
+    tol = study.tolerances
+    d = tol.dimension
+    engine = qmc.Sobol(d=2 * d, scramble=True, seed=np.random.default_rng(seed + 7919))
+    base = engine.random(n)
+    a, b = base[:, :d], base[:, d:]
+    groups = _groups_columns(study)
+    evaluate = lambda u: evaluate_draws(study, u, phases, None, clearance_model)
+    f_a, f_b = evaluate(a), evaluate(b)
+    f_ab = [evaluate(ab_matrix(a, b, cols)) for _, cols in groups]
+    rows = []
+    for name in OUTPUT_NAMES:
+        table = sobol_indices(f_a[name], f_b[name], np.stack([f[name] for f in f_ab]),
+                              groups=[label for label, _ in groups], seed=seed)
+        table.insert(0, "output", name)
+        rows.append(table)
+    return pd.concat(rows, ignore_index=True)
+
+
+def _sobol_record(table: pd.DataFrame) -> dict:
+    out = {}
+    for name, sub in table.groupby("output", sort=False):
+        out[name] = {row["group"]: {k: (None if not np.isfinite(row[k]) else float(row[k]))
+                                    for k in ("first_order", "first_low", "first_high", "total_order",
+                                              "total_low", "total_high")}
+                     for _, row in sub.iterrows()}
+    return out
