@@ -132,6 +132,9 @@ class LoadResult:
 #: Samples per block of the load solve: small enough to keep the per-pin arrays in cache.
 CHUNK = 4096
 
+#: A Newton step in ln F_max below this ends the iteration (the error left is of order its square).
+STEP_TOL = 1e-8
+
 
 def _solve(unit, lev, clr, torque, alpha, beta, tol, max_iter):
     """Bracketed Newton in x = ln F_max on ``(n, P)`` arrays; returns x, iterations, converged.
@@ -156,16 +159,16 @@ def _solve(unit, lev, clr, torque, alpha, beta, tol, max_iter):
     flat_a, flat_b = big_a.ravel(), big_b.ravel()
     base = np.arange(n) * (pins + 1)
 
-    def residual(x):
-        """h(x) = F*G(W)/W - T_c and dh/dx."""
+    def residual(x, idx=slice(None)):
+        """h(x) = F*G(W)/W - T_c and dh/dx for the rows ``idx``."""
         force = np.exp(x)
-        w = alpha * force * (beta - x)
-        dw = w - alpha * force  # dW/dx
-        k = base + np.count_nonzero(tau < w[:, None], axis=-1)
+        w = alpha[idx] * force * (beta[idx] - x)
+        dw = w - alpha[idx] * force  # dW/dx
+        k = base[idx] + np.count_nonzero(tau[idx] < w[:, None], axis=-1)
         a_k, b_k = flat_a[k], flat_b[k]
         g = w * a_k - b_k
         ratio = force / w  # F/W
-        return ratio * g - torque, (ratio - ratio * dw / w) * g + ratio * a_k * dw
+        return ratio * g - torque[idx], (ratio - ratio * dw / w) * g + ratio * a_k * dw
 
     lo = np.log(torque / big_a[:, -1])  # h(lo) <= 0: every pin in contact with zero clearance
     hi = lo + np.log(1.5)
@@ -180,21 +183,25 @@ def _solve(unit, lev, clr, torque, alpha, beta, tol, max_iter):
     x = 0.5 * (lo + hi)
     done = np.zeros(n, bool)
     iterations = np.zeros(n, int)
+    active = np.arange(n)  # rows still iterating: the batch does not wait for its slowest sample
     for _ in range(max_iter):
-        h, dh = residual(x)
-        solved = np.abs(h) <= tol * torque
-        lo = np.where(h < 0, x, lo)
-        hi = np.where(h > 0, x, hi)
+        xa = x[active]
+        h, dh = residual(xa, active)
+        solved = np.abs(h) <= tol * torque[active]
+        la = np.where(h < 0, xa, lo[active])
+        ha = np.where(h > 0, xa, hi[active])
         with np.errstate(divide="ignore", invalid="ignore"):
-            newton = x - h / dh
-        bad = ~np.isfinite(newton) | (newton < lo) | (newton > hi)
-        new = np.where(bad, 0.5 * (lo + hi), newton)
-        iterations += ~done
-        keep = done | solved
-        small = np.abs(new - x) < tol
-        x = np.where(keep, x, new)
-        done = keep | small
-        if done.all():
+            newton = xa - h / dh
+        bad = ~np.isfinite(newton) | (newton < la) | (newton > ha)
+        new = np.where(bad, 0.5 * (la + ha), newton)
+        iterations[active] += 1
+        # Newton converges quadratically: after a step below STEP_TOL the error is ~STEP_TOL^2
+        finished = solved | (~bad & (np.abs(new - xa) < STEP_TOL)) | (ha - la < tol)
+        x[active] = np.where(solved, xa, new)
+        lo[active], hi[active] = la, ha
+        done[active[finished]] = True
+        active = active[~finished]
+        if active.size == 0:
             break
     return x, iterations, done
 

@@ -1,11 +1,9 @@
 """Variance-based sensitivity of a study output, and intervals for a probability from counts.
 
-Pure functions of arrays (numpy, scipy, pandas; nothing of ours is imported): a model maps
-inputs ``(N, D)`` to an output ``(N,)`` elsewhere; here are the designs A_B^g (:func:`ab_matrix`,
-:func:`pick_freeze_matrices`), grouped Sobol indices (:func:`sobol_indices`), linear-regression
-variance shares (:func:`regression_contributions`) and intervals for a probability (interference,
-backlash above its limit) from k events in n trials (:func:`wilson_interval`,
-:func:`clopper_pearson_interval`).
+Pure functions of arrays (numpy, scipy, pandas; nothing of ours is imported; the model, inputs
+(N, D) to output (N,), is run elsewhere): pick-freeze designs A_B^g (:func:`ab_matrix`), grouped
+Sobol indices, linear-regression variance shares, and intervals for a probability (interference,
+backlash above its limit) from k events in n trials (Wilson, Clopper-Pearson).
 
 NaN policy: a NaN output means "no result" (the design interferes).  :func:`sobol_indices` drops a
 row for every group if any output of that row is NaN; :func:`regression_contributions` drops NaN
@@ -41,10 +39,7 @@ def ab_matrix(a, b, columns) -> np.ndarray:
 
 
 def pick_freeze_matrices(a, b, group_columns):
-    """Yield ``ab_matrix(a, b, columns)``, shape (N, D), for each group's columns in turn.
-
-    One (N, D) array at a time (memory-light); ``np.stack(list(...))`` gives (G, N, D).
-    """
+    """Yield A_B^g (N, D) for each group's columns in turn (memory-light; stacked: (G, N, D))."""
     for columns in group_columns:
         yield ab_matrix(a, b, columns)
 
@@ -90,8 +85,9 @@ def sobol_indices(f_a, f_b, f_ab, *, groups, n_bootstrap=200, confidence=0.95, s
     if f_a.ndim != 1 or f_b.shape != f_a.shape:
         raise ValueError(f"f_a and f_b must be (N,) of one shape, got {f_a.shape} and {f_b.shape}")
     groups = [str(g) for g in groups]
-    if f_ab.shape != (len(groups), f_a.size):
-        raise ValueError(f"f_ab must be (G, N) = ({len(groups)}, {f_a.size}), got {f_ab.shape}")
+    if not groups or f_ab.shape != (len(groups), f_a.size):
+        raise ValueError(f"f_ab must be (G, N) = ({len(groups)}, {f_a.size}) with G >= 1 group "
+                         f"names, got {f_ab.shape}")
     n_bootstrap = operator.index(n_bootstrap)
     if n_bootstrap < 0:
         raise ValueError(f"n_bootstrap must be >= 0, got {n_bootstrap}")
@@ -113,7 +109,7 @@ def sobol_indices(f_a, f_b, f_ab, *, groups, n_bootstrap=200, confidence=0.95, s
         if n_bootstrap > 0:
             cols.update(_bootstrap(fa, fb, fab, n_bootstrap, confidence, seed))
     out = pd.DataFrame({"group": groups, **cols, "n_used": np.full(len(groups), n, np.int64)})
-    out.attrs.update(variance=float(v), constant_output=v == 0, note=note,
+    out.attrs.update(variance=float(v), constant_output=bool(v == 0), note=note,
                      n_total=int(f_a.size), confidence=float(confidence))
     return out
 
@@ -122,19 +118,17 @@ def _bootstrap(fa, fb, fab, n_bootstrap, confidence, seed):
     """Percentile intervals of S and ST, resampling rows in blocks of at most _BLOCK elements."""
     rng = np.random.default_rng(seed)
     per_block = max(1, _BLOCK // (fab.shape[0] * fa.size))
-    first, total, valid = [], [], []
+    parts = []
     for start in range(0, n_bootstrap, per_block):
         idx = rng.integers(0, fa.size, size=(min(per_block, n_bootstrap - start), fa.size))
-        s, st, v = _indices(fa[idx], fb[idx], fab[:, idx])
-        first.append(s)
-        total.append(st)
-        valid.append(v > 0)                # a resample of constant outputs has no index
-    valid = np.concatenate(valid)
+        parts.append(_indices(fa[idx], fb[idx], fab[:, idx]))
+    first, total, v = (np.concatenate(p, axis=-1) for p in zip(*parts))   # (G, B), (G, B), (B,)
+    valid = v > 0                          # a resample of constant outputs has no index
     if not valid.any():
         return {}
     q = [(1.0 - confidence) / 2.0, (1.0 + confidence) / 2.0]
-    lo_s, hi_s = np.quantile(np.concatenate(first, axis=1)[:, valid], q, axis=1)
-    lo_t, hi_t = np.quantile(np.concatenate(total, axis=1)[:, valid], q, axis=1)
+    lo_s, hi_s = np.quantile(first[:, valid], q, axis=1)
+    lo_t, hi_t = np.quantile(total[:, valid], q, axis=1)
     return dict(first_low=lo_s, first_high=hi_s, total_low=lo_t, total_high=hi_t)
 
 
@@ -167,7 +161,7 @@ def regression_contributions(x, y, groups):
     ValueError
         Bad shapes, non-finite x, infinite y, or N <= D + 1 usable rows (D slopes and intercept).
     """
-    x, y = np.asarray(x, dtype=float), np.asarray(y, dtype=float)
+    x, y, groups = np.asarray(x, dtype=float), np.asarray(y, dtype=float), list(groups)
     if x.ndim != 2 or y.shape != (x.shape[0],):
         raise ValueError(f"x must be (N, D) and y (N,), got {x.shape} and {y.shape}")
     if not np.isfinite(x).all() or np.isinf(y).any():
@@ -178,15 +172,13 @@ def regression_contributions(x, y, groups):
     if n <= d + 1:
         raise ValueError(f"regression needs N > D + 1 rows: N = {n} usable rows (NaN outputs "
                          f"dropped) but D + 1 = {d + 1} coefficients (D = {d} inputs and intercept)")
-    names, cols = [], []
-    for name, columns in groups:
-        c = np.asarray(columns, dtype=np.intp).ravel()
+    names = [str(name) for name, _ in groups]
+    cols = [np.asarray(columns, dtype=np.intp).ravel() for _, columns in groups]
+    for name, c in zip(names, cols):
         if np.any((c < 0) | (c >= d)):
             raise ValueError(f"group {name!r}: columns {c.tolist()} outside 0..{d - 1}")
-        names.append(str(name))
-        cols.append(c)
-    scale = x.std(axis=0)
-    scale[scale == 0] = 1.0                   # a constant column is collinear with the intercept
+    # a constant column is collinear with the intercept (tested exactly: its float std need not be 0)
+    scale = np.where(np.ptp(x, axis=0) > 0, x.std(axis=0), 1.0)
     xs = (x - x.mean(axis=0)) / scale
     yc = y - y.mean()
     beta, _, rank, _ = np.linalg.lstsq(xs, yc, rcond=None)
@@ -209,8 +201,7 @@ def _check_confidence(confidence):
 def _counts(k, n, confidence):
     """Validated float arrays k, n (broadcast) and the tail probability alpha."""
     k, n = np.broadcast_arrays(np.asarray(k, dtype=float), np.asarray(n, dtype=float))
-    if not (np.isfinite(k).all() and np.isfinite(n).all()
-            and np.all(k == np.round(k)) and np.all(n == np.round(n))):
+    if not all(np.isfinite(a).all() and np.all(a == np.round(a)) for a in (k, n)):
         raise ValueError("k and n must be whole numbers")
     bad = (k < 0) | (k > n)
     if bad.any():
@@ -244,20 +235,11 @@ def wilson_interval(k, n, confidence=0.95):
 
 
 def clopper_pearson_interval(k, n, confidence=0.95):
-    """Clopper-Pearson ("exact") interval for a binomial probability, from beta quantiles.
+    """Clopper-Pearson interval for a binomial probability: coverage >= ``confidence`` at every p.
 
-    The coverage is at least ``confidence`` for every p (conservative).
-
-    Parameters
-    ----------
-    k, n : array_like of int, broadcastable; 0 <= k <= n events in n trials
-    confidence : float in (0, 1), nominal coverage
-
-    Returns
-    -------
-    low, high : ndarray of the broadcast shape of k and n (numpy float for scalars)
-        low = Beta(alpha/2; k, n-k+1), high = Beta(1-alpha/2; k+1, n-k); low = 0 at k = 0 and
-        high = 1 at k = n.  Convention for n = 0: (0, 1), which both rules give.
+    Parameters and returns as :func:`wilson_interval` (k, n broadcastable; low, high of their
+    broadcast shape).  low = Beta quantile alpha/2 of (k, n-k+1), high = quantile 1-alpha/2 of
+    (k+1, n-k); low = 0 at k = 0, high = 1 at k = n.  Convention for n = 0: (0, 1), which both give.
     """
     k, n, alpha = _counts(k, n, confidence)
     low = np.where(k == 0, 0.0, stats.beta.ppf(alpha / 2.0, np.maximum(k, 1), n - k + 1))

@@ -21,7 +21,10 @@ from study.schema import (SCHEMA, StudyError, apply_overrides, load_study, load_
                           parse_override)
 
 SEED = Path(__file__).resolve().parents[2] / "study" / "seed.toml"
-SEED_TEXT = SEED.read_text(encoding="utf-8")
+FULL_SEED_TEXT = SEED.read_text(encoding="utf-8")
+# The forward-model part of the seed (issue 2): without the tolerance study and the crank circle
+# radius it needs, so that every key below is unique and the crank-radius rule can be exercised.
+SEED_TEXT = re.sub(r"^crank_circle_radius_mm = .*\n", "", FULL_SEED_TEXT.split("\n# ----")[0] + "\n", flags=re.M)
 
 
 def edit(text: str, key: str, value: str | None) -> str:
@@ -61,7 +64,7 @@ def test_seed_loads_in_internal_units():
     assert study.name == "seed" and study.path == SEED
     assert study.title == "Seed gear: topological modification (corrected model)"
     assert study.source_sha256 == hashlib.sha256(SEED.read_bytes()).hexdigest()
-    assert study.document == tomllib.loads(SEED_TEXT)
+    assert study.document == tomllib.loads(FULL_SEED_TEXT)
     assert study.overrides == ()
     gear = study.gear
     assert (gear.pins, gear.teeth) == (40, 39)
@@ -84,7 +87,12 @@ def test_seed_loads_in_internal_units():
     assert load.disc_torque == 230000.0
     assert load.rated_output_torque == pytest.approx(418180.0)
     assert load.disc_share == 0.55
-    assert load.crank_bearing_clearance == 0.0 and load.crank_circle_radius is None
+    assert load.crank_bearing_clearance == 0.0 and load.crank_circle_radius == 55.0  # assumed, for the tolerance
+    assert [t.name for t in study.tolerances.tolerances][:3] == ["pin_radius", "pin_radial_position",
+                                                                 "pin_angular_position"]
+    assert study.monte_carlo.clearance_model == "consistent" and study.allocation.target == 0.05
+    assert {r.output for r in study.requirements} == {"backlash_arcmin", "lost_motion_arcmin", "teeth_in_contact",
+                                                      "max_contact_stress_MPa"}
     opts = study.options
     assert (opts.clearance_model, opts.hertz, opts.approach, opts.k1) == ("exact", "corrected", "puttock-thwaite", "a*zp/rp")
     assert opts.lost_motion_band == 0.03

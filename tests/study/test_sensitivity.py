@@ -238,6 +238,7 @@ def test_indices_do_not_depend_on_the_output_unit(seed, scale):
     (dict(f_b=np.zeros(5)), "f_a and f_b"),
     (dict(f_ab=np.zeros((2, 4))), r"f_ab must be \(G, N\) = \(3, 4\)"),
     (dict(groups=["a", "b"]), r"\(2, 4\)"),
+    (dict(groups=[], f_ab=np.ones((0, 4))), "G >= 1"),
     (dict(n_bootstrap=-1), "n_bootstrap"),
     (dict(confidence=1.0), "confidence"),
     (dict(f_a=np.array([1.0, np.inf, 0.0, 2.0])), "inf"),
@@ -309,6 +310,22 @@ def test_regression_of_a_constant_output_is_nan_without_warnings():
         warnings.simplefilter("error")
         res, r2 = regression_contributions(x, np.full(10, 3.0), [("a", [0, 1])])
     assert math.isnan(r2) and res["share"].isna().all()
+
+
+def test_regression_with_a_constant_input_column():
+    """Oracle: a constant column (a zero-width tolerance at 114.37 mm, whose float std is 3e-14,
+    not 0) explains nothing: its share is 0 and the others are those of the fit without it (1e-12).
+    """
+    rng = np.random.default_rng(11)
+    x = rng.normal(size=(500, 2))
+    y = x @ [1.0, 2.0] + 0.5 * rng.normal(size=500)
+    const = np.full(500, 114.37)
+    assert const.std() > 0                      # the trap: rounding makes it look variable
+    ref, r2 = regression_contributions(x, y, [("a", [0]), ("b", [1])])
+    res, r2_c = regression_contributions(np.column_stack([x, const]), y,
+                                         [("a", [0]), ("b", [1]), ("c", [2])])
+    np.testing.assert_allclose(res["share"], [*ref["share"], 0.0], atol=1e-12)
+    assert r2_c == pytest.approx(r2, abs=1e-12)
 
 
 # --------------------------------------------------------------------------------------------
