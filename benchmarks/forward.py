@@ -6,7 +6,8 @@ Prints samples per second of
      Carlo pipeline does (model.batch.CHUNK samples per call);
   2. the whole stage (evaluate_stage: clearance, load at +-T_c, wind-up at +-B)
      on the same 10^5 designs in one call (per-pin results of every sample kept);
-  3. the exact clearance path (point-to-profile distance, take-up) on 2000 designs;
+  3. the exact clearance path (point-to-profile distance, take-up) on 2000 designs, as the
+     Monte Carlo uses it (free angles and clearances) and with every pin's closing angle;
 and for each the ratio against calling the same public function once per
 sample (batch size 1) on a subset, in the same process.  Single-threaded:
 the numpy element-wise kernels use one core.
@@ -86,10 +87,11 @@ def main():
     report("whole stage, consistent (10^5, one call)", rate, loop)
 
     g2, m2 = designs(exact_n, seed=2)
-    exact = lambda g, m: clearance(g, m, 0.0, model="exact")
-    rate = per_second(exact_n, lambda: exact(g2, m2))
-    loop = per_second(exact_loop_n, lambda: [exact(*single(g2, m2, i)) for i in range(exact_loop_n)])
-    report(f"exact clearance path ({exact_n})", rate, loop)
+    for refine, label in ((False, "take-up and clearances"), (True, "+ every pin's closing angle")):
+        exact = lambda g, m: clearance(g, m, 0.0, model="exact", refine_closing=refine)
+        rate = per_second(exact_n, lambda: exact(g2, m2))
+        loop = per_second(exact_loop_n, lambda: [exact(*single(g2, m2, i)) for i in range(exact_loop_n)])
+        report(f"exact path, {label} ({exact_n})", rate, loop)
 
 
 if __name__ == "__main__":

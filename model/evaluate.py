@@ -167,7 +167,8 @@ def stage_outputs(gear: Gear, material: Material, mod: Modification, *, disc_tor
 def _outputs(gear, material, mod, *, disc_torque, band_torque, deviations, crank_bearing_clearance,
              crank_circle_radius, phase, clearance_model, hertz, approach) -> dict:
     if deviations is None:
-        clr = clearance(gear, mod, phase, model=clearance_model)
+        extra = {"refine_closing": False} if clearance_model == "exact" else {}
+        clr = clearance(gear, mod, phase, model=clearance_model, **extra)
     elif clearance_model == "consistent":
         clr = clearance(gear, mod, phase, model="consistent", extra_gap=first_order_gap(gear, deviations, phase))
     else:

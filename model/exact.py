@@ -45,6 +45,9 @@ from .relief import SEGMENT_TOL, fit_relief
 
 __all__ = ["ClosedProfile", "close_profile", "pin_gaps", "exact_clearance"]
 
+#: Secant iterations for the closing angle of every pin (refine_closing); a pin still 1e-8 mm off is NaN.
+CLOSING_ITERATIONS = 10
+
 #: Newton on the nearest-point parameter stops after a step below this [rad]: the step just taken
 #: leaves an error of order step^2 (quadratic convergence), ~1e-14 rad, ~1e-20 mm on the distance.
 PARAM_TOL = 1e-7
@@ -261,6 +264,7 @@ def _nearest_on_pieces(prof: ClosedProfile, px, py, guess=None, max_iter: int = 
     if idx[0].size:
         s_idx, p_idx, j_idx = idx
         a, b = lo[idx].copy(), hi[idx].copy()
+        ga, gb = 0.5 * da[idx], 0.5 * db[idx]  # g = (P - C).P' at the bracket ends: ga < 0 < gb
         x = guess[idx] if guess is not None else 0.5 * (a + b)
         x = np.where((x > a) & (x < b), x, 0.5 * (a + b))
         cols = (prof.radius[s_idx], prof.eccentricity[s_idx], prof.k1[s_idx], prof.ratio,
@@ -276,17 +280,21 @@ def _nearest_on_pieces(prof: ClosedProfile, px, py, guess=None, max_iter: int = 
             rx, ry = x_ - cx[active], y_ - cy[active]
             g = rx * dx_ + ry * dy_
             h = dx_ * dx_ + dy_ * dy_ + rx * ddx_ + ry * ddy_
-            aa = np.where(g < 0, xa, a[active])
-            bb = np.where(g > 0, xa, b[active])
+            left, right = g < 0, g > 0
+            aa, bb = np.where(left, xa, a[active]), np.where(right, xa, b[active])
+            gaa, gbb = np.where(left, g, ga[active]), np.where(right, g, gb[active])
             with np.errstate(divide="ignore", invalid="ignore"):
                 newton = xa - g / h
-            # a Newton step just past a bracket end is clipped to it (the end is then within the step's
-            # quadratic error of the root); one far outside, or a non-convex point, bisects
+                # outside the bracket (or at a non-convex point): a regula falsi point kept 5 % inside the
+                # bracket, from which Newton converges (a clipped or bisected step can stall next to an end)
+                falsi = aa - gaa * (bb - aa) / (gbb - gaa)
             width = bb - aa
-            bad = ~(h > 0) | ~(newton > aa - 0.5 * width) | ~(newton < bb + 0.5 * width)
-            new = np.where(bad, 0.5 * (aa + bb), np.clip(newton, aa, bb))
-            x[active], a[active], b[active] = new, aa, bb
-            keep = (np.abs(new - xa) > PARAM_TOL) & (bb - aa > PARAM_TOL)
+            falsi = np.clip(np.where(np.isfinite(falsi), falsi, 0.5 * (aa + bb)), aa + 0.05 * width,
+                            bb - 0.05 * width)
+            inside = (h > 0) & (newton > aa) & (newton < bb)
+            new = np.where(inside, newton, falsi)
+            x[active], a[active], b[active], ga[active], gb[active] = new, aa, bb, gaa, gbb
+            keep = ~((inside & (np.abs(new - xa) < PARAM_TOL)) | (width < PARAM_TOL) | (g == 0))
             active = active[keep]
             if active.size == 0:
                 break
@@ -333,7 +341,7 @@ def _disc_frame(cx, cy, angle):
     return cx * c - cy * s, cx * s + cy * c
 
 
-def exact_clearance(gear: Gear, mod: Modification, phase=0.0, *, tol: float = 1e-11, max_iter: int = 12,
+def exact_clearance(gear: Gear, mod: Modification, phase=0.0, *, tol: float = 1e-11, max_iter: int = 30,
                     refine_closing: bool = True, pin_dx=0.0, pin_dy=0.0, pin_radius_delta=0.0,
                     disc_dx=0.0, disc_dy=0.0, pin_rotation=0.0) -> Clearance:
     """Exact clearance of every pin at crank phase ``phase`` (``()`` or ``(S,)``) [rad].
@@ -344,7 +352,10 @@ def exact_clearance(gear: Gear, mod: Modification, phase=0.0, *, tol: float = 1e
     the manufacturing and assembly errors of SPEC section 5 without linearisation;
     ``pin_rotation`` (``batch + (z_p,)``) turns the disc clockwise for that pin only
     (the tooth the pin meets turned by its pitch error) [rad].  See
-    :func:`model.deviations.exact_arguments`.
+    :func:`model.deviations.exact_arguments`.  ``refine_closing`` solves every pin's
+    own closing angle beta_i (gap_i(beta_i) = 0); without it only the pins that set
+    the free angle have one (beta_i = theta) and the others are NaN (the Monte Carlo
+    path needs only theta and the clearances).
     """
     prof = close_profile(gear, mod)
     phase = np.asarray(phase, float)
@@ -379,7 +390,7 @@ def exact_clearance(gear: Gear, mod: Modification, phase=0.0, *, tol: float = 1e
 
     gap0, guess = gaps(np.zeros((size, zp)), None)
     on = flank != 0
-    with np.errstate(divide="ignore", invalid="ignore"):
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
         beta = np.where(on, gap0 / lever, np.nan)
     theta = flank_minimum(beta, flank)
     per_pin = lambda th: np.where(flank > 0, th[:, :1], np.where(flank < 0, th[:, 1:], 0.0))
@@ -387,28 +398,51 @@ def exact_clearance(gear: Gear, mod: Modification, phase=0.0, *, tol: float = 1e
     # jammed: no rotation frees it (the tooth space is narrower than the pin); its free angle is -inf.
     jam_limit = -0.5 * np.pi / gear.teeth
     settled = np.zeros((size, 2), bool)
+    final = np.full((size, zp), np.nan)  # each sample's clearances when its flanks settle
+    prev_at, prev_gap = np.zeros((size, zp)), gap0  # the last evaluation, for secant slopes per pin
     for _ in range(max_iter):
-        clear, guess = gaps(per_pin(np.where(np.isfinite(theta), theta, 0.0)), guess)
-        with np.errstate(divide="ignore", invalid="ignore"):
-            step = np.where(on, clear / lever, np.inf)
+        at = per_pin(np.where(np.isfinite(theta), theta, 0.0))
+        clear, guess = gaps(at, guess)
         worst = flank_minimum(clear, flank)
-        settled = settled | (np.abs(worst) < tol)
-        jammed = ~settled & (worst < 0) & (theta < jam_limit)
+        settled_now = settled | (np.abs(worst) < tol)
+        jammed = ~settled_now & (worst < 0) & (theta < jam_limit)
         theta = np.where(jammed, -np.inf, theta)
-        settled = settled | jammed
+        fresh = (settled_now | jammed) & ~settled
+        pin_fresh = np.where(flank > 0, fresh[:, :1], np.where(flank < 0, fresh[:, 1:], False))
+        final = np.where(pin_fresh, clear, final)
+        settled = settled_now | jammed
         if settled.all():
             break
+        # secant slope of each pin's gap in the rotation; the nominal arm where there is no secant yet
+        with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+            slope = (prev_gap - clear) / (at - prev_at)
+            slope = np.where((slope > 0.1 * lever) & (slope < 10.0 * lever), slope, lever)
+            step = np.where(on, clear / slope, np.inf)
+        prev_at, prev_gap = at, clear
         theta = np.where(settled, theta, theta + flank_minimum(step, flank))
     converged = settled.all(axis=-1)
+    clear = np.where(np.isnan(final), clear, final)
     if not converged.all():
         warnings.warn(f"exact take-up did not converge in {max_iter} iterations for "
                       f"{int((~converged).sum())} of {size} samples", ConvergenceWarning, stacklevel=2)
-    with np.errstate(divide="ignore", invalid="ignore"):
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
         beta = np.where(on, per_pin(theta) + clear / lever, np.nan)
-    if refine_closing:
-        g_beta, _ = gaps(np.where(on & np.isfinite(beta), beta, 0.0), guess)
-        with np.errstate(divide="ignore", invalid="ignore"):
-            beta = np.where(on, beta + g_beta / lever, np.nan)
+    if refine_closing:  # each pin's own root of gap_i(beta) = 0 by the secant method
+        b0, g_prev = per_pin(np.where(np.isfinite(theta), theta, 0.0)), clear
+        beta = np.where(on & np.isfinite(beta), beta, 0.0)
+        for _ in range(CLOSING_ITERATIONS):
+            g_beta, _ = gaps(beta, guess)
+            done = ~on | (np.abs(g_beta) < tol)
+            if done.all():
+                break
+            with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+                slope = (g_prev - g_beta) / (beta - b0)
+                slope = np.where(np.isfinite(slope) & (slope > 0), slope, lever)
+                b0, g_prev = beta, g_beta
+                beta = np.where(done, beta, beta + g_beta / slope)
+        beta = np.where(on & np.isfinite(per_pin(theta)) & (np.abs(g_beta) < 1e3 * tol), beta, np.nan)
+    else:  # not computed: only the pins that set the free angle are known (beta_i = theta)
+        beta = np.where(on & (np.abs(clear) < tol), per_pin(theta), np.nan)
     gap0 = np.where(on, gap0, np.nan)
     clear = np.where(on, clear, np.nan)
     shape = batch + (zp,)

@@ -232,7 +232,7 @@ def _prepare(gear: Gear, material: Material, lever, clearance, torque, phi, hert
     k1 = flat(gear.k1)
     compliance = flat(material.compliance)
     lev = np.where(usable, flat2(lever[..., columns]), 0.0)
-    cgear = _ColumnGear(rp, r_rp, k1, gear.pins)
+    cgear = _ColumnGear(rp, r_rp, k1, gear.pins, eccentricity=ecc, k1_definition=gear.k1_definition)
     rho_ref = curvature_radius(cgear, np.arccos(k1)[:, None])[:, 0]  # the simple method: rho(phi0)
     c2f = HERTZ_CONSTANTS[hertz](compliance, width, reduced_radius(r_rp, rho_ref))
     return dict(batch=batch, size=size, zp=zp, columns=columns, lev=lev, unit=lev / (ecc * gear.teeth)[:, None],
@@ -301,7 +301,8 @@ def load_distribution(gear: Gear, material: Material, lever, clearance, torque, 
         excess = unit[sl] * w[:, None] - clr[sl]
         forces_c[sl] = np.where(excess > 0, force[:, None] * excess / w[:, None], 0.0)
         cg = p["cgear"]
-        rho = curvature_radius(_ColumnGear(cg.pin_circle_radius[sl], cg.pin_radius[sl], cg.k1[sl], cg.pins),
+        rho = curvature_radius(_ColumnGear(cg.pin_circle_radius[sl], cg.pin_radius[sl], cg.k1[sl], cg.pins,
+                                           eccentricity=cg.eccentricity[sl], k1_definition=cg.k1_definition),
                                p["phi"][sl])
         r_star = reduced_radius(cg.pin_radius[sl, None], rho)
         stress_c[sl] = np.sqrt(forces_c[sl] / (np.pi * p["compliance"][sl, None] * p["width"][sl, None] * r_star))
@@ -325,7 +326,10 @@ def load_distribution(gear: Gear, material: Material, lever, clearance, torque, 
 
 
 class _ColumnGear:
-    """The few Gear fields :func:`model.profile.curvature_radius` reads, for flattened batches."""
+    """The Gear fields :func:`model.profile.curvature_radius` reads, for flattened batches."""
 
-    def __init__(self, rp, r_rp, k1, pins):
+    def __init__(self, rp, r_rp, k1, pins, *, eccentricity=None, k1_definition="a*zp/rp", teeth=None):
         self.pin_circle_radius, self.pin_radius, self.k1, self.pins = rp, r_rp, k1, pins
+        self.eccentricity, self.k1_definition = eccentricity, k1_definition
+        self.teeth = pins - 1 if teeth is None else teeth
+        self.ratio = pins / self.teeth

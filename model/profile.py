@@ -120,8 +120,13 @@ def curvature_radius(gear: Gear, phi) -> np.ndarray:
 
     ``phi`` ``(P,)`` or ``(S, P)``: the points on the last axis, batch parameters as columns.
 
-    rho = r_p*S^(3/2) / [K1(1 + z_p) cos(phi) - (1 + z_p K1^2)] + r_rp.
+    rho = r_p*S^(3/2) / [K1(1 + z_p) cos(phi) - (1 + z_p K1^2)] + r_rp, derived for the consistent
+    K1 = a z_p/r_p.  Under the seed's reading K1 = a z_c/r_p (E1) that formula is not the curvature
+    of the profile actually drawn (it differs by up to 0.03 1/mm, and changes sign at phi0), so
+    the curvature then comes from the parametric derivatives (:func:`curvature_radius_numeric`).
     """
+    if getattr(gear, "k1_definition", "a*zp/rp") != "a*zp/rp":
+        return curvature_radius_numeric(gear, phi)
     k1, rp = _col(gear.k1), _col(gear.pin_circle_radius)
     s = 1.0 + k1**2 - 2.0 * k1 * np.cos(phi)
     return rp * s * np.sqrt(s) / (k1 * (1 + gear.pins) * np.cos(phi) - (1 + gear.pins * k1**2)) + _col(gear.pin_radius)

@@ -70,6 +70,10 @@ class AllocationResult:
     optimiser: str
     samples: int
     verify_samples: int
+    phases: int = 0
+    """Crank phases per sample in the optimisation."""
+    verify_phases: int = 0
+    """Crank phases per sample in the verification (the study's)."""
 
     def to_dict(self) -> dict:
         return {
@@ -81,7 +85,7 @@ class AllocationResult:
                                                         self.verified, self.verified_upper)],
             "feasible": self.feasible, "passed": self.passed, "binding": self.binding,
             "evaluations": self.evaluations, "optimiser": self.optimiser, "samples": self.samples,
-            "verify_samples": self.verify_samples,
+            "verify_samples": self.verify_samples, "phases": self.phases, "verify_phases": self.verify_phases,
         }
 
 
@@ -111,8 +115,10 @@ def allocate(study, *, seed: int = 0, executor=None, progress=None) -> Allocatio
     reqs = study.requirements
     names = tuple(t.name for t in tol.tolerances)
     cost_w = np.array([opts.cost.get(n, 1.0) for n in names])
-    phases = crank_phases(study.gear.pins, study.gear.teeth, opts.phases,
-                          tooth_errors="tooth_pitch" in names)
+    tooth = "tooth_pitch" in names
+    phases = crank_phases(study.gear.pins, study.gear.teeth, opts.phases or study.monte_carlo.phases, tooth)
+    # the fresh verification evaluates the worst case over the study's own crank phases
+    verify_phases = crank_phases(study.gear.pins, study.gear.teeth, study.monte_carlo.phases, tooth)
     u = _draws(study, opts.samples, seed)
     targets = np.array([r.target if r.target is not None else opts.target for r in reqs])
     cache = {}
@@ -160,7 +166,7 @@ def allocate(study, *, seed: int = 0, executor=None, progress=None) -> Allocatio
     scales = dict(zip(names, np.exp(x)))
     verify = int(opts.verify_factor * opts.samples)
     verify = CHUNK * math.ceil(verify / CHUNK)
-    spec = ChunkSpec(study=study, method="mc", seed=seed + 1_000_003, phases=phases, samples=verify,
+    spec = ChunkSpec(study=study, method="mc", seed=seed + 1_000_003, phases=verify_phases, samples=verify,
                      scales=scales)
     counts = np.zeros(len(reqs))
     seen = 0
@@ -178,4 +184,5 @@ def allocate(study, *, seed: int = 0, executor=None, progress=None) -> Allocatio
         smoothed_upper=tuple(float(v) for v in g + targets), verified=tuple(float(v) for v in verified),
         verified_upper=tuple(float(v) for v in wilson_upper(verified, seen)), feasible=feasible,
         passed=bool(np.all(verified <= targets)), binding=reqs[int(np.argmax(g))].output,
-        evaluations=len(cache), optimiser="nlopt LN_COBYLA", samples=int(u.shape[0]), verify_samples=int(seen))
+        evaluations=len(cache), optimiser="nlopt LN_COBYLA", samples=int(u.shape[0]), verify_samples=int(seen),
+        phases=int(phases.size), verify_phases=int(verify_phases.size))

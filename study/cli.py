@@ -268,6 +268,11 @@ def main(argv=None) -> int:
     except ModelInputError as exc:
         print(f"topomod: error: {exc}", file=sys.stderr)
         return EXIT_BAD_INPUT
+    except BrokenPipeError:  # the reader (e.g. `head`) closed the pipe: stop quietly
+        import os
+
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 1
     except ImportError as exc:  # an optional dependency (dask) is missing
         print(f"topomod: error: {exc}", file=sys.stderr)
         return EXIT_BAD_INPUT

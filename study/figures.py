@@ -2,8 +2,10 @@
 
 Each ``plot_*`` function takes the records' table(s) it needs and ``ax=None``; without an Axes it
 draws on a new :class:`matplotlib.figure.Figure` (no pyplot, so nothing opens a window and no
-figure is left registered) and returns the Axes.  :func:`make_figures` renders every entry of
-:data:`FIGURES` to PNG bytes with the Agg canvas.  Units are those of the record columns:
+figure is left registered) and returns the Axes.  A figure of several panels (histograms, Sobol
+indices) calls a one-panel function per Axes of a grid.  :func:`make_figures` renders the figures
+of :func:`figures_for` (:data:`FIGURES`, plus :data:`TOLERANCE_FIGURES` when the records hold a
+tolerance study) to PNG bytes with the Agg canvas.  Units are those of the record columns:
 um, deg, N, N*m, arcmin; angles and torques are positive clockwise seen from +z (SPEC section 0).
 """
 
@@ -13,11 +15,13 @@ import io
 import math
 
 import numpy as np
+from matplotlib import ticker
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
-__all__ = ["FIGURES", "DPI", "magnification", "plot_profile", "plot_clearance", "plot_forces",
-           "plot_torque_angle", "plot_phase", "make_figures"]
+__all__ = ["FIGURES", "TOLERANCE_FIGURES", "DPI", "magnification", "plot_profile", "plot_clearance",
+           "plot_forces", "plot_torque_angle", "plot_phase", "tolerance_outputs", "output_label",
+           "plot_histogram", "plot_sobol", "plot_convergence", "figures_for", "make_figures"]
 
 #: Resolution of the PNG files [dots per inch].
 DPI = 110
@@ -201,6 +205,189 @@ def plot_phase(phase_sweep, ax=None):
     return ax
 
 
+# -- the tolerance study (records.tolerance, records.tolerance_qmc) -----------------------------
+
+#: Outputs shown with or without a requirement (histograms; Sobol and contributions without requirements).
+ALWAYS_SHOWN = ("dead_band_arcmin", "teeth_in_contact", "max_contact_force_N")
+
+#: Short names of the Monte Carlo outputs (JSON keys of ``topomod evaluate --json``).
+_LABELS = {"dead_band_arcmin": "dead band", "backlash_arcmin": "backlash", "lost_motion_arcmin": "lost motion",
+           "free_angle_per_side_arcmin": "free angle, right flank", "free_angle_left_arcmin": "free angle, left flank",
+           "teeth_in_contact": "teeth in contact", "max_contact_force_N": "F_max (reference force at r'_c)",
+           "max_pin_force_N": "largest pin force max F_i", "max_contact_stress_MPa": "max contact stress"}
+_UNITS = (("_arcmin", "arcmin"), ("_MPa", "MPa"), ("_um", "um"), ("_N", "N"))
+
+#: Width-index axis of the Sobol panels; estimates outside are drawn as arrows at its edge.
+SOBOL_RANGE = (-0.25, 1.25)
+
+
+def output_label(name: str) -> tuple[str, str]:
+    """(words, unit) of a Monte Carlo output name, e.g. ('backlash', 'arcmin'); unit '-' when unitless."""
+    unit = next((u for suffix, u in _UNITS if name.endswith(suffix)), "-")
+    return _LABELS.get(name, name.replace("_", " ")), unit
+
+
+def tolerance_outputs(records, *, required_only: bool = False) -> tuple[str, ...]:
+    """Outputs of the tolerance study to show, in the study's output order.
+
+    The outputs with a requirement and :data:`ALWAYS_SHOWN`; with ``required_only`` the outputs
+    with a requirement only, or :data:`ALWAYS_SHOWN` when the study has none.
+    """
+    names = list(records.tolerance.summary["outputs"])
+    required = {r.output for r in records.study.requirements}
+    shown = required if required_only and required else required | set(ALWAYS_SHOWN)
+    return tuple(n for n in names if n in shown)
+
+
+def _integer_valued(counts, edges) -> bool:
+    """True when every occupied bin (narrower than 1/2) holds an integer: an integer output."""
+    lo, hi = edges[:-1][counts > 0], edges[1:][counts > 0]
+    return bool(lo.size) and float(np.max(hi - lo)) < 0.5 and bool(np.all(np.floor(hi) >= lo))
+
+
+def plot_histogram(name, histogram, stats, requirement=None, probability=None, nominal=None, ax=None):
+    """Histogram of one Monte Carlo output with its requirement limit and the nominal value.
+
+    ``histogram``: (counts, edges) of records.tolerance.histograms; ``stats``: its entry of
+    summary['outputs'] (n, mean, sd); ``requirement``: study.tolerances.Requirement or None;
+    ``probability``: P(violation) of the requirement [-]; ``nominal``: the nominal value or None.
+    An integer output (teeth in contact) is drawn as one bar per value.
+    """
+    ax = _axes(ax, (4.0, 3.0))
+    words, unit = output_label(name)
+    counts, edges = (np.asarray(a) for a in histogram)
+    integer = _integer_valued(counts, edges)
+    if integer:
+        values = np.rint(0.5 * (edges[:-1] + edges[1:]))[counts > 0]
+        ints, inverse = np.unique(values, return_inverse=True)
+        ax.bar(ints, np.bincount(inverse, weights=counts[counts > 0]), width=0.8, color="C0", alpha=0.7,
+               label="Monte Carlo sample")
+        ax.set_xticks(np.arange(ints.min() - 1, max(ints.max(), nominal or 0) + 2, 1 if np.ptp(ints) < 12 else 2))
+    else:
+        ax.stairs(counts, edges, fill=True, color="C0", alpha=0.6, label="Monte Carlo sample")
+    if requirement is not None:
+        sign = "<=" if requirement.sense == "max" else ">="
+        text = "" if probability is None else f", P(violation) = {100 * probability:.2f} %"
+        # an integer output violates between the bars: 'min = 5' at 4 or fewer
+        at = requirement.limit + (0.0 if not integer else -0.5 if requirement.sense == "min" else 0.5)
+        ax.axvline(at, color="C3", ls="--", lw=1.4, label=f"requirement {sign} {requirement.limit:g}{text}")
+    if nominal is not None and math.isfinite(nominal):
+        ax.axvline(nominal, color="0.3", ls=":", lw=1.2, label=f"nominal design, psi = 0: {nominal:.4g}")
+    top = _top(counts)
+    ax.set_ylim(0.0, 1.7 * top if top > 0 else 1.0)  # room for the legend
+    ax.set_title(words, fontsize="medium")
+    ax.set_xlabel(f"{words} [{unit}], worst over the phases" if unit != "-" else f"{words}, worst over the phases",
+                  fontsize="small")
+    ax.set_ylabel("samples")
+    spec = {"arcmin": ".3f", "um": ".3f", "N": ".1f", "MPa": ".1f"}.get(unit, ".2f")
+    ax.legend(fontsize="x-small", loc="upper left", title_fontsize="x-small",
+              title=f"n = {stats['n']}, mean {stats['mean']:{spec}}, sd {stats['sd']:{spec}}")
+    ax.grid(alpha=0.3)
+    return ax
+
+
+def plot_sobol(sobol, output, ax=None):
+    """First- and total-order Sobol indices of one output, one row per tolerance group.
+
+    ``sobol``: records.tolerance.sobol (output, group, first_/total_order with _low/_high).  Total
+    order: wide light bar, first order: narrow dark bar inside it, each with its interval as a
+    line.  The axis is :data:`SOBOL_RANGE`; an estimate outside it is drawn as an arrow at the edge.
+    """
+    ax = _axes(ax, (5.0, 3.6))
+    rows = sobol[sobol.output == output].reset_index(drop=True)
+    y = np.arange(len(rows))[::-1]
+    lo, hi = SOBOL_RANGE
+    for kind, height, color, dy in (("total", 0.7, "C0", 0.12), ("first", 0.3, "C1", -0.12)):
+        est = rows[f"{kind}_order"].to_numpy(float)
+        ax.barh(y, np.clip(est, lo, hi), height=height, color=color, alpha=0.45 if kind == "total" else 0.9,
+                label=f"{kind} order with its interval")
+        ax.hlines(y + dy, rows[f"{kind}_low"], rows[f"{kind}_high"], color=color, lw=1.6)
+        for side, marker in ((est < lo, "<"), (est > hi, ">")):
+            if side.any():
+                ax.plot(np.where(est[side] < lo, lo, hi), y[side] + dy, ls="none", marker=marker, ms=7,
+                        color="k", clip_on=False, zorder=5)
+    ax.set_yticks(y, rows.group)
+    ax.set_xlim(lo, hi)
+    ax.axvline(0.0, color="0.3", lw=0.8)
+    ax.axvline(1.0, color="0.3", lw=0.8, ls=":")
+    words, unit = output_label(output)
+    ax.set_title(f"{words} ({output})", fontsize="medium")
+    ax.set_xlabel("Sobol index [-]", fontsize="small")
+    ax.grid(alpha=0.3, axis="x")
+    return ax
+
+
+def plot_convergence(history, history_qmc=None, ax=None):
+    """P(any violation) [%] and its interval against the sample count, plain and quasi Monte Carlo.
+
+    ``history`` / ``history_qmc``: records.tolerance.history / records.tolerance_qmc.history
+    (samples, p, low, high after each chunk).  Log x axis; the two methods' markers are dodged
+    by +-3 % in x so that intervals at the same sample count stay apart.
+    """
+    ax = _axes(ax)
+    runs = [("plain Monte Carlo", history, "C0", "o", 0.97), ("quasi Monte Carlo (scrambled Sobol)", history_qmc,
+                                                              "C1", "s", 1.03)]
+    counts = []
+    for label, h, color, marker, dodge in runs:
+        if h is None or not len(h):
+            continue
+        n, p = h.samples.to_numpy(float), 100 * h.p.to_numpy(float)
+        low, high = 100 * h.low.to_numpy(float), 100 * h.high.to_numpy(float)
+        counts.extend(n)
+        if len(n) > 1:
+            ax.fill_between(n, low, high, color=color, alpha=0.15, lw=0)
+        ax.errorbar(n * dodge, p, yerr=[np.maximum(p - low, 0), np.maximum(high - p, 0)], color=color,
+                    marker=marker, capsize=4, lw=1.2, label=f"{label}, last {p[-1]:.2f} % "
+                                                                 f"[{low[-1]:.2f}, {high[-1]:.2f}] at {n[-1]:g}")
+    ax.set_xscale("log", base=2)
+    if counts:
+        ax.set_xlim(min(counts) / 2, max(counts) * 2)
+    ax.xaxis.set_major_formatter(ticker.FuncFormatter(lambda v, _: f"{v:g}"))
+    ax.set_xlabel("samples (log scale; markers dodged +-3 %)")
+    ax.set_ylabel("P(any violation) [%]")
+    ax.set_title("Estimate of P(any violation) with its 95 % interval after each chunk")
+    ax.legend(fontsize="small", loc="upper center", bbox_to_anchor=(0.5, -0.16), ncols=1)
+    ax.grid(alpha=0.3, which="both")
+    return ax
+
+
+def _grid(count: int, cols: int, size=(4.0, 3.0), **kwargs):
+    """A new Figure with ``count`` panels on ``cols`` columns; the unused ones are removed."""
+    rows = max(1, math.ceil(count / cols))
+    cols = min(cols, max(count, 1))
+    fig = Figure(figsize=(size[0] * cols, size[1] * rows), layout="constrained")
+    FigureCanvasAgg(fig)
+    axes = np.atleast_1d(fig.subplots(rows, cols, squeeze=False, **kwargs)).ravel()
+    for ax in axes[count:]:
+        ax.remove()
+    return fig, list(axes[:count])
+
+
+def _tolerance_histograms(records):
+    tol, reqs = records.tolerance, {r.output: r for r in records.study.requirements}
+    outputs = tolerance_outputs(records)
+    fig, axes = _grid(len(outputs), 3)
+    for name, ax in zip(outputs, axes):
+        prob = tol.summary["requirements"].get(name, {}).get("p")
+        plot_histogram(name, tol.histograms[name], tol.summary["outputs"][name], reqs.get(name), prob,
+                       records.summary.get(name), ax=ax)
+    fig.suptitle(f"Monte Carlo outputs, {tol.summary['samples']} samples, worst case over "
+                 f"{tol.summary['phases']} crank phases (interfering samples left out)")
+    return axes[0]
+
+
+def _sobol_panels(records):
+    outputs = tolerance_outputs(records, required_only=True)
+    fig, axes = _grid(len(outputs), 2, (5.2, 3.4), sharey=True)
+    for name, ax in zip(outputs, axes):
+        plot_sobol(records.tolerance.sobol, name, ax=ax)
+    axes[0].legend(fontsize="x-small", loc="lower right")
+    lo, hi = SOBOL_RANGE
+    fig.suptitle(f"Sobol indices, {records.tolerance.summary['sobol_samples']} rows of the pick-freeze design "
+                 f"(axis {lo:g} .. {hi:g}; arrows: estimates beyond it)")
+    return axes[0]
+
+
 #: name -> (caption, drawing function of the records); the report lists them in this order.
 FIGURES = {
     "profile.png": ("Standard and modified profile of one tooth, deviation magnified along the normal",
@@ -224,6 +411,25 @@ def _png(ax) -> bytes:
     return buffer.getvalue()
 
 
+#: The figures of a tolerance study (records.tolerance not None), after :data:`FIGURES`.
+TOLERANCE_FIGURES = {
+    "tolerance_histograms.png": ("Monte Carlo distribution of the outputs with their requirement limits",
+                                 _tolerance_histograms),
+    "sobol.png": ("First- and total-order Sobol indices of the requirement outputs with their intervals",
+                  _sobol_panels),
+    "convergence.png": ("P(any violation) and its interval against the sample count, plain and quasi Monte Carlo",
+                        lambda r: plot_convergence(r.tolerance.history, getattr(r.tolerance_qmc, "history", None))),
+}
+
+
+def figures_for(records) -> dict:
+    """name -> (caption, draw) of the records' figures: :data:`FIGURES`, then the tolerance study's."""
+    extra = TOLERANCE_FIGURES if records.tolerance is not None else {}
+    if records.tolerance is not None and records.tolerance.sobol is None:
+        extra = {k: v for k, v in extra.items() if k != "sobol.png"}
+    return FIGURES | extra
+
+
 def make_figures(records) -> dict[str, bytes]:
-    """Every figure of :data:`FIGURES` as PNG bytes, by file name."""
-    return {name: _png(draw(records)) for name, (_, draw) in FIGURES.items()}
+    """Every figure of :func:`figures_for` as PNG bytes, by file name."""
+    return {name: _png(draw(records)) for name, (_, draw) in figures_for(records).items()}

@@ -85,11 +85,13 @@ def run_tolerance(study, *, samples: int, method: str = "mc", phases: int = 8, s
     kept_x, kept_y = [], {name: [] for name in OUTPUT_NAMES}
     bar = _progress(samples, "tolerance")
     stopped_at = None
+    not_converged = 0
     results = executor.map_ordered(run_chunk, spec, range(spec.chunks))
     try:
         for index, chunk in results:
             reduction.add_chunk({"outputs": {name: chunk[name] for name in OUTPUT_NAMES},
                                  "violations": _violations(study, chunk)})
+            not_converged += int(np.count_nonzero(~chunk["converged"]))
             if "inputs" in chunk:
                 kept_x.append(chunk["inputs"])
                 for name in OUTPUT_NAMES:
@@ -120,7 +122,7 @@ def run_tolerance(study, *, samples: int, method: str = "mc", phases: int = 8, s
         "clearance_model": model_for(study, clearance_model), "executor": repr(executor),
         "interval": f"{record['interval_method']} {record['confidence']:.0%}",
         "outputs": outputs, "requirements": requirements, "any_violation": violations["any"],
-        "interference": violations["interference"],
+        "interference": violations["interference"], "not_converged": not_converged,
         "tolerances": [{"name": t.name, "distribution": t.distribution, "per": t.per, "unit": t.unit,
                         "width": t.width()} for t in tol.tolerances],
     }

@@ -4,7 +4,9 @@ The text is a pure function of the result records (:class:`study.analysis.Record
 or machine path appears in it (those belong to ``manifest.json``), and every number has a fixed
 format per quantity (um 3 decimals, arcmin 4, forces 2 (1 per pin), MPa 1), so the Markdown is
 golden-tested.  Both renderers read one list of blocks built by :func:`_blocks`, so Markdown and
-HTML show the same content.  :func:`write_report` writes ``reports/<study>/<run_id>/`` atomically.
+HTML show the same content; the tolerance-study sections come from :mod:`study.report_tolerance`
+(only when the records hold a tolerance study).  :func:`write_report` writes
+``reports/<study>/<run_id>/`` atomically.
 """
 
 from __future__ import annotations
@@ -21,7 +23,7 @@ from pathlib import Path
 import numpy as np
 
 from study.analysis import ARCMIN, SEED_PUBLISHED
-from study.figures import FIGURES, make_figures
+from study.figures import figures_for, make_figures
 
 __all__ = ["TABLES", "render_markdown", "render_html", "write_report"]
 
@@ -280,10 +282,13 @@ def _seed_blocks(rec) -> list:
 
 
 def _blocks(rec) -> list:
-    notes = list(rec.notes) or ["None: no interference, every solver converged."]
-    figures = [(name, caption) for name, (caption, _) in FIGURES.items()]
+    from study.report_tolerance import tolerance_blocks  # it imports this module's number formats
+
+    notes = list(rec.notes) or ["None: the nominal design does not interfere and every solver converged."]
+    figures = [(name, caption) for name, (caption, _) in figures_for(rec).items()]
     return (_study_blocks(rec) + _rotation_blocks(rec) + _pin_blocks(rec)
             + _load_blocks(rec) + _backlash_blocks(rec) + _phase_blocks(rec) + _seed_blocks(rec)
+            + tolerance_blocks(rec)
             + [("h", 2, "Notes"), ("list", notes), ("h", 2, "Figures"), ("figures", figures),
                ("p", "Run details (date, versions, git commit, command) are in manifest.json; tables/*.csv "
                      "hold the full-precision records.")])
@@ -374,6 +379,8 @@ def write_report(records, out_dir: Path, manifest: dict) -> Path:
     and renamed to ``out_dir``; on any failure the temporary directory is removed and nothing is
     left.  Raises FileExistsError when ``out_dir`` exists and is not empty.
     """
+    from study.report_tolerance import tolerance_json, tolerance_tables
+
     out_dir = Path(out_dir)
     _refuse_nonempty(out_dir)
     figures = make_figures(records)
@@ -382,8 +389,11 @@ def write_report(records, out_dir: Path, manifest: dict) -> Path:
              "index.html": render_html(records, figures).encode("utf-8"),
              "summary.json": dump(records.summary, sort_keys=True), "manifest.json": dump(manifest, default=str)}
     files |= {f"figures/{name}": data for name, data in figures.items()}
-    files |= {f"tables/{name}.csv": getattr(records, name).to_csv(index=False, lineterminator="\n").encode("utf-8")
-              for name in TABLES}
+    tables = {name: getattr(records, name) for name in TABLES} | tolerance_tables(records)
+    files |= {f"tables/{name}.csv": table.to_csv(index=False, lineterminator="\n").encode("utf-8")
+              for name, table in tables.items()}
+    if (tolerance := tolerance_json(records)) is not None:
+        files["tolerance.json"] = dump(tolerance)
     out_dir.parent.mkdir(parents=True, exist_ok=True)
     tmp = Path(tempfile.mkdtemp(prefix=f".{out_dir.name}.", suffix=".tmp", dir=out_dir.parent))
     try:

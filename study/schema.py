@@ -183,7 +183,7 @@ SCHEMA: dict[str, Table] = {
         Key("upper", default=4.0, range=Range(1, None, lo_open=False), field="upper"),
         Key("cost_exponent", default=1.0, range=POSITIVE, field="cost_exponent"),
         Key("samples", "int", 2048, Range(64, None, lo_open=False), field="samples"),
-        Key("phases", "int", 4, Range(1, 1024, lo_open=False, hi_open=False), field="phases"),
+        Key("phases", "int", None, Range(1, 1024, lo_open=False, hi_open=False), field="phases"),
         Key("verify_factor", default=4.0, range=Range(4, None, lo_open=False), field="verify_factor"),
         Key("smoothing", default=0.005, range=Range(0, 1), field="smoothing"),
     )),
@@ -270,7 +270,7 @@ class AllocationOptions:
     upper: float
     cost_exponent: float
     samples: int
-    phases: int
+    phases: int | None           # None: the [monte_carlo] phases
     verify_factor: float
     smoothing: float
     cost: dict = field(default_factory=dict)

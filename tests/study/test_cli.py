@@ -62,8 +62,9 @@ def test_evaluate_json_keys_and_per_pin_lists(capsys):
     assert s["relief_m1_mm"] == pytest.approx(9.0044e-12, rel=1e-4)
     assert s["relief_m2_mm"] == pytest.approx(0.039976, rel=1e-5)
     # rotation-only take-up (SPEC section 4): theta = Delta-delta = 0.02 mm / r'_c per side
-    assert s["free_angle_per_side_arcmin"] == pytest.approx(math.degrees(0.02 / 85.8) * 60, rel=1e-9)
-    assert s["dead_band_arcmin"] == pytest.approx(2 * s["free_angle_per_side_arcmin"], rel=1e-12)
+    assert s["free_angle_per_side_arcmin"] == pytest.approx(math.degrees(0.02 / 85.8) * 60, rel=1e-9)  # ditto
+    # the two sides are solved separately to 1e-11 mm of clearance: 1e-11/85.8 mm/2.3e-4 rad ~ 5e-10 relative
+    assert s["dead_band_arcmin"] == pytest.approx(2 * s["free_angle_per_side_arcmin"], rel=1e-9)
     assert s["max_pin_force_N"] < s["max_contact_force_N"]
 
 

@@ -1,4 +1,5 @@
-"""Tests of study/report.py and study/figures.py: golden Markdown, self-contained HTML, atomic writing.
+"""Tests of study/report.py, study/report_tolerance.py and study/figures.py: golden Markdown,
+self-contained HTML, atomic writing, the tolerance-study sections.
 
 The golden file tests/reference/seed_report.md is the Markdown report of study/seed.toml with
 ``fast=True``.  It is regenerated only on purpose, after reading the diff and checking that every
@@ -27,7 +28,7 @@ import pytest
 from matplotlib.axes import Axes
 from matplotlib.figure import Figure
 
-from study import figures, report
+from study import figures, report, report_tolerance
 from study.analysis import build_records
 from study.schema import load_study, load_study_text
 
@@ -37,11 +38,37 @@ GOLDEN = ROOT / "tests" / "reference" / "seed_report.md"
 PNG = b"\x89PNG\r\n\x1a\n"
 HOSTILE_TITLE = "<script>alert(1)</script>"
 HOSTILE_DESCRIPTION = "<img src=x onerror=alert(2)>"
+TOLERANCE_HEADINGS = ("## Tolerance study", "### Output distributions", "### Violation probabilities",
+                      "### Sobol indices", "### Contribution table", "### Tolerance allocation",
+                      "### Estimate against sample count")
+TOLERANCE_TABLES_OF_THE_SEED = ("tolerances", "tolerance_outputs", "violations", "convergence", "sobol",
+                                "contributions", "allocation", "allocation_requirements")
+
+
+def _without_tables(text: str, drop) -> str:
+    """The study text without the TOML tables whose header starts with one of ``drop``."""
+    out, skip = [], False
+    for line in text.splitlines(keepends=True):
+        if line.startswith("["):
+            skip = line.startswith(tuple(drop))
+        if not skip:
+            out.append(line)
+    return "".join(out)
 
 
 @pytest.fixture(scope="module")
 def records():
     return build_records(load_study(SEED), fast=True)
+
+
+@pytest.fixture(scope="module")
+def nominal_records():
+    """The seed without [tolerances.*], [requirements], [monte_carlo], [allocation]: no tolerance study."""
+    text = _without_tables(SEED.read_text(encoding="utf-8"),
+                           ("[tolerances", "[requirements]", "[monte_carlo]", "[allocation]"))
+    study = load_study_text(text, name="nominal")
+    assert study.tolerances is None and not study.requirements
+    return build_records(study, fast=True)
 
 
 @pytest.fixture(scope="module")
@@ -87,7 +114,7 @@ def test_markdown_shows_every_summary_key_and_the_seed_discrepancy(records):
     assert f"rotation_rad = {s['rotation_rad']:.4e} rad" in text
     assert "The seed's F_max = 393.27 N does not follow from its inputs" in text
     assert f"The results use the '{s['clearance_model']}' clearance model" in text
-    for name in figures.FIGURES:
+    for name in figures.figures_for(records):
         assert f"(figures/{name})" in text
 
 
@@ -114,7 +141,7 @@ def test_html_is_self_contained(records):
     assert not re.search(r"(src|href)\s*=\s*['\"]?https?://", page)
     assert "<link" not in page and "<script" not in page and "@import" not in page
     images = re.findall(r'<img src="data:image/png;base64,([^"]+)"', page)
-    assert len(images) == len(figures.FIGURES)
+    assert len(images) == len(figures.figures_for(records)) == len(figures.FIGURES) + 3
     assert all(base64.b64decode(data).startswith(PNG) for data in images)
     for key in records.summary:  # the same content as the Markdown
         assert f"<td>{key}</td>" in page
@@ -156,7 +183,7 @@ def test_profile_magnification_is_round_and_stated(records):
 
 def test_make_figures_gives_png_of_every_figure(records):
     pngs = figures.make_figures(records)
-    assert list(pngs) == list(figures.FIGURES)
+    assert list(pngs) == list(figures.FIGURES) + list(figures.TOLERANCE_FIGURES)
     assert all(data.startswith(PNG) and len(data) > 10_000 for data in pngs.values())
     if "matplotlib.pyplot" in sys.modules:  # nothing registered with pyplot
         assert not sys.modules["matplotlib.pyplot"].get_fignums()
@@ -164,8 +191,12 @@ def test_make_figures_gives_png_of_every_figure(records):
 
 # -- the report directory ------------------------------------------------------------------------
 
-EXPECTED = (["index.html", "report.md", "summary.json", "manifest.json"]
-            + [f"figures/{name}" for name in figures.FIGURES] + [f"tables/{name}.csv" for name in report.TABLES])
+def _expected(records) -> list[str]:
+    """Every file of a report directory of the records."""
+    tolerance = records.tolerance is not None
+    return (["index.html", "report.md", "summary.json", "manifest.json"] + ["tolerance.json"] * tolerance
+            + [f"figures/{name}" for name in figures.figures_for(records)]
+            + [f"tables/{name}.csv" for name in report.TABLES + TOLERANCE_TABLES_OF_THE_SEED * tolerance])
 
 
 def _leftovers(parent: Path) -> list[str]:
@@ -176,7 +207,7 @@ def test_write_report_creates_every_file(records, tmp_path):
     out = tmp_path / "reports" / "seed" / "run-1"
     manifest = {"run_id": "run-1", "seed": 0, "study_sha256": records.study.source_sha256}
     assert report.write_report(records, out, manifest) == out
-    assert sorted(str(p.relative_to(out)) for p in out.rglob("*") if p.is_file()) == sorted(EXPECTED)
+    assert sorted(str(p.relative_to(out)) for p in out.rglob("*") if p.is_file()) == sorted(_expected(records))
     assert _leftovers(out.parent) == []
     summary = json.loads((out / "summary.json").read_text(encoding="utf-8"))
     assert set(summary) == set(records.summary)
@@ -242,3 +273,157 @@ def test_a_failure_while_writing_leaves_nothing(records, tmp_path, monkeypatch):
         report.write_report(records, out, {})
     assert len(calls) == 5
     assert not out.exists() and list(tmp_path.iterdir()) == []
+
+
+# -- the tolerance study -------------------------------------------------------------------------
+
+def _pct(p) -> str:
+    return f"{100 * p:.3f} %"
+
+
+def test_tolerance_sections_follow_the_records(records):
+    text = report.render_markdown(records)
+    positions = [text.index(h + "\n") for h in TOLERANCE_HEADINGS]
+    assert positions == sorted(positions)
+    assert text.index("## Seed paper vs this model") < positions[0] < text.index("## Notes")
+    mc, qmc = records.tolerance.summary, records.tolerance_qmc.summary
+    assert "Widths: SPEC section 5 typical column" in text
+    assert f"| samples | {mc['samples']} (requested {mc['samples_requested']}) |" in text
+    assert f"| seed | {mc['seed']} |" in text and f"| chunk size | {mc['chunk']} samples |" in text
+    assert "interference counts as a violation of every requirement" in text
+    assert "keeps its worst case over them" in text
+    for t in records.study.tolerances.tolerances:  # every tolerance with its width and unit
+        assert re.search(rf"\| {t.name} \| {t.distribution} \| [^|]+ \| {t.width():.3f} \| {t.unit} \|", text), t.name
+    for name, o in mc["outputs"].items():  # every output with its n and percentile source
+        assert re.search(rf"\| {name} \|.*\| {o['n']} \| {'exact' if o['exact_percentiles'] else 'histogram'}", text)
+    for r in records.study.requirements:  # MC and QMC side by side
+        a, b = mc["requirements"][r.output], qmc["requirements"][r.output]
+        sign = "\\<=" if r.sense == "max" else ">="
+        assert (f"| {r.output} | {sign} {r.limit:g} | {a['violations']} / {a['samples']} | {_pct(a['p'])} | "
+                f"{100 * a['interval'][0]:.3f} .. {100 * a['interval'][1]:.3f} % | {b['violations']} / "
+                f"{b['samples']} | {_pct(b['p'])} |") in text, r.output
+    assert f"| interference | - | {mc['interference']['violations']} / {mc['samples']} |" in text
+    assert f"| {_pct(mc['any_violation']['p'])} |" in text and f"| {_pct(qmc['any_violation']['p'])} |" in text
+    assert "linearisation at the nominal point is not defined where working pins tie" in text
+    assert "regression on the Monte Carlo sample" in text or "regression of each output" in text
+    for row in records.tolerance.sobol[records.tolerance.sobol.output == "backlash_arcmin"].itertuples():
+        assert f"| backlash_arcmin | {row.group} | {report._num(row.first_order)} |" in text
+    d = records.allocation.to_dict()
+    for t in d["tolerances"]:
+        row = f"| {t['name']} | {t['unit']} | {t['stated']:.3f} | 1 | {t['scale']:.3f} | {t['allocated']:.3f} |"
+        assert row in text, t["name"]
+    assert f"Cost {d['cost_before']:.4f} at the stated widths, {d['cost_after']:.4f} allocated." in text
+    assert f"{d['evaluations']} evaluations of the constraints" in text and f"{d['verify_samples']} samples" in text
+    assert ("met every constraint (feasible)" if d["feasible"] else "(infeasible)") in text
+    assert f"binding requirement: {d['binding']}" in text
+    assert ("Verification passed" if d["passed"] else "Verification FAILED") in text
+    rows = re.findall(r"^\| (MC|QMC) \| \d+ \| \d+ \| \d+ \|", text, flags=re.M)
+    assert len(rows) == len(records.tolerance.history) + len(records.tolerance_qmc.history)
+
+
+def test_no_tolerance_sections_without_a_tolerance_study(nominal_records, tmp_path):
+    assert nominal_records.tolerance is None and nominal_records.allocation is None
+    text = report.render_markdown(nominal_records)
+    assert not any(h in text for h in TOLERANCE_HEADINGS)
+    assert "tolerance_histograms.png" not in text and "sobol.png" not in text
+    assert report_tolerance.tolerance_blocks(nominal_records) == []
+    assert list(figures.figures_for(nominal_records)) == list(figures.FIGURES)
+    out = report.write_report(nominal_records, tmp_path / "run", {})
+    assert sorted(str(p.relative_to(out)) for p in out.rglob("*") if p.is_file()) == sorted(
+        _expected(nominal_records))
+    assert not (out / "tolerance.json").exists()
+
+
+def test_write_report_writes_the_tolerance_figures_and_tables(records, tmp_path):
+    out = report.write_report(records, tmp_path / "run", {})
+    for name in figures.TOLERANCE_FIGURES:
+        data = (out / "figures" / name).read_bytes()
+        assert data.startswith(PNG) and len(data) > 10_000, name
+    saved = json.loads((out / "tolerance.json").read_text(encoding="utf-8"))
+    any_violation = records.tolerance.summary["any_violation"]
+    assert saved["monte_carlo"]["any_violation"]["violations"] == any_violation["violations"]
+    assert saved["quasi_monte_carlo"]["method"] == "qmc"
+    assert saved["allocation"]["binding"] == records.allocation.binding
+    sobol = pd.read_csv(out / "tables" / "sobol.csv")
+    assert len(sobol) == len(records.tolerance.sobol)
+    assert sobol.total_order.to_numpy() == pytest.approx(records.tolerance.sobol.total_order.to_numpy(), rel=1e-12)
+    convergence = pd.read_csv(out / "tables" / "convergence.csv")
+    assert set(convergence.method) == {"mc", "qmc"}
+
+
+def test_tolerance_strings_are_escaped(records):
+    summary = {**records.tolerance.summary, "executor": "<script>x()</script>", "interval": "wilson <b>95%</b>"}
+    hostile = dataclasses.replace(records, tolerance=dataclasses.replace(records.tolerance, summary=summary))
+    text = report.render_markdown(hostile)
+    assert not re.search(r"(?<!\\)<", text)
+    assert "| executor | \\<script>x()\\</script> |" in text
+    page = report.render_html(hostile, {})
+    assert "<script" not in page and "<b>" not in page
+    assert "&lt;script&gt;x()&lt;/script&gt;" in page and "wilson &lt;b&gt;95%&lt;/b&gt;" in page
+
+
+def test_tolerance_study_without_requirements(records):
+    text = _without_tables(SEED.read_text(encoding="utf-8"), ("[requirements]", "[allocation]"))
+    study = load_study_text(text, name="free")
+    assert study.tolerances is not None and not study.requirements
+    free = dataclasses.replace(records, study=study, allocation=None)
+    md = report.render_markdown(free)
+    assert "No [requirements] in the study: no allocation." in md
+    assert "| backlash_arcmin | \\<=" not in md  # no requirement rows, only interference and any
+    assert "| interference | - |" in md
+    assert "for the main outputs" in md
+    assert figures.tolerance_outputs(free, required_only=True) == figures.ALWAYS_SHOWN
+    assert figures.make_figures(free).keys() == figures.figures_for(records).keys()
+
+
+def test_allocation_verdicts(records):
+    alloc = records.allocation
+    failed = dataclasses.replace(alloc, feasible=False, passed=False,
+                                 verified=(1.0,) + alloc.verified[1:])
+    text = report.render_markdown(dataclasses.replace(records, allocation=failed))
+    assert "did not meet every constraint (infeasible)" in text
+    assert "the least infeasible point found" in text
+    assert f"Verification FAILED: fresh estimates above their target: {alloc.requirements[0]}." in text
+    assert f"| {alloc.requirements[0]} |" in text and "| 100.000 % |" in text
+
+
+def test_convergence_figure_and_text_with_several_chunks(records):
+    history = pd.DataFrame({"chunk": [0, 1, 2], "samples": [4096, 8192, 12288], "violations": [289, 570, 860],
+                            "p": [289 / 4096, 570 / 8192, 860 / 12288], "low": [0.063, 0.065, 0.066],
+                            "high": [0.079, 0.075, 0.074]})
+    longer = dataclasses.replace(records, tolerance=dataclasses.replace(records.tolerance, history=history))
+    text = report.render_markdown(longer)
+    assert "| MC | 2 | 12288 | 860 | 6.999 % | 6.600 .. 7.400 % |" in text
+    assert "Each run is one chunk" not in text
+    ax = figures.plot_convergence(history, records.tolerance_qmc.history)
+    assert ax.get_xscale() == "log" and ax.get_xlim()[0] <= 4096 and ax.get_xlim()[1] >= 12288
+    assert len(ax.get_legend().get_texts()) == 2
+
+
+def test_tolerance_plot_functions_take_and_return_axes(records):
+    tol, req = records.tolerance, records.study.requirements[0]
+    calls = {"histogram": lambda ax: figures.plot_histogram(
+                 req.output, tol.histograms[req.output], tol.summary["outputs"][req.output], req,
+                 tol.summary["requirements"][req.output]["p"], records.summary[req.output], ax=ax),
+             "sobol": lambda ax: figures.plot_sobol(tol.sobol, req.output, ax=ax),
+             "convergence": lambda ax: figures.plot_convergence(tol.history, records.tolerance_qmc.history, ax=ax)}
+    for name, call in calls.items():
+        ax = call(None)
+        assert isinstance(ax, Axes) and ax.get_xlabel(), name
+        given = Figure().add_subplot()
+        assert call(given) is given, name
+    ax = calls["histogram"](None)  # the requirement line is drawn and labelled
+    assert any(f"requirement <= {req.limit:g}" in t.get_text() for t in ax.get_legend().get_texts())
+
+
+def test_integer_outputs_are_drawn_as_bars(records):
+    tol = records.tolerance
+    assert figures._integer_valued(*tol.histograms["teeth_in_contact"])
+    assert not figures._integer_valued(*tol.histograms["backlash_arcmin"])
+    req = next(r for r in records.study.requirements if r.output == "teeth_in_contact")
+    ax = figures.plot_histogram("teeth_in_contact", tol.histograms["teeth_in_contact"],
+                                tol.summary["outputs"]["teeth_in_contact"], req)
+    heights = [p.get_height() for p in ax.patches]
+    assert sum(heights) == tol.summary["outputs"]["teeth_in_contact"]["n"]
+    line = next(l for l in ax.get_lines() if l.get_label().startswith("requirement"))
+    assert line.get_xdata()[0] == req.limit - 0.5  # between the violating and the passing bars

@@ -1,0 +1,356 @@
+"""The tolerance-study sections of the report (issue 3), as blocks for :mod:`study.report`.
+
+:func:`tolerance_blocks` gives the sections when ``records.tolerance`` is not None (and nothing
+otherwise): settings and tolerances, output distributions, violation probabilities (plain and
+quasi Monte Carlo), Sobol indices, the regression contribution table, the allocation and the
+estimate against the sample count.  The blocks are those of :func:`study.report._blocks`, so the
+Markdown and the HTML show the same content; numbers have a fixed format per quantity (arcmin 4
+decimals, um 3, N 2, MPa 1, probabilities in % with 3, indices and shares 3).  Every number is
+read from the records; the only fixed text about the study is :data:`WIDTH_SOURCES`.
+:func:`tolerance_tables` gives the same records as full-precision tables (tables/*.csv).
+"""
+
+from __future__ import annotations
+
+import math
+
+import pandas as pd
+
+from study.figures import output_label, tolerance_outputs
+from study.report import _num, _value
+
+__all__ = ["WIDTH_SOURCES", "tolerance_blocks", "tolerance_tables", "tolerance_json"]
+
+#: Where the widths of a study come from, by study name, when no override changes a tolerance
+#: (the study file's comments are not in the records).
+WIDTH_SOURCES = {"seed": "SPEC section 5 typical column"}
+
+_METHODS = {"mc": "plain Monte Carlo (one seeded stream per chunk)",
+            "qmc": "quasi Monte Carlo (one scrambled Sobol sequence)"}
+_PER = {"pin": "each pin its own", "tooth": "each tooth its own", "all": "one value for the stage"}
+_SPECS = {"arcmin": ".4f", "um": ".3f", "N": ".2f", "MPa": ".1f", "-": ".2f"}
+
+
+def _spec(output: str) -> str:
+    return _SPECS.get(output_label(output)[1], ".3f")
+
+
+def _pct(p) -> str:
+    text = _num(None if p is None else 100.0 * p, ".3f")
+    return "-" if text == "-" else f"{text} %"
+
+
+def _interval(pair) -> str:
+    if pair is None:
+        return "-"
+    low, high = pair
+    return f"{_num(100.0 * low, '.3f')} .. {_num(100.0 * high, '.3f')} %"
+
+
+def _limit(req) -> str:
+    return f"{'<=' if req.sense == 'max' else '>='} {req.limit:g}"
+
+
+def _sources(st) -> str:
+    changed = any(o.split("=", 1)[0].strip().startswith("tolerances.") for o in st.overrides)
+    source = None if changed else WIDTH_SOURCES.get(st.name)
+    return source or "the study file's [tolerances] tables" + (" and the overrides" if changed else "")
+
+
+def _drawn(t) -> str:
+    f = t.factor
+    if t.distribution == "normal":
+        return f"mean {_num(t.mean / f, '.3f')}, sigma {_num(t.sigma / f, '.4f')} (width = 3 sigma)"
+    if t.distribution == "uniform":
+        return f"{_num(t.low / f, '.3f')} .. {_num(t.high / f, '.3f')} (width = half the range)"
+    return (f"mean {_num(t.mean / f, '.3f')}, sigma {_num(t.sigma / f, '.4f')}, truncated to "
+            f"{_num(t.low / f, '.3f')} .. {_num(t.high / f, '.3f')}")
+
+
+# -- sections -------------------------------------------------------------------------------
+
+def _settings_blocks(rec) -> list:
+    st, s = rec.study, rec.tolerance.summary
+    q = None if rec.tolerance_qmc is None else rec.tolerance_qmc.summary
+    gear = st.gear
+    periods = int(gear.pins) * (int(gear.teeth) if s["phase_span"] == "output turn" else 1)
+    span = periods * 360.0 / int(gear.pins)
+    stop = ("none" if s.get("stop_halfwidth") is None else
+            f"stop when P(any violation) is known to +-{_pct(s['stop_halfwidth'])}; "
+            + ("stopped early" if s["stopped_early"] else "not reached"))
+    model = s["clearance_model"]
+    nominal = st.options.clearance_model
+    rows = [
+        ["samples", f"{s['samples']} (requested {s['samples_requested']})"],
+        ["method", _METHODS.get(s["method"], s["method"])],
+        ["crank phases K per sample", f"{s['phases']} over one {s['phase_span']} ({span:g} deg = {periods} mesh "
+                                      f"periods 360/z_p): psi_k = (2 pi/z_p)(floor(k N/K) + (k + 1/2)/K), "
+                                      f"N = {periods}"],
+        ["phases psi_k [deg]", ", ".join(_num(p, ".4f") for p in s["phases_deg"])],
+        ["clearance model", model + ("" if model == nominal else
+                                     f" ([monte_carlo] clearance_model; the nominal results use '{nominal}')")],
+        ["interval of a probability", s["interval"]],
+        ["seed", str(s["seed"])],
+        ["chunk size", f"{s['chunk']} samples"],
+        ["executor", s["executor"]],
+        ["stopping rule", stop]]
+    if "sobol_samples" in s:
+        groups = len(st.tolerances.groups)
+        rows.append(["Sobol design", f"{s['sobol_samples']} rows of a scrambled Sobol pick-freeze design, "
+                                     f"(2 + {groups}) x {s['sobol_samples']} = {(2 + groups) * s['sobol_samples']} "
+                                     f"samples at the K phases"])
+    if q is not None:
+        rows.append(["quasi Monte Carlo run", f"{q['samples']} samples (requested {q['samples_requested']}), "
+                                              f"{_METHODS.get(q['method'], q['method'])}, seed {q['seed']}, "
+                                              f"K = {q['phases']}"])
+    tols = [[t.name, t.distribution, _PER.get(t.per, t.per), _num(t.width(), ".3f"), t.unit, _drawn(t)]
+            for t in st.tolerances.tolerances]
+    joint = [label for label, members in st.tolerances.groups if len(members) > 1]
+    return [
+        ("h", 2, "Tolerance study"),
+        ("p", f"Manufacturing and assembly errors propagated by Monte Carlo (issue 3). Widths: {_sources(st)}; "
+              f"a normal width is 3 sigma, a uniform one half the range, in the file's unit."),
+        ("table", ["item", "value"], rows),
+        ("table", ["error", "distribution", "per", "width", "unit", "drawn as"], tols),
+        ("p", "Correlated errors share a group in the Sobol and contribution tables: " + ", ".join(joint) + "."
+              if joint else "The errors are independent: one group each in the Sobol and contribution tables."),
+        ("p", f"Each sample draws every error once and is evaluated at the K = {s['phases']} crank phases above; "
+              f"it keeps its worst case over them (the largest value of every output, the smallest number of teeth "
+              f"in contact). A sample in which the disc interferes with the pins at any phase has no load results: "
+              f"interference counts as a violation of every requirement and the sample is excluded from the output "
+              f"statistics."),
+    ]
+
+
+def _distribution_blocks(rec) -> list:
+    s, reqs = rec.tolerance.summary, {r.output: r for r in rec.study.requirements}
+    out = s["outputs"]
+    rows = []
+    for name, o in out.items():
+        spec, unit = _spec(name), output_label(name)[1]
+        how = "exact" if o["exact_percentiles"] else f"histogram, +-{_num(o['resolution'], '.3g')} {unit}"
+        rows.append([name, unit, _limit(reqs[name]) if name in reqs else "-", _num(rec.summary.get(name), spec),
+                     *(_num(o[k], spec) for k in ("mean", "sd", "p01", "p50", "p99")), str(o["n"]), how])
+    interfering = sorted({o["n_nan"] for o in out.values()})
+    n_ok = sorted({o["n"] for o in out.values()})
+    return [
+        ("h", 3, "Output distributions"),
+        ("p", f"Worst case over the K phases of each of the {s['samples']} samples; n counts the samples without "
+              f"interference ({', '.join(map(str, n_ok))}; {', '.join(map(str, interfering))} interfering samples "
+              f"left out). Percentiles 'exact' are numpy's linear interpolation of every value; 'histogram' ones "
+              f"come from the streaming histogram, within the stated bin width. 'nominal' is the design without "
+              f"errors at psi = 0 with the '{rec.study.options.clearance_model}' clearance model (Key results), "
+              f"not a worst case over phases. Figure tolerance_histograms.png shows the distributions with the "
+              f"requirement limits."),
+        ("table", ["output", "unit", "requirement", "nominal", "mean", "sd", "p01", "p50", "p99", "n",
+                   "percentiles"], rows),
+    ]
+
+
+def _violation_blocks(rec) -> list:
+    s = rec.tolerance.summary
+    q = None if rec.tolerance_qmc is None else rec.tolerance_qmc.summary
+    reqs = {r.output: r for r in rec.study.requirements}
+
+    def cells(record):
+        if record is None:
+            return ["-", "-", "-"]
+        return [f"{record['violations']} / {record['samples']}", _pct(record["p"]), _interval(record["interval"])]
+
+    events = [(name, _limit(req), lambda summ, n=name: summ["requirements"].get(n)) for name, req in reqs.items()]
+    events += [("interference", "-", lambda summ: summ["interference"]),
+               ("any (at least one requirement, interference included)", "-", lambda summ: summ["any_violation"])]
+    rows = [[event, limit, *cells(pick(s)), *(cells(pick(q)) if q is not None else [])]
+            for event, limit, pick in events]
+    head = ["event", "limit", "MC violations", "MC p", "MC interval"]
+    if q is not None:
+        head += ["QMC violations", "QMC p", "QMC interval"]
+    return [
+        ("h", 3, "Violation probabilities"),
+        ("p", f"P(violation) of every requirement, of interference and of at least one requirement, with the "
+              f"{s['interval']} interval: the plain Monte Carlo run (MC)"
+              + (f" beside the same study on scrambled Sobol points (QMC; its interval treats the points as "
+                 f"independent)" if q is not None else "") + ". An interfering sample violates every requirement."),
+        ("table", head, rows),
+    ]
+
+
+def _sobol_blocks(rec) -> list:
+    tol = rec.tolerance
+    if tol.sobol is None:
+        return []
+    outputs = tolerance_outputs(rec, required_only=True)
+    table = tol.sobol[tol.sobol.output.isin(outputs)]
+    span = lambda low, high: f"{_num(low, '.3f')} .. {_num(high, '.3f')}"
+    rows = [[r.output, r.group, _num(r.first_order, ".3f"), span(r.first_low, r.first_high),
+             _num(r.total_order, ".3f"), span(r.total_low, r.total_high), str(r.n_used)]
+            for r in table.itertuples()]
+    first = table[["first_order", "first_low", "first_high"]].astype(float)
+    wide = int(((first.first_high - first.first_low) > 1.0).sum())
+    outside = int(((first.first_order < 0.0) | (first.first_order > 1.0)).sum())
+    blocks = [
+        ("h", 3, "Sobol indices"),
+        ("p", f"First-order (Saltelli 2010) and total-order (Jansen 1999) indices of each tolerance group by "
+              f"pick-freeze on {tol.summary['sobol_samples']} rows (samples with interference dropped: n used), "
+              f"with percentile-bootstrap intervals, for "
+              + ("the outputs with a requirement" if rec.study.requirements else "the main outputs")
+              + "; every output is in tables/sobol.csv. Figure sobol.png draws them."),
+        ("table", ["output", "tolerance", "first order", "first-order interval", "total order",
+                   "total-order interval", "n used"], rows),
+    ]
+    if wide or outside:
+        blocks.append(("p", f"With {tol.summary['sobol_samples']} rows the first-order indices are not resolved: "
+                            f"{wide} of {len(table)} first-order intervals are wider than 1 and {outside} estimates "
+                            f"fall outside [0, 1]. Read the total-order indices, or raise sobol_samples."))
+    return blocks
+
+
+def _contribution_blocks(rec) -> list:
+    c = rec.tolerance.contributions
+    if c is None or not len(c):
+        return []
+    outputs = [n for n in tolerance_outputs(rec) if n in set(c.output)]
+    groups = list(dict.fromkeys(c.group))
+    share = c.pivot(index="group", columns="output", values="share")
+    first = c.groupby("output", sort=False).first()
+    rows = [[g, *(_num(share.loc[g, n], ".3f") for n in outputs)] for g in groups]
+    rows.append(["R^2 of the regression", *(_num(first.loc[n, "r2"], ".3f") for n in outputs)])
+    rows.append(["samples", *(str(int(first.loc[n, "samples"])) for n in outputs)])
+    # pins whose clearance after take-up is below 1 nm: tied (the seed: the working segment)
+    tied = [int(p) for p, x in zip(rec.summary["pins"], rec.summary["clearance_um"]) if x is not None and abs(x) < 1e-3]
+    where = (f" (as in this design: pins {tied[0]}..{tied[-1]}, {len(tied)} working pins, at zero clearance after "
+             f"take-up)" if len(tied) > 1 else "")
+    blocks = [
+        ("h", 3, "Contribution table"),
+        ("p", f"A linearisation at the nominal point is not defined where working pins tie{where}: the worst case "
+              f"over pins has no derivative there. The shares therefore come from a linear regression of each "
+              f"output on the error values of the Monte Carlo sample (samples without interference): the share of "
+              f"the output's variance each group explains, and R^2 of the whole regression. A low R^2 means the "
+              f"output is far from linear in the errors; a share near zero does not exclude a non-linear "
+              f"influence (compare the Sobol total order). Every output is in tables/contributions.csv."),
+        ("table", ["tolerance", *outputs], rows),
+    ]
+    sobol = rec.tolerance.sobol
+    if sobol is not None:
+        both = c.merge(sobol, on=["output", "group"])
+        both = both[both.output.isin(outputs)]
+        if len(both):
+            gap = both.iloc[int((both.total_order - both.share).to_numpy(float).argmax())]
+            blocks.append(("p", f"Largest gap between the two: {gap.group} on {gap.output}, regression share "
+                                f"{_num(gap.share, '.3f')}, Sobol total order {_num(gap.total_order, '.3f')} "
+                                f"({_num(gap.total_low, '.3f')} .. {_num(gap.total_high, '.3f')})."))
+    return blocks
+
+
+def _allocation_blocks(rec) -> list:
+    a = rec.allocation
+    if a is None:
+        return [("h", 3, "Tolerance allocation"), ("p", "No [requirements] in the study: no allocation.")]
+    d, opts, st = a.to_dict(), rec.study.allocation, rec.study
+    reqs = {r.output: r for r in st.requirements}
+    rows = [[t["name"], t["unit"], _num(t["stated"], ".3f"), _num(opts.cost.get(t["name"], 1.0), ".3g"),
+             _num(t["scale"], ".3f"), _num(t["allocated"], ".3f")] for t in d["tolerances"]]
+    checks = [[r["output"], _limit(reqs[r["output"]]) if r["output"] in reqs else "-", _pct(r["target"]),
+               _pct(r["smoothed_upper95"]), _pct(r["verified"]), _pct(r["verified_upper95"]),
+               "yes" if r["verified"] <= r["target"] else "no"] for r in d["requirements"]]
+    stage = d["evaluations"] * d["samples"] * d["phases"]
+    if d["feasible"]:
+        verdict = f"The optimiser met every constraint (feasible); binding requirement: {d['binding'] or '-'}. "
+    else:
+        verdict = (f"The optimiser did not meet every constraint (infeasible); binding requirement: "
+                   f"{d['binding'] or '-'} (the largest constraint value; the widths above are the least infeasible "
+                   f"point found, not an allocation that meets the targets). ")
+    above = [r["output"] for r in d["requirements"] if r["verified"] > r["target"]]
+    verdict += ("Verification passed: every fresh estimate meets its target." if d["passed"] else
+                f"Verification FAILED: fresh estimates above their target: {', '.join(above) or '-'}.")
+    return [
+        ("h", 3, "Tolerance allocation"),
+        ("p", f"The cheapest widths whose violation probabilities meet their targets ({d['optimiser']}). Each "
+              f"width is its stated width times a factor s_k in [{_value(opts.lower)}, {_value(opts.upper)}] (for a "
+              f"bounded error at most up to its physical range); cost sum c_k / s_k^p with p = "
+              f"{_value(opts.cost_exponent)}. Constraint: the one-sided 95 % Wilson upper bound of each smoothed "
+              f"violation probability (logistic of width {_value(opts.smoothing)} x |limit|) at most its target, on "
+              f"{d['samples']} fixed samples (scrambled Sobol, common random numbers) at K = {d['phases']} crank "
+              f"phases: {d['evaluations']} evaluations of the constraints, {d['evaluations']} x {d['samples']} x "
+              f"{d['phases']} = {stage} stage evaluations. The optimum is verified by a fresh plain Monte Carlo run "
+              f"of {d['verify_samples']} samples at K = {d['verify_phases']} phases (the study's) with the plain "
+              f"indicator. Each output is the worst case over the K phases, so it grows with K: more phases find "
+              f"rarer mesh positions."),
+        ("table", ["error", "unit", "stated width", "cost weight c_k", "factor s_k", "allocated width"], rows),
+        ("p", f"Cost {_num(d['cost_before'], '.4f')} at the stated widths, {_num(d['cost_after'], '.4f')} allocated."),
+        ("table", ["requirement", "limit", "target", "smoothed 95 % bound at the optimum", "fresh estimate",
+                   "fresh 95 % upper bound", "fresh meets target"], checks),
+        ("p", verdict),
+    ]
+
+
+def _convergence_blocks(rec) -> list:
+    runs = [("MC", rec.tolerance.history), ("QMC", getattr(rec.tolerance_qmc, "history", None))]
+    rows = [[label, str(int(r.chunk)), str(int(r.samples)), str(int(r.violations)), _pct(r.p),
+             _interval((r.low, r.high))] for label, h in runs if h is not None for r in h.itertuples()]
+    blocks = [
+        ("h", 3, "Estimate against sample count"),
+        ("p", f"P(any violation) and its {rec.tolerance.summary['interval']} interval after each chunk of "
+              f"{rec.tolerance.summary['chunk']} samples, plain and quasi Monte Carlo (figure convergence.png, "
+              f"log sample axis)."),
+        ("table", ["run", "chunk", "samples", "violations", "p", "interval"], rows),
+    ]
+    if all(h is None or len(h) <= 1 for _, h in runs):
+        blocks.append(("p", f"Each run is one chunk, so each curve is one point; a run of "
+                            f"{rec.study.monte_carlo.samples} samples (the study's [monte_carlo] samples, without "
+                            f"--fast) gives a point per chunk."))
+    return blocks
+
+
+def tolerance_blocks(rec) -> list:
+    """The tolerance-study sections (blocks of :func:`study.report._blocks`); [] without a tolerance study."""
+    if rec.tolerance is None:
+        return []
+    return (_settings_blocks(rec) + _distribution_blocks(rec) + _violation_blocks(rec) + _sobol_blocks(rec)
+            + _contribution_blocks(rec) + _allocation_blocks(rec) + _convergence_blocks(rec))
+
+
+# -- full-precision tables ------------------------------------------------------------------
+
+def _violation_table(summary: dict, method: str) -> list[dict]:
+    rows = [{"method": method, "event": name, "sense": r["sense"], "limit": r["limit"], **{
+        k: r[k] for k in ("violations", "samples", "p")}, "low": r["interval"][0], "high": r["interval"][1]}
+        for name, r in summary["requirements"].items()]
+    for name in ("interference", "any_violation"):
+        r = summary[name]
+        rows.append({"method": method, "event": name, "sense": "", "limit": math.nan, "violations": r["violations"],
+                     "samples": r["samples"], "p": r["p"], "low": r["interval"][0], "high": r["interval"][1]})
+    return rows
+
+
+def tolerance_tables(rec) -> dict[str, pd.DataFrame]:
+    """tables/<name>.csv of the tolerance study, full precision; {} without one."""
+    if rec.tolerance is None:
+        return {}
+    runs = [("mc", rec.tolerance)] + ([("qmc", rec.tolerance_qmc)] if rec.tolerance_qmc is not None else [])
+    tables = {
+        "tolerances": pd.DataFrame(rec.tolerance.summary["tolerances"]),
+        "tolerance_outputs": pd.DataFrame([{"method": m, "output": name, **o} for m, r in runs
+                                           for name, o in r.summary["outputs"].items()]),
+        "violations": pd.DataFrame([row for m, r in runs for row in _violation_table(r.summary, m)]),
+        "convergence": pd.concat([r.history.assign(method=m) for m, r in runs if r.history is not None],
+                                 ignore_index=True),
+    }
+    if rec.tolerance.sobol is not None:
+        tables["sobol"] = rec.tolerance.sobol
+    if rec.tolerance.contributions is not None:
+        tables["contributions"] = rec.tolerance.contributions
+    if rec.allocation is not None:
+        d = rec.allocation.to_dict()
+        tables["allocation"] = pd.DataFrame(d["tolerances"])
+        tables["allocation_requirements"] = pd.DataFrame(d["requirements"])
+    return tables
+
+
+def tolerance_json(rec) -> dict | None:
+    """tolerance.json: both runs' summaries and the allocation record; None without a tolerance study."""
+    if rec.tolerance is None:
+        return None
+    return {"monte_carlo": rec.tolerance.summary,
+            "quasi_monte_carlo": None if rec.tolerance_qmc is None else rec.tolerance_qmc.summary,
+            "allocation": None if rec.allocation is None else rec.allocation.to_dict()}

@@ -1,0 +1,201 @@
+"""Tests of model/evaluate.py: the seed case V6 and the whole-stage evaluation on batches.
+
+V6 (SPEC section 6): T_c = 230 N*m, psi = 0, pins at 9 deg steps, lsq relief, corrected Hertz.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from model.evaluate import evaluate_stage
+from model.load import load_distribution
+from model.params import Modification, Relief
+
+
+def run(seed, model="exact", approach="puttock-thwaite", **kw):
+    return evaluate_stage(seed.gear, seed.material, kw.pop("mod", seed.topological), disc_torque=seed.disc_torque,
+                          band_torque=seed.band_torque, clearance_model=model, approach=approach, **kw)
+
+
+def contact_set(res):
+    return set(np.flatnonzero(res.load.contact).tolist())
+
+
+@pytest.mark.parametrize("model, approach, key", [
+    ("paper", "puttock-thwaite", "paper"),
+    ("consistent", "puttock-thwaite", "consistent"),
+    ("consistent", "johnson", "johnson"),
+])
+def test_v6_seed_case(seed, spec_ref, printed, model, approach, key):
+    """SPEC V6: paper -> 15 pins (2..16), F_max = 296.5 N; consistent -> 14 pins (3..16), 344.1 N;
+    consistent + Johnson -> 13 pins, 345.5 N.
+
+    Counts and pin numbers exactly; F_max to half a unit of the printed digit (0.05 N).
+    """
+    ref = spec_ref["v6"]
+    res = run(seed, model, approach)
+    assert res.converged
+    load = res.load
+    assert int(load.teeth_in_contact) == ref[f"{key}_pins"]
+    if key != "johnson":
+        first, last = load.pin_range()
+        assert (int(first), int(last)) == (ref[f"{key}_first"], ref[f"{key}_last"])
+    printed(load.reference_force, ref[f"{key}_f_max_N"], what=f"F_max {key}")
+
+
+def test_v6_pin3_is_marginal_in_the_consistent_model(seed, spec_ref, printed):
+    """SPEC V6: with `consistent` pin 3 is in contact by a margin of 0.03 um (delta_3 - Delta_3).
+
+    Half a unit of the printed digit (0.005 um).
+    """
+    res = run(seed, "consistent")
+    c, load = res.clearance, res.load
+    margin = abs(c.arm[3]) / 85.8 * load.max_deformation - c.clearance[3]
+    printed(margin, spec_ref["v6"]["consistent_pin3_margin_um"], scale=1e3, what="pin 3 margin")
+    assert load.contact[3]
+
+
+@pytest.mark.parametrize("approach", ["puttock-thwaite", "johnson"])
+def test_v6_exact_and_consistent_agree_except_marginal_pins(seed, approach):
+    """The exact path and `consistent` give the same contact set except pins whose margin is within the
+    closed forms' error at that pin.
+
+    A pin's margin is m_i = delta_i - Delta_i (in contact iff m_i > 0).  The two models differ in
+    Delta_i off the working segment (pin 3: 1.161 vs 1.428 um; pin 16: 0.468 vs 0.470 um) and in
+    delta_max (1.48 vs 1.51 um).  Puttock-Thwaite: both give pins 3..16 (exact F_max 337.4 N, no
+    SPEC value).  Johnson: the sets differ at both ends, exact 3..15, consistent 4..16: pin 3 has
+    margins +0.13 (exact) / -0.12 um (consistent) and pin 16 -0.001 / +0.002 um.  Asserted: every
+    pin in the symmetric difference has |m_i| below the difference of the two models' m_i at that
+    pin, i.e. it flips only because of the closed forms' error, and |m_i| < 0.3 um in both models.
+    """
+    exact, closed = run(seed, "exact", approach), run(seed, "consistent", approach)
+    diff = contact_set(exact) ^ contact_set(closed)
+    if approach == "puttock-thwaite":
+        assert diff == set()
+        assert (int(exact.load.teeth_in_contact), *map(int, exact.load.pin_range())) == (14, 3, 16)
+    else:
+        assert diff == {3, 16}
+
+    def margins(res):
+        return np.abs(res.clearance.arm) / 85.8 * res.load.max_deformation - res.clearance.clearance
+
+    me, mc = margins(exact), margins(closed)
+    for i in diff:
+        assert abs(me[i]) < abs(me[i] - mc[i]) and abs(mc[i]) < abs(me[i] - mc[i]), i
+        assert abs(me[i]) < 3e-4 and abs(mc[i]) < 3e-4, i
+
+
+def test_v6_seed_force_not_reproducible(seed, spec_ref, printed):
+    """SPEC V6 / E12: the seed's 393.27 N does not follow from its inputs: every reading gives 290-345.5 N,
+    and with zero-clearance working pins (30..135 deg: pins 4..15, nothing else loaded) F_max is 345.5 N:
+    the ceiling, since any further loaded pin takes a share of the torque and lowers F_max (so no
+    reading with zero-clearance working pins can reach 393.27 N).  F_max there is independent of the
+    contact approach (zero clearances: F_max = T_c/(r'_c sum (l_i/r'_c)^2)).
+
+    Half a unit of the printed 345.5; the range check is exact.
+    """
+    ref = spec_ref["v6"]
+    values = [float(run(seed, model, approach).load.reference_force)
+              for model in ("paper", "consistent", "exact") for approach in ("puttock-thwaite", "johnson")]
+    ceiling = []
+    c = run(seed, "consistent").clearance
+    lever = np.where(c.flank == 1, np.abs(c.arm), 0.0)
+    clear = np.full(40, np.nan)
+    clear[4:16] = 0.0
+    for approach in ("puttock-thwaite", "johnson"):
+        res = load_distribution(seed.gear, seed.material, lever, clear, seed.disc_torque, phi=c.phi, approach=approach)
+        ceiling.append(float(res.reference_force))
+        printed(res.reference_force, ref["zero_clearance_ceiling_N"], what=f"ceiling {approach}")
+    assert ceiling[0] == pytest.approx(ceiling[1], rel=1e-12)
+    assert all(ref["every_reading_low_N"] <= v <= ceiling[0] * (1 + 1e-12) for v in values), values
+    assert max(values) < ref["seed_claim_N"] - 40
+
+
+def _batch_and_singles(seed, model):
+    rot = np.array([1e-4, 2.331e-4, 3e-4])
+    phase = np.array([0.0, 0.02, 0.09])
+    batch = evaluate_stage(seed.gear, seed.material, Modification(rotation=rot, relief=seed.relief),
+                           disc_torque=seed.disc_torque, band_torque=seed.band_torque, phase=phase, clearance_model=model)
+    singles = [evaluate_stage(seed.gear, seed.material, Modification(rotation=float(rot[s]), relief=seed.relief),
+                              disc_torque=seed.disc_torque, band_torque=seed.band_torque, phase=float(phase[s]),
+                              clearance_model=model) for s in range(3)]
+    return batch, singles
+
+
+def _assert_batch_equals_single(batch, singles):
+    """Every field of sample s of the batch equals the single evaluation to 1e-12 (relative; 1e-12 mm absolute)."""
+    for s, one in enumerate(singles):
+        np.testing.assert_allclose(batch.clearance.clearance[s], one.clearance.clearance, rtol=0, atol=1e-12)
+        np.testing.assert_allclose(batch.clearance.free_angle[s], one.clearance.free_angle, rtol=1e-12)
+        assert batch.load.reference_force[s] == pytest.approx(float(one.load.reference_force), rel=1e-12)
+        np.testing.assert_allclose(batch.load.forces[s], one.load.forces, rtol=1e-12, atol=0)
+        for name in ("backlash", "lost_motion", "dead_band"):
+            assert getattr(batch, name)[s] == pytest.approx(float(getattr(one, name)), rel=1e-12), name
+
+
+def test_result_shapes_and_batch_equals_single(seed):
+    """evaluate_stage on a batch (S,) gives batch-shaped fields, each sample as evaluated alone (1e-12 relative).
+
+    `consistent` clearances: the closed forms and the load solve are per-sample, so the results agree
+    to rounding.
+    """
+    batch, singles = _batch_and_singles(seed, "consistent")
+    assert batch.clearance.gap.shape == (3, 40) and batch.clearance.free_angle.shape == (3, 2)
+    assert batch.load.forces.shape == (3, 40) and batch.load.reference_force.shape == (3,)
+    assert batch.backlash.shape == (3,) and batch.lost_motion.shape == (3,) and batch.windup_band.shape == (3, 2)
+    _assert_batch_equals_single(batch, singles)
+
+
+def test_exact_batch_equals_single_to_1e12(seed):
+    """STYLE.md invariant "batch result equals single result", to 1e-12, through the exact path.
+
+    FINDING (fixed): the exact take-up loop keeps re-evaluating the nearest points of samples
+    that have converged while others iterate, each time from a new warm start, so a sample's
+    clearances depend on its batch at the 1e-14 mm level (measured 1.3e-14 mm; the solver's own
+    tolerance is 1e-11 mm).  That moves F_max by 9e-13 relative and pin forces by up to 1.8e-11
+    relative (3.2e-9 N at pin 14 of sample 0).  Well inside the solver's accuracy, but not the
+    1e-12 identity asked for.
+    """
+    batch, singles = _batch_and_singles(seed, "exact")
+    _assert_batch_equals_single(batch, singles)
+
+
+def test_chunked_batch_equals_unchunked(seed):
+    """A batch larger than the chunk size (model.batch.CHUNK) gives the same per-sample results (1e-12)."""
+    from model.batch import CHUNK
+
+    size = CHUNK + 7
+    rng = np.random.default_rng(3)
+    eq = rng.uniform(0.0, 0.02, size)
+    mod = Modification(equidistant=eq, rotation=2e-4)
+    res = evaluate_stage(seed.gear, seed.material, mod, disc_torque=seed.disc_torque, band_torque=seed.band_torque,
+                         clearance_model="consistent")
+    assert res.load.reference_force.shape == (size,)
+    pick = [0, CHUNK - 1, CHUNK, size - 1]
+    small = evaluate_stage(seed.gear, seed.material, Modification(equidistant=eq[pick], rotation=2e-4),
+                           disc_torque=seed.disc_torque, band_torque=seed.band_torque, clearance_model="consistent")
+    np.testing.assert_allclose(res.load.reference_force[pick], small.load.reference_force, rtol=1e-12)
+    np.testing.assert_allclose(res.lost_motion[pick], small.lost_motion, rtol=1e-12)
+
+
+def test_seed_k1_reading_unmodified_disc_does_not_fit(seed):
+    """SPEC V2 / E1: with K1 = a*z_c/r_p the unmodified seed disc cuts 2.4 um into the pins: interference, NaN load."""
+    res = evaluate_stage(seed.gear_e1, seed.material, Modification(), disc_torque=seed.disc_torque,
+                         band_torque=seed.band_torque)
+    assert res.interference and np.isnan(res.load.reference_force)
+
+
+def test_relief_fit_switch_changes_only_the_relief_pins(seed):
+    """The `continuous` fit removes the steps at the segment limits: the working pins keep zero clearance,
+    the relief pins change (SPEC section 2); the free angle stays dd (1e-9 relative).
+    """
+    cont = Relief(working_segment=seed.relief.working_segment, root_clearance=0.04, tip_clearance=0.04,
+                  exponent=5 * math.sqrt(2), fit="continuous")
+    a = run(seed, mod=seed.topological)
+    b = run(seed, mod=Modification(rotation=seed.rotation, relief=cont))
+    np.testing.assert_allclose(b.clearance.free_angle, seed.rotation, rtol=1e-9)
+    np.testing.assert_allclose(b.clearance.clearance[4:16], 0.0, atol=1e-9)
+    assert np.all(np.abs(a.clearance.clearance[[1, 2, 3, 16, 17, 18]] - b.clearance.clearance[[1, 2, 3, 16, 17, 18]]) > 1e-5)
