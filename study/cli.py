@@ -166,6 +166,67 @@ def cmd_allocate(args) -> int:
     return EXIT_OK
 
 
+def cmd_simulate(args) -> int:
+    from inference.io import write_lost_motion_csv, write_profile_csv
+    from inference.simulate import simulate_lost_motion, simulate_profile
+    from study import manifest as mf
+    from study.schema import load_study
+
+    study = load_study(args.study, args.overrides)
+    options = {}
+    if args.noise is not None:
+        options["noise_um" if args.kind == "profile" else "noise_arcsec"] = args.noise
+    if args.outliers is not None:
+        if args.kind != "profile" or not 0 <= args.outliers < 0.5:
+            raise ModelInputError(f"--outliers {args.outliers} is for --kind profile only, with 0 <= fraction < 0.5")
+        options["outlier_fraction"] = args.outliers
+    if args.kind == "profile":
+        data, meta = simulate_profile(study, seed=args.seed, **options)
+    else:
+        data, meta = simulate_lost_motion(study, seed=args.seed, **options)
+    meta = {k: (v if isinstance(v, str) else json.dumps(v)) for k, v in meta.items()}
+    meta["command"] = " ".join(mf.command_line(args.argv))
+    meta["code"] = json.dumps(mf.git_commit())
+    (write_profile_csv if args.kind == "profile" else write_lost_motion_csv)(args.out, data, meta)
+    print(f"wrote {args.out}")
+    return EXIT_OK
+
+
+def cmd_fit(args) -> int:
+    from inference.fit import fit_study
+    from study import manifest as mf
+    from study.schema import load_study
+
+    study = load_study(args.study, args.overrides)
+    paths = args.data or list(study.inference.data)
+    if not paths:
+        raise ModelInputError("fit needs --data FILE.csv (or [inference.data] files = [...] in the study)")
+    out = args.out if args.out is not None else Path("reports") / study.name / "fit"
+    chain = out / "chain.h5"
+    if chain.exists() and not args.resume:
+        raise ModelInputError(f"{chain} holds a previous chain; use --resume to continue it or choose --out")
+    outcome = fit_study(study, paths, kind=args.kind, walkers=args.walkers, steps=args.steps, seed=args.seed,
+                        out_dir=out, resume=args.resume, progress=sys.stderr.isatty())
+    mf.write_text_atomic(out / "fit.json", mf.dumps(outcome.record))
+    if args.json:
+        print(json.dumps(outcome.record, indent=2, allow_nan=False))
+        return EXIT_OK
+    d = outcome.record["diagnostics"]
+    print(f"fit of {study.name} to {', '.join(x['path'] for x in outcome.record['data'])}: status {d['status']}, "
+          f"{d['n_steps']} steps x {d['n_walkers']} walkers, acceptance {d['acceptance']:.2f}, "
+          f"tau_max {max(d['tau']):.1f}, ESS min {min(d['ess']):.0f}")
+    print("  parameter                                   mean          sd         q05         q95   informed")
+    for name, p in outcome.record["parameters"].items():
+        if p.get("fixed"):
+            continue
+        print(f"  {name:40s}{p['mean']:12.5g}{p['sd']:12.4g}{p['q05']:12.5g}{p['q95']:12.5g}   "
+              f"{'yes' if p.get('informed') else 'NO (prior)'}")
+    for note in outcome.record["notes"]:
+        print(f"  note: {note}")
+    print(f"  results: {out / 'fit.json'}")
+    return EXIT_OK
+
+
 def _seed(text: str) -> int:
     try:
         value = int(text)
@@ -237,6 +298,29 @@ def _setup_allocate(p):
     p.add_argument("--json", action="store_true", help="print one JSON object")
 
 
+def _setup_simulate(p):
+    _add_study(p)
+    p.add_argument("--kind", required=True, choices=("profile", "lost-motion"), help="what to simulate")
+    p.add_argument("--seed", type=_seed, required=True, help="random seed of the noise and outliers")
+    p.add_argument("--out", type=Path, required=True, help="CSV file to write")
+    p.add_argument("--noise", type=float, default=None,
+                   help="noise sd: um for profiles (default 0.5), arcsec for lost motion (default 1.0)")
+    p.add_argument("--outliers", type=float, default=None,
+                   help="profile only: fraction of points moved by +-5 um (default 0)")
+
+
+def _setup_fit(p):
+    _add_study(p)
+    p.add_argument("--data", action="append", type=Path, default=[], help="data file (repeatable)")
+    p.add_argument("--kind", choices=("profile", "lost-motion"), default=None, help="confirm the kind of the data")
+    p.add_argument("--out", type=Path, default=None, help="folder of the chain and fit.json (reports/<study>/fit)")
+    p.add_argument("--walkers", type=_positive, default=None, help="emcee walkers (default [inference])")
+    p.add_argument("--steps", type=_positive, default=None, help="step cap (default [inference])")
+    p.add_argument("--seed", type=_seed, default=None, help="random seed (default [inference] seed)")
+    p.add_argument("--resume", action="store_true", help="continue the chain in --out to the requested length")
+    p.add_argument("--json", action="store_true", help="print one JSON object")
+
+
 #: Subcommands: name -> (help, argument setup, handler).
 COMMANDS = {
     "evaluate": ("evaluate the nominal design at crank phase 0", _setup_evaluate, cmd_evaluate),
@@ -245,6 +329,9 @@ COMMANDS = {
                   _setup_tolerance, cmd_tolerance),
     "allocate": ("allocate tolerance widths at the lowest cost (nlopt COBYLA), verified by a fresh run",
                  _setup_allocate, cmd_allocate),
+    "simulate": ("simulate profile traces or a lost-motion test from the study's design", _setup_simulate,
+                 cmd_simulate),
+    "fit": ("identify the as-ground modification from data (nlopt MAP start, emcee)", _setup_fit, cmd_fit),
 }
 
 

@@ -189,8 +189,19 @@ SCHEMA: dict[str, Table] = {
     )),
 }
 
-#: Tables parsed by study.tolerances (their keys are names of errors and outputs, not fixed keys).
-EXTENSION_TABLES = ("tolerances", "correlations", "requirements", "allocation.cost")
+SCHEMA["inference"] = Table((
+    Key("walkers", "int", 32, Range(4, None, lo_open=False), field="walkers"),
+    Key("steps", "int", 6000, Range(100, None, lo_open=False), field="steps"),
+    Key("seed", "int", 0, Range(0, None, lo_open=False), field="seed"),
+    Key("noise", "str", "gaussian", choices={"gaussian": None, "student-t": None}, field="noise"),
+    Key("student_dof", default=4.0, range=Range(1, None, lo_open=False), field="student_dof"),
+    Key("map_starts", "int", 8, Range(1, None, lo_open=False), field="map_starts"),
+    Key("check_every", "int", 100, Range(10, None, lo_open=False), field="check_every"),
+))
+
+#: Tables parsed by their own modules (their keys are names of errors, outputs and parameters).
+EXTENSION_TABLES = ("tolerances", "correlations", "requirements", "allocation.cost", "inference.priors",
+                    "inference.data")
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -244,6 +255,7 @@ class Study:
     rotation_value: float        # its value as given, in its unit [rad or mm]
     monte_carlo: "MonteCarloOptions" = None      # [monte_carlo]
     allocation: "AllocationOptions" = None       # [allocation] with [allocation.cost]
+    inference: "InferenceOptions" = None         # [inference] with [inference.priors] and [inference.data]
     tolerances: object = None    # study.tolerances.ToleranceModel, None without [tolerances]
     requirements: tuple = ()     # study.tolerances.Requirement entries
 
@@ -259,6 +271,22 @@ class MonteCarloOptions:
     stop_halfwidth: float | None
     seed: int
     clearance_model: str
+
+
+@dataclass(frozen=True, kw_only=True)
+class InferenceOptions:
+    """[inference]: sampler settings, noise model, priors ([inference.priors]) and data files."""
+
+    walkers: int
+    steps: int
+    seed: int
+    noise: str
+    student_dof: float
+    map_starts: int
+    check_every: int
+    priors: dict = field(default_factory=dict)
+    data: tuple = ()
+    """Data files named by the study ([inference.data] files = [...]), resolved against its folder."""
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -443,11 +471,11 @@ def _build(values: dict, fname: str) -> dict:
     return parts
 
 
-def _build_extensions(document: dict, values: dict, parts: dict, fname: str) -> dict:
+def _build_extensions(document: dict, values: dict, parts: dict, fname: str, base: Path | None = None) -> dict:
     """Tolerances, correlations, requirements and allocation costs (study.tolerances)."""
     from study.tolerances import ERRORS, parse_requirements, parse_tolerances
 
-    values = values["allocation"]
+    alloc = values["allocation"]
     tolerances = parse_tolerances(document.get("tolerances"), document.get("correlations"), parts, fname)
     cost = document.get("allocation", {}).get("cost", {})
     if not isinstance(cost, dict):
@@ -460,10 +488,37 @@ def _build_extensions(document: dict, values: dict, parts: dict, fname: str) -> 
         if isinstance(weight, bool) or not isinstance(weight, (int, float)) or not weight > 0 \
                 or not math.isfinite(weight):
             _fail(f"[allocation.cost] {name} = {_show(weight)} in {fname}; allowed: a finite weight > 0")
-    allocation = AllocationOptions(**{k.field: values[k.name] for k in SCHEMA["allocation"].keys},
+    allocation = AllocationOptions(**{k.field: alloc[k.name] for k in SCHEMA["allocation"].keys},
                                    cost={k: float(v) for k, v in cost.items()})
     requirements = parse_requirements(document.get("requirements"), fname, allocation.target)
-    return dict(tolerances=tolerances, requirements=requirements, allocation=allocation)
+    return dict(tolerances=tolerances, requirements=requirements, allocation=allocation,
+                inference=_inference(document, values, fname, base))
+
+
+def _inference(document: dict, values: dict, fname: str, base: Path | None) -> InferenceOptions:
+    """[inference] settings, its priors (checked now) and its data files."""
+    from inference.posterior import PARAMETERS
+    from inference.priors import prior_from_spec
+
+    raw = document.get("inference", {})
+    priors = raw.get("priors", {})
+    if not isinstance(priors, dict):
+        _fail(f"[inference.priors] in {fname} must be a table of parameter = {{ kind = args }}")
+    for name, spec in priors.items():
+        if name not in PARAMETERS:
+            _fail(f"unknown parameter [inference.priors] {name} in {fname}{_suggest(name, PARAMETERS)}; "
+                  f"allowed: {', '.join(PARAMETERS)}")
+        try:
+            prior_from_spec(name, spec)
+        except ModelInputError as exc:
+            _fail(f"[inference.priors] in {fname}: {exc}")
+    files = raw.get("data", {}).get("files", []) if isinstance(raw.get("data", {}), dict) else None
+    if not isinstance(files, list) or not all(isinstance(f, str) for f in files) or \
+            set(raw.get("data", {})) - {"files"}:
+        _fail(f"[inference.data] in {fname}: allowed: files = [\"path.csv\", ...] (paths relative to the study)")
+    data = tuple(str((base / f) if base is not None and not Path(f).is_absolute() else Path(f)) for f in files)
+    return InferenceOptions(**{k.field: values["inference"][k.name] for k in SCHEMA["inference"].keys},
+                            priors=dict(priors), data=data)
 
 
 # -- overrides --------------------------------------------------------------------------------
@@ -554,7 +609,7 @@ def _load(data: bytes, name: str, path: Path | None, fname: str, overrides: Iter
     values = _validate(document, where)
     parts = _build(values, where)
     try:
-        parts |= _build_extensions(document, values, parts, where)
+        parts |= _build_extensions(document, values, parts, where, None if path is None else path.parent)
     except ModelInputError as exc:
         if isinstance(exc, StudyError):
             raise

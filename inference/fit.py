@@ -1,0 +1,146 @@
+"""Fit the as-ground modification to data: MAP start by nlopt, emcee with checkpoints, summary and derived outputs.
+
+:func:`fit_study` reads the data files (their kind from their columns), builds the
+posterior (:mod:`inference.posterior`), finds a multi-start MAP point
+(:func:`inference.sampler.map_estimate`), starts the walkers in a small ball around
+it and samples with ``emcee.EnsembleSampler(vectorize=True)`` until converged (chain
+>= 50 tau_max, tau stable to 1 % between checks, acceptance in [0.15, 0.7]) or at
+the step cap, checkpointing to an HDF5 file so that ``resume`` continues a killed
+run to the requested length.  The result holds, for each parameter, the posterior
+mean, sd and 5/50/95 % quantiles next to the prior's, a flag where the data taught
+(almost) nothing, the diagnostics, and the posterior of the derived outputs (dead
+band, teeth in contact, F_max at the study's torque) over thinned draws.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from model.errors import ModelInputError
+from model.evaluate import stage_outputs
+
+from .io import read_data
+from .posterior import PARAMETERS, build_posterior
+from .sampler import map_estimate, run_emcee
+
+__all__ = ["FitOutcome", "fit_study", "DERIVED_DRAWS", "PRIOR_ONLY_RATIO"]
+
+#: Posterior draws used for the derived outputs.
+DERIVED_DRAWS = 256
+#: A posterior sd above this fraction of the prior sd: the data taught (almost) nothing.
+PRIOR_ONLY_RATIO = 0.8
+ARCMIN = 180.0 * 60.0 / math.pi
+
+
+@dataclass
+class FitOutcome:
+    """Everything ``topomod fit --json`` prints and the report's identification section shows."""
+
+    record: dict
+    posterior: object
+    result: object
+    """inference.sampler.FitResult."""
+    datasets: list
+    prior_draws: np.ndarray
+
+
+def _prior_summary(prior, rng):
+    draws = prior.sample(rng, 20000) if not prior.fixed else np.full(2, prior.value)
+    q = np.quantile(draws, [0.05, 0.5, 0.95])
+    return {"mean": float(np.mean(draws)), "sd": float(np.std(draws)), "q05": float(q[0]), "q50": float(q[1]),
+            "q95": float(q[2]), "describe": prior.describe()}
+
+
+def _derived(posterior, flat, rng) -> dict:
+    """Dead band, teeth in contact and F_max at the study torque over thinned posterior draws."""
+    study = posterior.study
+    take = flat[rng.choice(flat.shape[0], size=min(DERIVED_DRAWS, flat.shape[0]), replace=False)]
+    full = posterior.priors.full(take)
+    mod = posterior.modification(full)
+    if np.ndim(mod.rotation) == 0:
+        mod = dataclasses.replace(mod, rotation=np.full(full.shape[0], float(mod.rotation)))
+    load = study.load
+    out = stage_outputs(study.gear, study.material, mod, disc_torque=load.disc_torque,
+                        band_torque=study.options.lost_motion_band * load.rated_output_torque * load.disc_share,
+                        clearance_model=study.options.clearance_model, hertz=study.options.hertz,
+                        approach=study.options.approach)
+    record = {}
+    for name, key, factor in (("dead_band_arcmin", "dead_band", ARCMIN), ("teeth_in_contact", "teeth_in_contact", 1),
+                              ("max_contact_force_N", "max_contact_force", 1.0)):
+        v = np.asarray(out[key], float) * factor
+        v = v[np.isfinite(v)]
+        q = np.quantile(v, [0.05, 0.5, 0.95]) if v.size else [math.nan] * 3
+        record[name] = {"mean": float(np.mean(v)) if v.size else None, "sd": float(np.std(v)) if v.size else None,
+                        "q05": float(q[0]), "q50": float(q[1]), "q95": float(q[2]), "draws": int(v.size)}
+    record["interference_probability"] = float(np.mean(out["interference"]))
+    return record
+
+
+def fit_study(study, data_paths, *, kind=None, walkers=None, steps=None, seed=None, out_dir=None,
+              resume=False, progress=False) -> FitOutcome:
+    """Fit the study's modification to the data files (see the module docstring)."""
+    opts = study.inference
+    walkers = walkers or opts.walkers
+    steps = steps or opts.steps
+    seed = opts.seed if seed is None else seed
+    datasets = [read_data(Path(p), gear=study.gear, kind=kind) for p in data_paths]
+    if not datasets:
+        raise ModelInputError("fit needs at least one --data file (or [inference] data in the study)")
+    posterior = build_posterior(study, datasets, priors=opts.priors, noise=opts.noise, dof=opts.student_dof)
+    names = posterior.names
+    if walkers < 2 * len(names):
+        raise ModelInputError(f"--walkers {walkers} is too few for {len(names)} parameters; allowed: >= "
+                              f"{2 * len(names)}")
+    ss = np.random.SeedSequence(seed)
+    rng_map, rng_post = (np.random.default_rng(s) for s in ss.spawn(2))
+    theta_map, value, details = map_estimate(posterior, posterior.priors.bounds, starts=opts.map_starts,
+                                             rng=rng_map, sample=posterior.priors.sample)
+    backend = None if out_dir is None else Path(out_dir) / "chain.h5"
+    if backend is not None:
+        backend.parent.mkdir(parents=True, exist_ok=True)
+    result = run_emcee(posterior, theta_map, walkers=walkers, steps=steps, seed=seed, backend=backend,
+                       resume=resume, check_every=opts.check_every, progress=progress,
+                       bounds=posterior.priors.bounds)
+    summary = result.summary(names)
+    rng_prior = np.random.default_rng(ss.spawn(3)[2])
+    parameters = {}
+    for name in posterior.priors.names:
+        prior = posterior.priors.priors[name]
+        entry = dict(summary[name]) if name in summary else {}
+        entry["prior"] = _prior_summary(prior, rng_prior)
+        entry["fixed"] = bool(prior.fixed)
+        if name in summary:
+            entry["informed"] = bool(entry["sd"] < PRIOR_ONLY_RATIO * entry["prior"]["sd"])
+        parameters[name] = entry
+    # the global parameters this data cannot inform keep their prior (e.g. the relief from lost motion)
+    for name in ("root_clearance_mm", "tip_clearance_mm", "exponent_per_rad"):
+        if name not in parameters and study.modification.relief is not None:
+            spec = opts.priors.get(name, PARAMETERS[name][1])
+            from .priors import prior_from_spec
+            prior = prior_from_spec(name, spec)
+            parameters[name] = {**_prior_summary(prior, rng_prior), "prior": _prior_summary(prior, rng_prior),
+                                "fixed": False, "informed": False, "from": "prior (not in this data's model)"}
+    kinds = sorted({d.kind for d in posterior.datasets})
+    notes = []
+    if "lost-motion" in kinds and "profile" not in kinds:
+        notes.append("Lost motion alone measures the whole dead band: the rotation Delta-delta, the crank play and "
+                     "the other stage's backlash add up, so Delta-delta is separated from them only by their "
+                     "priors; the relief (root and tip clearances, exponent) does not enter the lost-motion model.")
+    flat = result.samples if result.samples.size else result.chain.reshape(-1, len(names))
+    derived = _derived(posterior, flat, np.random.default_rng(ss.spawn(4)[3]))
+    record = {
+        "study": study.name, "data": [{"path": str(d.path), "kind": d.kind, "points": int(np.size(
+            d.deviation if d.kind == "profile" else d.angle)), "tag": d.tag} for d in posterior.datasets],
+        "noise_model": opts.noise, "student_dof": opts.student_dof if opts.noise == "student-t" else None,
+        "parameters": parameters, "diagnostics": result.diagnostics(), "map": dict(zip(names, map(float, theta_map))),
+        "map_log_posterior": float(value), "map_starts": details.get("starts") and len(details["starts"]),
+        "derived": derived, "notes": notes, "seed": seed,
+        "checkpoint": None if backend is None else str(backend),
+    }
+    return FitOutcome(record=record, posterior=posterior, result=result, datasets=posterior.datasets,
+                      prior_draws=posterior.priors.sample(rng_prior, 4000))

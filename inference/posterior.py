@@ -1,0 +1,216 @@
+"""The log-posterior of the as-ground modification given profile traces and lost-motion tests.
+
+Parameters are sampled in the units of their names (``rotation_rad``, ``noise_um``,
+``friction_Nm`` ...), so that study files, priors and results read the same; the
+model gets internal units.  Global parameters: the rotation Delta-delta and, when
+profile traces are fitted and the study has a relief, the relief's root and tip
+clearances and exponent.  Each data file brings its own nuisances (named
+``NAME:FILE``): a profile file its alignment angle alpha (clockwise +), mounting
+eccentricity (e_x, e_y) and noise scale; a lost-motion file the crank play, the other
+stage's backlash and compliance, a friction torque, the sensor's zero offset and
+its noise scale.  The log-posterior takes ``(n_walkers, n_params)`` and returns
+``(n_walkers,)``; a walker outside a prior's support, or outside the model's valid
+range, gets -inf without evaluating the model.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+from scipy import special
+
+from model.errors import ModelInputError
+
+from .lost_motion_model import branches_from_sequence, lost_motion_angle, windup_table
+from .priors import PriorSet, prior_from_spec
+from .profile_model import profile_deviation
+
+__all__ = ["PARAMETERS", "Posterior", "build_posterior", "NOISE_MODELS"]
+
+ARCMIN = math.pi / 10800.0
+ARCSEC = math.pi / 648000.0
+
+#: Parameters: name -> (internal units per unit of the name, default prior, scope).
+PARAMETERS = {
+    "rotation_rad": (1.0, {"uniform": [0.0, 1e-3]}, "global"),
+    "root_clearance_mm": (1.0, {"uniform": [0.0, 0.1]}, "relief"),
+    "tip_clearance_mm": (1.0, {"uniform": [0.0, 0.1]}, "relief"),
+    "exponent_per_rad": (1.0, {"uniform": [1.0, 20.0]}, "relief"),
+    "alignment_rad": (1.0, {"normal": [0.0, 5e-4]}, "profile"),
+    "offset_x_mm": (1.0, {"normal": [0.0, 0.01]}, "profile"),
+    "offset_y_mm": (1.0, {"normal": [0.0, 0.01]}, "profile"),
+    "noise_um": (1e-3, {"halfnormal": 1.0}, "profile"),
+    "crank_play_arcmin": (ARCMIN, {"halfnormal": 0.3}, "lost-motion"),
+    "other_backlash_arcmin": (ARCMIN, {"halfnormal": 0.5}, "lost-motion"),
+    "other_compliance_arcmin_per_kNm": (ARCMIN / 1e6, {"halfnormal": 2.0}, "lost-motion"),
+    "friction_Nm": (1e3, {"halfnormal": 5.0}, "lost-motion"),
+    "angle_offset_arcsec": (ARCSEC, {"normal": [0.0, 60.0]}, "lost-motion"),
+    "angle_noise_arcsec": (ARCSEC, {"halfnormal": 5.0}, "lost-motion"),
+}
+
+#: Where the model is defined (beyond the priors): name -> (low, high) in the units of the name.
+VALID = {"rotation_rad": (0.0, 0.02), "root_clearance_mm": (0.0, math.inf), "tip_clearance_mm": (0.0, math.inf),
+         "exponent_per_rad": (1e-6, 200.0), "noise_um": (1e-9, math.inf), "angle_noise_arcsec": (1e-9, math.inf)}
+
+
+def _gaussian(r, scale, dof):
+    return -0.5 * np.sum(r * r, axis=-1) - r.shape[-1] * (np.log(scale) + 0.5 * math.log(2 * math.pi))
+
+
+def _student(r, scale, dof):
+    const = special.gammaln((dof + 1) / 2) - special.gammaln(dof / 2) - 0.5 * math.log(dof * math.pi)
+    return np.sum(const - 0.5 * (dof + 1) * np.log1p(r * r / dof), axis=-1) - r.shape[-1] * np.log(scale)
+
+
+#: Noise models by name: log-likelihood of standardised residuals r (W, n) with scale (W,).
+NOISE_MODELS = {"gaussian": _gaussian, "student-t": _student}
+
+
+@dataclass
+class Posterior:
+    """The log-posterior of a study and its data files; call it with ``(W, P)``."""
+
+    study: object
+    datasets: list
+    """inference.io ProfileData / LostMotionData, in the order given."""
+    priors: PriorSet
+    noise: str
+    dof: float
+    tables: dict = dataclasses.field(default_factory=dict)
+    """Wind-up tables of the lost-motion files."""
+
+    @property
+    def names(self) -> list:
+        return self.priors.free_names
+
+    def _column(self, theta_full, name):
+        return theta_full[:, self.priors.names.index(name)] * PARAMETERS[name.split(":")[0]][0]
+
+    def _value(self, full, name, default):
+        return self._column(full, name) if name in self.priors.names else default
+
+    def __call__(self, theta) -> np.ndarray:
+        theta = np.atleast_2d(np.asarray(theta, float))
+        out = self.priors.logpdf(theta)
+        full = self.priors.full(theta)
+        for name, (lo, hi) in VALID.items():
+            for k, n in enumerate(self.priors.names):
+                if n.split(":")[0] == name:
+                    out = np.where((full[:, k] >= lo) & (full[:, k] < hi), out, -np.inf)
+        ok = np.isfinite(out)
+        if ok.any():
+            out[ok] = out[ok] + self.log_likelihood(full[ok])
+        return np.where(np.isfinite(out), out, -np.inf)
+
+    def modification(self, full):
+        """The as-ground modification of every row of full parameter vectors ``(W, P_all)``."""
+        mod = self.study.modification
+        changes = {"rotation": self._value(full, "rotation_rad", mod.rotation)}
+        if mod.relief is not None and "root_clearance_mm" in self.priors.names:
+            changes["relief"] = dataclasses.replace(
+                mod.relief, root_clearance=self._column(full, "root_clearance_mm"),
+                tip_clearance=self._column(full, "tip_clearance_mm"),
+                exponent=self._column(full, "exponent_per_rad"))
+        return dataclasses.replace(mod, **changes)
+
+    def predict(self, full, data) -> np.ndarray:
+        """Model prediction for one data set, ``(W, n)`` in internal units (mm or rad)."""
+        tag = ":" + data.tag
+        if data.kind == "profile":
+            return profile_deviation(self.study.gear, self.modification(full), data.tooth, data.flank, data.phi,
+                                     alignment=self._value(full, "alignment_rad" + tag, 0.0),
+                                     offset_x=self._value(full, "offset_x_mm" + tag, 0.0),
+                                     offset_y=self._value(full, "offset_y_mm" + tag, 0.0))
+        return lost_motion_angle(
+            self.study, self.tables[data.tag], data.torque, data.branch_used,
+            rotation=self._value(full, "rotation_rad", self.study.modification.rotation),
+            crank_play=self._column(full, "crank_play_arcmin" + tag),
+            other_backlash=self._column(full, "other_backlash_arcmin" + tag),
+            other_compliance=self._column(full, "other_compliance_arcmin_per_kNm" + tag),
+            friction=self._column(full, "friction_Nm" + tag), offset=self._column(full, "angle_offset_arcsec" + tag))
+
+    def log_likelihood(self, full) -> np.ndarray:
+        total = np.zeros(full.shape[0])
+        for data in self.datasets:
+            pred = self.predict(full, data)
+            noise = "noise_um" if data.kind == "profile" else "angle_noise_arcsec"
+            scale = self._column(full, noise + ":" + data.tag)
+            observed = data.deviation if data.kind == "profile" else data.angle
+            r = (observed - pred) / scale[:, None]
+            value = NOISE_MODELS[self.noise](r, scale, self.dof)
+            total = total + np.where(np.all(np.isfinite(pred), axis=-1), value, -np.inf)
+        return total
+
+
+def _tagged(data, index):
+    """Give every data set a kind, a unique tag (file stem) and, for lost motion, the branches used."""
+    stem = Path(str(getattr(data, "path", None) or f"data{index}")).stem
+    kind = "lost-motion" if hasattr(data, "torque") else "profile"
+    extra = {"kind": kind, "tag": stem}
+    if kind == "lost-motion":
+        branch = np.asarray(data.branch)
+        extra["branch_used"] = np.where(branch != 0, branch, branches_from_sequence(data.torque))
+    return _Tagged(data, extra)
+
+
+class _Tagged:
+    """A data set with the extra attributes the posterior needs (the data itself is frozen)."""
+
+    def __init__(self, data, extra):
+        self._data, self.__dict__["_extra"] = data, extra
+
+    def __getattr__(self, name):
+        extra = self.__dict__["_extra"]
+        return extra[name] if name in extra else getattr(self.__dict__["_data"], name)
+
+
+def build_posterior(study, datasets, *, priors: dict | None = None, noise: str = "gaussian",
+                    dof: float = 4.0) -> Posterior:
+    """The posterior of the study's modification given ``datasets`` (inference.io records).
+
+    ``priors`` maps parameter names (without the file suffix) to study-file prior specs and
+    overrides the defaults of :data:`PARAMETERS`.  The alignment angle of a profile file is
+    free only when the file has both flanks: with one flank alpha and Delta-delta enter as
+    (alpha - Delta-delta) |l| and cannot be told apart; a prior that frees it for such a file
+    is refused.
+    """
+    if noise not in NOISE_MODELS:
+        raise ModelInputError(f"noise = {noise!r} is not known; allowed: {', '.join(NOISE_MODELS)}")
+    priors = dict(priors or {})
+    unknown = set(priors) - set(PARAMETERS)
+    if unknown:
+        raise ModelInputError(f"[inference.priors] {sorted(unknown)[0]} is not a parameter; allowed: "
+                              f"{', '.join(PARAMETERS)}")
+    tagged = [_tagged(d, i) for i, d in enumerate(datasets)]
+    tags = [d.tag for d in tagged]
+    if len(set(tags)) != len(tags):
+        raise ModelInputError(f"data files must have different names, got {tags}")
+    kinds = {d.kind for d in tagged}
+    spec = lambda name: priors.get(name, PARAMETERS[name][1])
+    chosen = {"rotation_rad": prior_from_spec("rotation_rad", spec("rotation_rad"))}
+    if "profile" in kinds and study.modification.relief is not None:
+        for name in ("root_clearance_mm", "tip_clearance_mm", "exponent_per_rad"):
+            chosen[name] = prior_from_spec(name, spec(name))
+    tables = {}
+    for d in tagged:
+        scope = d.kind
+        for name, (_, _, where) in PARAMETERS.items():
+            if where != scope:
+                continue
+            prior = prior_from_spec(name, spec(name))
+            if name == "alignment_rad" and len(set(np.asarray(d.flank).tolist())) < 2:
+                if not prior.fixed:
+                    raise ModelInputError(
+                        f"{d.path}: only one flank is measured, so the alignment angle alpha cannot be told apart "
+                        f"from the rotation Delta-delta (both enter as (alpha - Delta-delta)*l); measure both flanks "
+                        f"or fix it: [inference.priors] alignment_rad = {{ fixed = 0.0 }}")
+            chosen[f"{name}:{d.tag}"] = prior
+        if d.kind == "lost-motion":
+            top = float(np.max(np.abs(d.torque))) * study.load.disc_share * 1.5
+            tables[d.tag] = windup_table(study, top)
+    return Posterior(study=study, datasets=tagged, priors=PriorSet(chosen), noise=noise, dof=float(dof),
+                     tables=tables)
