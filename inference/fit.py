@@ -81,8 +81,12 @@ def _derived(posterior, flat, rng) -> dict:
     return record
 
 
+#: Evaluation cap of each local MAP run (BOBYQA from a prior draw).
+MAP_EVALUATIONS = 600
+
+
 def fit_study(study, data_paths, *, kind=None, walkers=None, steps=None, seed=None, out_dir=None,
-              resume=False, progress=False) -> FitOutcome:
+              resume=False, progress=False, map_starts=None) -> FitOutcome:
     """Fit the study's modification to the data files (see the module docstring)."""
     opts = study.inference
     walkers = walkers or opts.walkers
@@ -98,8 +102,8 @@ def fit_study(study, data_paths, *, kind=None, walkers=None, steps=None, seed=No
                               f"{2 * len(names)}")
     ss = np.random.SeedSequence(seed)
     rng_map, rng_post = (np.random.default_rng(s) for s in ss.spawn(2))
-    theta_map, value, details = map_estimate(posterior, posterior.priors.bounds, starts=opts.map_starts,
-                                             rng=rng_map, sample=posterior.priors.sample)
+    theta_map, value, details = map_estimate(posterior, posterior.priors.bounds, starts=map_starts or opts.map_starts,
+                                             rng=rng_map, sample=posterior.priors.sample, max_eval=MAP_EVALUATIONS)
     backend = None if out_dir is None else Path(out_dir) / "chain.h5"
     if backend is not None:
         backend.parent.mkdir(parents=True, exist_ok=True)

@@ -141,6 +141,8 @@ class Records:
     """The same study with scrambled Sobol points (estimate against sample count), no Sobol indices."""
     allocation: object = None
     """study.allocation.AllocationResult, None without [requirements]."""
+    fit: object = None
+    """inference.fit.FitOutcome of the study's [inference.data] files, None without data."""
 
 
 def _pin_table(study, result: StageResult) -> pd.DataFrame:
@@ -330,6 +332,8 @@ def _seed_tables(study, result: StageResult) -> tuple[pd.DataFrame, pd.DataFrame
 
 #: Tolerance-study sizes of ``--fast`` runs (the golden report uses them).
 FAST_TOLERANCE = dict(samples=4096, sobol_samples=64, allocation_samples=512)
+#: emcee step cap of ``--fast`` runs (the status then says how far the chain got).
+FAST_FIT_STEPS = 600
 
 
 def tolerance_records(study, *, fast: bool, seed: int | None = None, executor=None):
@@ -368,10 +372,15 @@ def build_records(study, *, fast: bool = False, seed: int | None = None, executo
         notes.append("The disc interferes with the pins (negative dead band): no load results.")
     if not s["converged"] or not bool(sweep.converged.all()):
         notes.append("An iterative solver did not converge for some evaluations; their values are flagged.")
-    tolerance = tolerance_qmc = allocation = None
+    tolerance = tolerance_qmc = allocation = fit = None
     if study.tolerances is not None:
         tolerance, tolerance_qmc, allocation = tolerance_records(study, fast=fast, seed=seed, executor=executor)
+    if study.inference is not None and study.inference.data:
+        from inference.fit import fit_study
+
+        fit = fit_study(study, study.inference.data, steps=FAST_FIT_STEPS if fast else None,
+                        map_starts=2 if fast else None)
     return Records(study=study, summary=s, pins=pins, profile=profile, relief=relief, torque_angle=torque_angle,
                    phase_sweep=sweep, seed_comparison=comparison, errata=errata, readings=readings,
                    lost_motion=marks, notes=notes, tolerance=tolerance, tolerance_qmc=tolerance_qmc,
-                   allocation=allocation)
+                   allocation=allocation, fit=fit)

@@ -1,0 +1,249 @@
+"""Validation of the identification (issue 4, item 7): recovery, coverage, grid posterior, resume, bad data.
+
+The data seeds below were fixed before the first fit was run.  Statistical checks
+state their tolerance; coverage runs over 100 replicates so that no result rests on
+one lucky seed.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from inference.fit import fit_study
+from inference.io import read_data, write_profile_csv
+from inference.posterior import build_posterior
+from inference.profile_model import first_order_deviation, profile_deviation
+from inference.simulate import simulate_lost_motion, simulate_profile
+from study.cli import main
+from study.schema import load_study, load_study_text
+
+ROOT = Path(__file__).resolve().parents[2]
+SEED_TEXT = (ROOT / "study" / "seed.toml").read_text()
+FORWARD_TEXT = SEED_TEXT.split("\n# ----")[0] + "\n"  # the design, without tolerance and inference tables
+DATA_SEEDS = {"recovery": 1001, "grid": 7, "coverage": 500, "resume": 11}
+
+
+SMALL_INFERENCE = """
+[inference]
+walkers = 16
+steps = 3000
+seed = 3
+map_starts = 2
+check_every = 100
+[inference.priors]
+root_clearance_mm = { fixed = 0.04 }
+tip_clearance_mm = { fixed = 0.04 }
+exponent_per_rad = { fixed = 7.0710678 }
+alignment_rad = { fixed = 0.0 }
+offset_x_mm = { fixed = 0.0 }
+offset_y_mm = { fixed = 0.0 }
+"""
+
+
+def small_study(priors: str = "", extra: str = ""):
+    """The seed design with only rotation_rad and noise_um free (the cheap configuration)."""
+    return load_study_text(FORWARD_TEXT + SMALL_INFERENCE + priors + extra, name="small")
+
+
+def small_data(study, seed, tmp_path, rotation=None, noise_um=0.5, name="d.csv"):
+    import dataclasses
+
+    if rotation is not None:
+        study = dataclasses.replace(study, modification=dataclasses.replace(study.modification, rotation=rotation))
+    data, meta = simulate_profile(study, seed=seed, teeth=(1, 20), points_per_flank=15, noise_um=noise_um,
+                                  alignment_arcsec=0.0, offset_x_um=0.0, offset_y_um=0.0)
+    path = tmp_path / name
+    write_profile_csv(path, data, {k: str(v) for k, v in meta.items()})
+    return path
+
+
+def test_exact_deviation_against_first_order_and_a_polyline_oracle():
+    """The exact deviation agrees with its linearisation to 0.2 um away from the tip and from the relief steps
+    (within ~0.3 deg of a step the rotation slides the step under the normal: up to 1 um), and with an
+    independent oracle (intersection of the normal line with a 2e5-point polyline of the modified,
+    turned and shifted flank) to 1e-6 mm everywhere it is defined."""
+    study = load_study(ROOT / "study" / "seed.toml")
+    g, m = study.gear, study.modification
+    phi = np.radians(np.concatenate([np.linspace(5, 28, 10), np.linspace(32, 133, 12), np.linspace(137, 150, 8)]))
+    tooth, flank = np.full(phi.size, 7), np.tile([1, -1], 15)
+    kw = dict(alignment=3e-5, offset_x=2e-3, offset_y=-1e-3)
+    exact = profile_deviation(g, m, tooth, flank, phi, **kw)
+    linear = first_order_deviation(g, m, tooth, flank, phi, **kw)
+    assert np.max(np.abs(exact - linear)) < 2e-4
+    # oracle: polyline of the modified profile (model.profile.modified_profile), turned and shifted
+    from inference.profile_model import profile_parameter, standard_point
+    from model.profile import modified_profile
+
+    t = profile_parameter(tooth, flank, phi)
+    px, py, nx, ny = standard_point(g, t)
+    for i in range(phi.size):
+        tt = np.linspace(t[i] - 0.05, t[i] + 0.05, 200001)
+        x, y = modified_profile(g, m, tt)
+        c, s = math.cos(kw["alignment"]), math.sin(kw["alignment"])
+        x, y = x * c + y * s + kw["offset_x"], -x * s + y * c + kw["offset_y"]
+        side = (x - px[i]) * ny[i] - (y - py[i]) * nx[i]  # which side of the normal line
+        k = np.flatnonzero(np.sign(side[:-1]) != np.sign(side[1:]))[0]
+        w = side[k] / (side[k] - side[k + 1])
+        qx, qy = x[k] + w * (x[k + 1] - x[k]), y[k] + w * (y[k + 1] - y[k])
+        assert exact[i] == pytest.approx((qx - px[i]) * nx[i] + (qy - py[i]) * ny[i], abs=1e-6)
+
+
+def test_one_flank_refuses_a_free_alignment(tmp_path):
+    study = load_study(ROOT / "study" / "seed.toml")
+    data, _ = simulate_profile(study, seed=1, teeth=(1,), points_per_flank=15)
+    keep = data.flank > 0
+    from inference.io import ProfileData
+    one = ProfileData(tooth=data.tooth[keep], flank=data.flank[keep], phi=data.phi[keep],
+                      deviation=data.deviation[keep], path=tmp_path / "right.csv")
+    with pytest.raises(ValueError, match="only one flank"):
+        build_posterior(study, [one])
+    post = build_posterior(study, [one], priors={"alignment_rad": {"fixed": 0.0}})
+    assert "alignment_rad:right" not in post.names
+
+
+def test_log_posterior_is_vectorised_and_minus_inf_outside_the_prior(tmp_path):
+    study = small_study()
+    post = build_posterior(study, [read_data(small_data(study, 3, tmp_path), gear=study.gear)],
+                           priors=study.inference.priors)
+    theta = np.array([[2.3e-4, 0.5], [2.4e-4, 0.6], [-1e-4, 0.5], [2.3e-4, -1.0]])
+    lp = post(theta)
+    assert lp.shape == (4,) and np.all(np.isfinite(lp[:2])) and np.all(lp[2:] == -np.inf)
+    np.testing.assert_allclose(lp[:2], [post(theta[i:i + 1])[0] for i in range(2)], rtol=1e-12)
+
+
+@pytest.mark.slow
+def test_recovers_the_documented_truth_of_the_shipped_profile_set():
+    """data/profile_seed.csv (seed 1001): every parameter's posterior mean within 3 posterior sd of the truth in
+    its metadata, status converged."""
+    study = load_study(ROOT / "study" / "seed.toml")
+    data_path = ROOT / "data" / "profile_seed.csv"
+    meta = read_data(data_path, gear=study.gear).metadata
+    outcome = fit_study(study, [data_path])
+    record = outcome.record
+    assert record["diagnostics"]["status"] == "converged"
+    truth = {"rotation_rad": float(meta["truth_rotation_rad"]), "root_clearance_mm": float(meta["truth_root_clearance_mm"]),
+             "tip_clearance_mm": float(meta["truth_tip_clearance_mm"]),
+             "exponent_per_rad": float(meta["truth_exponent_per_rad"]),
+             "alignment_rad:profile_seed": float(meta["truth_alignment_rad"]),
+             "offset_x_mm:profile_seed": float(meta["truth_offset_x_mm"]),
+             "offset_y_mm:profile_seed": float(meta["truth_offset_y_mm"]),
+             "noise_um:profile_seed": float(meta["noise_um"])}
+    for name, value in truth.items():
+        p = record["parameters"][name]
+        assert abs(p["mean"] - value) <= 3 * p["sd"], (name, p["mean"], p["sd"], value)
+
+
+def test_two_parameter_posterior_matches_a_grid(tmp_path):
+    """Rotation and noise free: emcee (ESS >= 2000) against a brute-force 241 x 241 grid of the same
+    log-posterior; means within 0.1 posterior sd, sds within 10 %."""
+    study = small_study(extra="")
+    path = small_data(study, DATA_SEEDS["grid"], tmp_path)
+    outcome = fit_study(study, [path], walkers=32, steps=4000, seed=5)
+    diag = outcome.record["diagnostics"]
+    assert min(diag["ess"]) >= 2000, diag
+    post = outcome.posterior
+    p = outcome.record["parameters"]
+    mu = [p["rotation_rad"]["mean"], p["noise_um:d"]["mean"]]
+    sd = [p["rotation_rad"]["sd"], p["noise_um:d"]["sd"]]
+    a = np.linspace(mu[0] - 6 * sd[0], mu[0] + 6 * sd[0], 241)
+    b = np.linspace(max(mu[1] - 6 * sd[1], 1e-3), mu[1] + 6 * sd[1], 241)
+    aa, bb = np.meshgrid(a, b, indexing="ij")
+    lp = post(np.column_stack([aa.ravel(), bb.ravel()])).reshape(aa.shape)
+    w = np.exp(lp - lp.max())
+    w /= w.sum()
+    grid_mean = [np.sum(w * aa), np.sum(w * bb)]
+    grid_sd = [np.sqrt(np.sum(w * (aa - grid_mean[0]) ** 2)), np.sqrt(np.sum(w * (bb - grid_mean[1]) ** 2))]
+    for k in range(2):
+        assert abs(mu[k] - grid_mean[k]) <= 0.1 * grid_sd[k]
+        assert sd[k] == pytest.approx(grid_sd[k], rel=0.10)
+
+
+@pytest.mark.slow
+def test_coverage_of_the_90_percent_intervals_over_100_replicates(tmp_path):
+    """Truths drawn from the prior (rotation uniform [0, 1e-3] rad, noise half-normal 1 um): the 90 %
+    interval covers the truth in a fraction within [0.79, 0.98] for each parameter (issue 4)."""
+    study = small_study(priors="", extra="")
+    rng = np.random.default_rng(DATA_SEEDS["coverage"])
+    hits = {"rotation_rad": 0, "noise_um:d": 0}
+    n = 100
+    for k in range(n):
+        rotation, noise = rng.uniform(0.0, 1e-3), abs(rng.normal(0.0, 1.0))
+        path = small_data(study, DATA_SEEDS["coverage"] + k, tmp_path, rotation=rotation, noise_um=noise)
+        outcome = fit_study(study, [path], walkers=16, steps=1500, seed=k)
+        p = outcome.record["parameters"]
+        hits["rotation_rad"] += p["rotation_rad"]["q05"] <= rotation <= p["rotation_rad"]["q95"]
+        hits["noise_um:d"] += p["noise_um:d"]["q05"] <= noise <= p["noise_um:d"]["q95"]
+    for name, count in hits.items():
+        assert 0.79 <= count / n <= 0.98, (name, count)
+
+
+@pytest.mark.slow
+def test_resume_after_a_kill_equals_an_uninterrupted_run(tmp_path):
+    """topomod fit killed (SIGKILL) after its first checkpoints, resumed with --resume: the chain equals that
+    of an uninterrupted run of the same length and seed, exactly."""
+    study_path = tmp_path / "small.toml"
+    data = small_data(small_study(), DATA_SEEDS["resume"], tmp_path)
+    study_path.write_text(FORWARD_TEXT + SMALL_INFERENCE + 'rotation_rad = { uniform = [0.0, 0.01] }\n')
+    # a run that cannot converge early: the step cap decides its length
+    args = ["fit", str(study_path), "--data", str(data), "--steps", "1500", "--seed", "9"]
+    killed = tmp_path / "killed"
+    proc = subprocess.Popen([sys.executable, "-m", "study", *args, "--out", str(killed)], cwd=ROOT,
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    chain = killed / "chain.h5"
+    deadline = time.time() + 120
+    import h5py
+    while time.time() < deadline:
+        time.sleep(0.5)
+        if chain.exists():
+            try:
+                with h5py.File(chain, "r") as f:
+                    if int(f["mcmc"].attrs["iteration"]) >= 300:
+                        break
+            except (OSError, KeyError):
+                continue
+    proc.send_signal(signal.SIGKILL)
+    proc.wait()
+    assert chain.exists()
+    assert main([*args, "--out", str(killed), "--resume", "--json"]) == 0
+    assert main([*args, "--out", str(tmp_path / "whole"), "--json"]) == 0
+    with h5py.File(chain, "r") as f, h5py.File(tmp_path / "whole" / "chain.h5", "r") as g:
+        np.testing.assert_array_equal(f["mcmc"]["chain"][...], g["mcmc"]["chain"][...])
+        assert f["mcmc"].attrs["iteration"] == g["mcmc"].attrs["iteration"]
+
+
+def test_lost_motion_only_keeps_the_relief_at_its_prior_and_says_so(tmp_path):
+    study = small_study()
+    data, meta = simulate_lost_motion(study, seed=5, points=81)
+    from inference.io import write_lost_motion_csv
+    path = tmp_path / "lm.csv"
+    write_lost_motion_csv(path, data, {k: str(v) for k, v in meta.items()})
+    outcome = fit_study(study, [path], walkers=16, steps=300, seed=1)
+    assert any("Lost motion alone" in n for n in outcome.record["notes"])
+    assert outcome.record["parameters"]["root_clearance_mm"]["informed"] is False
+
+
+@pytest.mark.parametrize("content, fragment", [
+    ("tooth,flank,phi_rad,deviation_um\n" + "1,right,0.5,abc\n" * 12, "deviation_um"),
+    ("tooth,flank,phi_rad,deviation_um\n" + "1,middle,0.5,1.0\n" * 12, "flank"),
+    ("tooth,flank,phi_rad,deviation_um\n" + "1,right,4.0,1.0\n" * 12, "phi_rad"),
+    ("tooth,flank,phi_rad,deviation_um\n" + "99,right,0.5,1.0\n" * 12, "tooth"),
+    ("tooth,flank,phi_rad\n" + "1,right,0.5\n" * 12, "deviation_um"),
+    ("tooth,flank,phi_rad,deviation_um\n1,right,0.5,1.0\n", "at least 10"),
+])
+def test_bad_data_file_exits_2(tmp_path, capsys, content, fragment):
+    path = tmp_path / "bad.csv"
+    path.write_text(content)
+    status = main(["fit", str(ROOT / "study" / "seed.toml"), "--data", str(path), "--out", str(tmp_path / "o")])
+    err = capsys.readouterr().err
+    assert status == 2 and "bad.csv" in err and fragment in err and "Traceback" not in err
+    assert not (tmp_path / "o" / "fit.json").exists()
