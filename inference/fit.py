@@ -81,8 +81,10 @@ def _derived(posterior, flat, rng) -> dict:
     return record
 
 
-#: Evaluation cap of each local MAP run (BOBYQA from a prior draw).
-MAP_EVALUATIONS = 600
+#: Evaluation cap of each local MAP run (BOBYQA from a prior draw): the seed posterior needs ~2500
+#: to reach its mode from a prior draw (600 stopped 200 log units short, and the chain then spent its
+#: burn-in walking to the mode).
+MAP_EVALUATIONS = 3000
 
 
 def fit_study(study, data_paths, *, kind=None, walkers=None, steps=None, seed=None, out_dir=None,

@@ -164,6 +164,8 @@ class _Tagged:
         self._data, self.__dict__["_extra"] = data, extra
 
     def __getattr__(self, name):
+        if name.startswith("__") or "_extra" not in self.__dict__:  # pickling looks up dunders first
+            raise AttributeError(name)
         extra = self.__dict__["_extra"]
         return extra[name] if name in extra else getattr(self.__dict__["_data"], name)
 

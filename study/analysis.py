@@ -348,7 +348,8 @@ def tolerance_records(study, *, fast: bool, seed: int | None = None, executor=No
                   stop_halfwidth=mc.stop_halfwidth)
     plain = run_tolerance(study, method="mc", sobol_samples=FAST_TOLERANCE["sobol_samples"] if fast
                           else mc.sobol_samples, **common)
-    quasi = run_tolerance(study, method="qmc", sobol=False, **common)
+    # the QMC comparison run: the largest power of two not above the MC sample count
+    quasi = run_tolerance(study, method="qmc", sobol=False, **(common | {"samples": 1 << int(math.log2(samples))}))
     allocation = None
     if study.requirements:
         if fast:
@@ -379,7 +380,7 @@ def build_records(study, *, fast: bool = False, seed: int | None = None, executo
         from inference.fit import fit_study
 
         fit = fit_study(study, study.inference.data, steps=FAST_FIT_STEPS if fast else None,
-                        map_starts=2 if fast else None)
+                        map_starts=1 if fast else None)
     return Records(study=study, summary=s, pins=pins, profile=profile, relief=relief, torque_angle=torque_angle,
                    phase_sweep=sweep, seed_comparison=comparison, errata=errata, readings=readings,
                    lost_motion=marks, notes=notes, tolerance=tolerance, tolerance_qmc=tolerance_qmc,

@@ -5,7 +5,8 @@ or machine path appears in it (those belong to ``manifest.json``), and every num
 format per quantity (um 3 decimals, arcmin 4, forces 2 (1 per pin), MPa 1), so the Markdown is
 golden-tested.  Both renderers read one list of blocks built by :func:`_blocks`, so Markdown and
 HTML show the same content; the tolerance-study sections come from :mod:`study.report_tolerance`
-(only when the records hold a tolerance study).  :func:`write_report` writes
+(only when the records hold a tolerance study), the identification section from
+:mod:`study.report_inference` (only when they hold a fit).  :func:`write_report` writes
 ``reports/<study>/<run_id>/`` atomically.
 """
 
@@ -24,6 +25,7 @@ import numpy as np
 
 from study.analysis import ARCMIN, SEED_PUBLISHED
 from study.figures import figures_for, make_figures
+from study.figures_inference import inference_figures, make_inference_figures
 
 __all__ = ["TABLES", "render_markdown", "render_html", "write_report"]
 
@@ -282,13 +284,14 @@ def _seed_blocks(rec) -> list:
 
 
 def _blocks(rec) -> list:
-    from study.report_tolerance import tolerance_blocks  # it imports this module's number formats
+    from study.report_inference import inference_blocks  # these import this module's number formats
+    from study.report_tolerance import tolerance_blocks
 
     notes = list(rec.notes) or ["None: the nominal design does not interfere and every solver converged."]
-    figures = [(name, caption) for name, (caption, _) in figures_for(rec).items()]
+    figures = [(name, caption) for name, (caption, _) in (figures_for(rec) | inference_figures(rec)).items()]
     return (_study_blocks(rec) + _rotation_blocks(rec) + _pin_blocks(rec)
             + _load_blocks(rec) + _backlash_blocks(rec) + _phase_blocks(rec) + _seed_blocks(rec)
-            + tolerance_blocks(rec)
+            + tolerance_blocks(rec) + inference_blocks(rec)
             + [("h", 2, "Notes"), ("list", notes), ("h", 2, "Figures"), ("figures", figures),
                ("p", "Run details (date, versions, git commit, command) are in manifest.json; tables/*.csv "
                      "hold the full-precision records.")])
@@ -383,7 +386,7 @@ def write_report(records, out_dir: Path, manifest: dict) -> Path:
 
     out_dir = Path(out_dir)
     _refuse_nonempty(out_dir)
-    figures = make_figures(records)
+    figures = make_figures(records) | make_inference_figures(records)
     dump = lambda obj, **kw: (json.dumps(_plain(obj), indent=2, allow_nan=False, **kw) + "\n").encode("utf-8")
     files = {"report.md": render_markdown(records).encode("utf-8"),
              "index.html": render_html(records, figures).encode("utf-8"),

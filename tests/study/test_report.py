@@ -1,5 +1,6 @@
-"""Tests of study/report.py, study/report_tolerance.py and study/figures.py: golden Markdown,
-self-contained HTML, atomic writing, the tolerance-study sections.
+"""Tests of study/report.py, study/report_tolerance.py, study/report_inference.py, study/figures.py and
+study/figures_inference.py: golden Markdown, self-contained HTML, atomic writing, the tolerance-study
+sections, the identification section.
 
 The golden file tests/reference/seed_report.md is the Markdown report of study/seed.toml with
 ``fast=True``.  It is regenerated only on purpose, after reading the diff and checking that every
@@ -28,7 +29,7 @@ import pytest
 from matplotlib.axes import Axes
 from matplotlib.figure import Figure
 
-from study import figures, report, report_tolerance
+from study import figures, figures_inference, report, report_inference, report_tolerance
 from study.analysis import build_records
 from study.schema import load_study, load_study_text
 
@@ -41,6 +42,8 @@ HOSTILE_DESCRIPTION = "<img src=x onerror=alert(2)>"
 TOLERANCE_HEADINGS = ("## Tolerance study", "### Output distributions", "### Violation probabilities",
                       "### Sobol indices", "### Contribution table", "### Tolerance allocation",
                       "### Estimate against sample count")
+FIT_HEADINGS = ("## Identification of the as-ground modification", "### Sampler and diagnostics", "### Parameters",
+                "### Notes of the fit", "### Derived outputs")
 TOLERANCE_TABLES_OF_THE_SEED = ("tolerances", "tolerance_outputs", "violations", "convergence", "sobol",
                                 "contributions", "allocation", "allocation_requirements")
 
@@ -63,11 +66,12 @@ def records():
 
 @pytest.fixture(scope="module")
 def nominal_records():
-    """The seed without [tolerances.*], [requirements], [monte_carlo], [allocation]: no tolerance study."""
+    """The seed without [tolerances.*], [requirements], [monte_carlo], [allocation] and [inference*]: no
+    tolerance study and no fit."""
     text = _without_tables(SEED.read_text(encoding="utf-8"),
-                           ("[tolerances", "[requirements]", "[monte_carlo]", "[allocation]"))
+                           ("[tolerances", "[requirements]", "[monte_carlo]", "[allocation]", "[inference"))
     study = load_study_text(text, name="nominal")
-    assert study.tolerances is None and not study.requirements
+    assert study.tolerances is None and not study.requirements and not study.inference.data
     return build_records(study, fast=True)
 
 
@@ -134,14 +138,16 @@ def test_markdown_escapes_hostile_strings(hostile):
 # -- HTML ----------------------------------------------------------------------------------------
 
 def test_html_is_self_contained(records):
-    page = report.render_html(records, figures.make_figures(records))
+    pngs = figures.make_figures(records) | figures_inference.make_inference_figures(records)
+    page = report.render_html(records, pngs)
     assert page.startswith("<!DOCTYPE html>")
     links = re.findall(r'(?:src|href)\s*=\s*"([^"]*)"', page)
     assert links and all(link.startswith("data:image/png;base64,") for link in links)
     assert not re.search(r"(src|href)\s*=\s*['\"]?https?://", page)
     assert "<link" not in page and "<script" not in page and "@import" not in page
     images = re.findall(r'<img src="data:image/png;base64,([^"]+)"', page)
-    assert len(images) == len(figures.figures_for(records)) == len(figures.FIGURES) + 3
+    assert len(images) == len(figures.figures_for(records)) + len(figures_inference.inference_figures(records))
+    assert len(images) == len(figures.FIGURES) + 3 + len(figures_inference.INFERENCE_FIGURES)
     assert all(base64.b64decode(data).startswith(PNG) for data in images)
     for key in records.summary:  # the same content as the Markdown
         assert f"<td>{key}</td>" in page
@@ -196,6 +202,7 @@ def _expected(records) -> list[str]:
     tolerance = records.tolerance is not None
     return (["index.html", "report.md", "summary.json", "manifest.json"] + ["tolerance.json"] * tolerance
             + [f"figures/{name}" for name in figures.figures_for(records)]
+            + [f"figures/{name}" for name in figures_inference.inference_figures(records)]
             + [f"tables/{name}.csv" for name in report.TABLES + TOLERANCE_TABLES_OF_THE_SEED * tolerance])
 
 
@@ -427,3 +434,125 @@ def test_integer_outputs_are_drawn_as_bars(records):
     assert sum(heights) == tol.summary["outputs"]["teeth_in_contact"]["n"]
     line = next(l for l in ax.get_lines() if l.get_label().startswith("requirement"))
     assert line.get_xdata()[0] == req.limit - 0.5  # between the violating and the passing bars
+
+
+# -- the identification section (records.fit) ----------------------------------------------------
+
+def _with_record(records, **changes):
+    """The records with their fit record changed (the chain, posterior and data unchanged)."""
+    return dataclasses.replace(records, fit=dataclasses.replace(records.fit, record={**records.fit.record,
+                                                                                     **changes}))
+
+
+def test_identification_section_follows_the_fit(records):
+    fit, text = records.fit, report.render_markdown(records)
+    r, d = fit.record, fit.record["diagnostics"]
+    positions = [text.index(h + "\n") for h in FIT_HEADINGS]
+    assert positions == sorted(positions)
+    assert text.index("### Estimate against sample count") < positions[0] < text.index("## Notes\n")
+    for data in r["data"]:  # the file by its name only, never a machine path
+        assert f"| {Path(data['path']).name} | {data['kind']} | {data['points']} | {data['tag']} |" in text
+    assert f"with a {r['noise_model']} noise model" in text
+    assert f"| walkers | {d['n_walkers']} |" in text and f"| steps run | {d['n_steps']} (study's cap" in text
+    assert f"| status | {d['status']} |" in text and f"| burn-in | {d['burn']} steps" in text
+    assert f"| mean acceptance | {d['acceptance']:.3f} |" in text
+    assert "converged when the chain is at least 50 tau_max long" in text
+    assert "tentative when it is at least 20 tau_max long" in text
+    assert ("This chain is NOT converged" in text) == (d["status"] != "converged")
+    if d["status"] != "converged" and d["n_steps"] < records.study.inference.steps:
+        assert "(--fast runs stop at 600 steps)" in text
+    for name, tau in zip(fit.posterior.names, d["tau"]):
+        assert f"| {name} | {tau:.1f} |" in text, name
+    for name, p in r["parameters"].items():
+        spec = report_inference.param_spec(name)
+        row = (f"| {name} | {p['prior']['describe']} | {report._num(p['mean'], spec)} | {report._num(p['sd'], spec)} "
+               f"| {report._num(p['q05'], spec)} | {report._num(p['q50'], spec)} | {report._num(p['q95'], spec)} "
+               f"| {report._num(r['map'].get(name), spec)} | {p['sd'] / p['prior']['sd']:.3f} "
+               f"| {'yes' if p['informed'] else 'no'} |")
+        assert row in text, name
+    blind = [n for n, p in r["parameters"].items() if not p["informed"]]
+    assert (f"The data taught (almost) nothing about {', '.join(blind)}" in text if blind else
+            "The data inform every sampled parameter" in text)
+    for key in ("dead_band_arcmin", "max_contact_force_N"):
+        q = r["derived"][key]
+        spec = ".4f" if key.endswith("arcmin") else ".2f"
+        assert re.search(rf"\| {key} \| [^|]+ \| [^|]+ \| [^|]+ \| {q['mean']:{spec}} \| {q['sd']:{spec}} "
+                         rf"\| {q['q05']:{spec}} \| {q['q50']:{spec}} \| {q['q95']:{spec}} \| {q['draws']} \|", text)
+    assert f"over the posterior draws: {100 * r['derived']['interference_probability']:.3f} %." in text
+    for name in figures_inference.INFERENCE_FIGURES:
+        assert f"(figures/{name})" in text
+
+
+def test_no_identification_section_without_a_fit(records, nominal_records):
+    unfitted = dataclasses.replace(records, fit=None)
+    text = report.render_markdown(unfitted)
+    assert not any(h in text for h in FIT_HEADINGS) and "fit_traces.png" not in text
+    assert report_inference.inference_blocks(unfitted) == []
+    assert figures_inference.inference_figures(unfitted) == {} == figures_inference.make_inference_figures(unfitted)
+    full = report.render_markdown(records)  # the rest of the report is unchanged
+    stripped = full[:full.index(FIT_HEADINGS[0])] + full[full.index("## Notes\n"):]
+    assert "\n".join(line for line in stripped.split("\n") if "(figures/fit_" not in line) == text
+    assert nominal_records.fit is None and FIT_HEADINGS[0] not in report.render_markdown(nominal_records)
+
+
+def test_identification_status_and_prior_sentences(records):
+    d = records.fit.record["diagnostics"]
+    params = dict(records.fit.record["parameters"])
+    first, last = list(params)[:2]
+    params[first] = {**params[first], "informed": False}
+    params["exponent_x_per_rad"] = {**params[last], "from": "prior (not in this data's model)", "informed": False}
+    text = report.render_markdown(_with_record(records, parameters=params, diagnostics={**d, "status": "converged"}))
+    assert "The chain is converged" in text and "NOT converged" not in text
+    assert f"The data taught (almost) nothing about {first} (posterior sd >= 0.8 prior sd)" in text
+    assert ("Marked 'from: prior (not in this data's model)' in the fit record, so reported at their prior: "
+            "exponent_x_per_rad.") in text and "| no (prior) |" in text
+    capped = {**d, "status": "tentative", "n_steps": records.study.inference.steps}
+    text = report.render_markdown(_with_record(records, diagnostics=capped))
+    assert "NOT converged (status 'tentative')" in text and "reached the study's step cap" in text
+    best = float(np.max(records.fit.result.log_prob))
+    assert ("the MAP search did not find the mode" in report.render_markdown(
+        _with_record(records, map_log_posterior=best - 10.0)))
+    assert "did not find the mode" not in report.render_markdown(_with_record(records, map_log_posterior=best))
+
+
+def test_identification_strings_are_escaped(records):
+    data = [{**records.fit.record["data"][0], "path": "/x/<img src=x onerror=y()>.csv", "tag": "<b>t</b>"}]
+    hostile = _with_record(records, data=data, notes=["<i>lost</i> & <motion>"], noise_model="<em>gauss</em>")
+    text = report.render_markdown(hostile)
+    assert not re.search(r"(?<!\\)<", text)
+    assert "| \\<img src=x onerror=y()>.csv | profile |" in text and "- \\<i>lost\\</i> & \\<motion>" in text
+    page = report.render_html(hostile, {})
+    assert "<img" not in page and "<b>" not in page and "<i>" not in page and "<em>" not in page
+    assert "&lt;img src=x onerror=y()&gt;.csv" in page and "&lt;b&gt;t&lt;/b&gt;" in page
+    assert "&lt;i&gt;lost&lt;/i&gt; &amp; &lt;motion&gt;" in page and "&lt;em&gt;gauss&lt;/em&gt;" in page
+    assert "/x/" not in text and "/x/" not in page
+
+
+def test_fit_figures_are_png_of_the_registry(records):
+    pngs = figures_inference.make_inference_figures(records)
+    assert list(pngs) == list(figures_inference.INFERENCE_FIGURES)
+    assert all(data.startswith(PNG) and len(data) > 10_000 for data in pngs.values())
+    if "matplotlib.pyplot" in sys.modules:
+        assert not sys.modules["matplotlib.pyplot"].get_fignums()
+
+
+def test_inference_plot_functions_take_and_return_axes(records):
+    fit, fi = records.fit, figures_inference
+    res, name, data = fit.result, fit.posterior.names[0], fit.posterior.datasets[0]
+    pred = fi.predictive(fit, data)
+    assert pred.shape == (fi.PREDICTIVE_DRAWS, len(data.phi))
+    calls = {"trace": lambda ax: fi.plot_trace(res.chain[:, :4, 0], name, res.burn, fit.record["map"][name], ax=ax),
+             "marginal": lambda ax: fi.plot_marginal(res.samples[:, 0], name, fit.record["map"][name], ax=ax),
+             "pair": lambda ax: fi.plot_pair(res.samples[:, 0], res.samples[:, 1], fit.posterior.names[:2], ax=ax),
+             "prior": lambda ax: fi.plot_prior_posterior(fit.prior_draws[:, 0], res.samples[:, 0], name, ax=ax),
+             "predictive": lambda ax: fi.plot_predictive(data, pred, -1, ax=ax),
+             "residuals": lambda ax: fi.plot_residuals(data, pred, 1, 0.5, ax=ax)}
+    for label, call in calls.items():
+        ax = call(None)
+        assert isinstance(ax, Axes) and (ax.get_xlabel() or ax.get_title()), label
+        given = Figure().add_subplot()
+        assert call(given) is given, label
+    ax = fi.plot_prior_posterior(fit.prior_draws[:, 0], fit.prior_draws[:1000, 0], name, informed=False)
+    assert "prior only" in ax.get_title()
+    ax = fi.plot_trace(res.chain[:, :4, 0], name, res.burn)
+    assert any(f"burn-in {res.burn} steps" in h.get_label() for h in ax.patches)
