@@ -28,6 +28,7 @@ import numpy as np  # noqa: E402
 
 from inference.io import read_data  # noqa: E402
 from inference.posterior import build_posterior  # noqa: E402
+from inference.fit import MAP_EVALUATIONS  # noqa: E402
 from inference.sampler import map_estimate, run_emcee  # noqa: E402
 from study.schema import load_study  # noqa: E402
 
@@ -55,9 +56,10 @@ def main():
 
     t0 = time.perf_counter()
     theta_map, _, _ = map_estimate(post, post.priors.bounds, starts=study.inference.map_starts,
-                                   rng=np.random.default_rng(1), sample=post.priors.sample, max_eval=600)
+                                   rng=np.random.default_rng(1), sample=post.priors.sample, max_eval=MAP_EVALUATIONS)
     t_map = time.perf_counter() - t0
-    # 64 walkers; tau ~ 80 steps for this posterior, so (steps - 2 tau) * 64 / tau >= 2000 needs ~2700 steps
+    # 64 walkers; tau ~ 90 steps for this posterior from the MAP, so (steps - 2 tau) * 64 / tau >= 2000
+    # needs ~3000 steps
     walkers, steps = 64, 3000
     t1 = time.perf_counter()
     result = run_emcee(post, theta_map, walkers=walkers, steps=steps, seed=2, check_every=100,

@@ -14,8 +14,11 @@ Run: ``.venv/bin/python benchmarks/tolerance.py`` (or ``make bench``).
 from __future__ import annotations
 
 import os
+import sys
 import time
 
+# benchmarks/inference.py is named like the package: keep this folder off the import path
+sys.path[:] = [p for p in sys.path if os.path.abspath(p or ".") != os.path.dirname(os.path.abspath(__file__))]
 os.environ.setdefault("OMP_NUM_THREADS", "1")
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 

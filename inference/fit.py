@@ -103,7 +103,8 @@ def fit_study(study, data_paths, *, kind=None, walkers=None, steps=None, seed=No
         raise ModelInputError(f"--walkers {walkers} is too few for {len(names)} parameters; allowed: >= "
                               f"{2 * len(names)}")
     ss = np.random.SeedSequence(seed)
-    rng_map, rng_post = (np.random.default_rng(s) for s in ss.spawn(2))
+    # run_emcee draws its ball and sampler state from children (0,) and (1,) of the seed; the MAP its own
+    rng_map = np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(1000,)))
     theta_map, value, details = map_estimate(posterior, posterior.priors.bounds, starts=map_starts or opts.map_starts,
                                              rng=rng_map, sample=posterior.priors.sample, max_eval=MAP_EVALUATIONS)
     backend = None if out_dir is None else Path(out_dir) / "chain.h5"

@@ -1,7 +1,9 @@
-"""The ``topomod`` command line: ``evaluate`` and ``run`` (more subcommands come with later issues).
+"""The ``topomod`` command line: evaluate, run, tolerance, allocate, simulate, fit.
 
 ``main(argv=None) -> int`` so that tests call it in process.  Exit status: 0
-success, 2 bad input (one line on stderr, no traceback, nothing written).
+success, 2 bad input (one line on stderr, no traceback, nothing written), 3 an
+allocation that is infeasible or fails its fresh verification (the best
+allocation found is still written, marked), 1 a closed output pipe.
 """
 
 from __future__ import annotations
@@ -163,6 +165,10 @@ def cmd_allocate(args) -> int:
         print(f"topomod: the allocation is infeasible: {result.binding} cannot meet its target within the "
               f"width bounds; the best allocation found is marked infeasible", file=sys.stderr)
         return EXIT_INFEASIBLE
+    if not result.passed:
+        print("topomod: the allocation met its smoothed constraints but the fresh verification run misses a "
+              "target; it is written with passed = false", file=sys.stderr)
+        return EXIT_INFEASIBLE
     return EXIT_OK
 
 
@@ -282,7 +288,7 @@ def _setup_tolerance(p):
     _add_study(p)
     p.add_argument("--samples", type=_positive, default=None, help="samples of the errors (default [monte_carlo])")
     p.add_argument("--qmc", action="store_true", help="scrambled Sobol points instead of plain Monte Carlo")
-    p.add_argument("--phases", type=_positive, default=None, help="crank phases per sample (default 8)")
+    p.add_argument("--phases", type=_positive, default=None, help="crank phases per sample (default [monte_carlo])")
     p.add_argument("--sobol-samples", type=_positive, default=None, help="rows of the Sobol-index design")
     p.add_argument("--no-sobol", action="store_true", help="skip the Sobol indices")
     p.add_argument("--stop-halfwidth", type=_halfwidth, default=None,

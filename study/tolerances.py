@@ -343,7 +343,7 @@ class ToleranceModel:
         return {t.name: t.ppf(u[:, layout[t.name]], scales.get(t.name, 1.0)) for t in self.tolerances}
 
     def errors(self, u: np.ndarray, study, scales=None):
-        """Model inputs for draws ``u`` ``(n, D)``: (Deviations, as-ground Modification, crank clearance, d_t)."""
+        """Model inputs for draws ``u`` ``(n, D)``: (Deviations, as-ground Modification, crank-bearing clearance)."""
         v = self.values(u, scales)
         n = u.shape[0]
         def common(name):

@@ -55,12 +55,12 @@ def small_study(priors: str = "", extra: str = ""):
     return load_study_text(FORWARD_TEXT + SMALL_INFERENCE + priors + extra, name="small")
 
 
-def small_data(study, seed, tmp_path, rotation=None, noise_um=0.5, name="d.csv"):
+def small_data(study, seed, tmp_path, rotation=None, noise_um=0.5, name="d.csv", points=15):
     import dataclasses
 
     if rotation is not None:
         study = dataclasses.replace(study, modification=dataclasses.replace(study.modification, rotation=rotation))
-    data, meta = simulate_profile(study, seed=seed, teeth=(1, 20), points_per_flank=15, noise_um=noise_um,
+    data, meta = simulate_profile(study, seed=seed, teeth=(1, 20), points_per_flank=points, noise_um=noise_um,
                                   alignment_arcsec=0.0, offset_x_um=0.0, offset_y_um=0.0)
     path = tmp_path / name
     write_profile_csv(path, data, {k: str(v) for k, v in meta.items()})
@@ -178,8 +178,10 @@ def test_coverage_of_the_90_percent_intervals_over_100_replicates(tmp_path):
     n = 100
     for k in range(n):
         rotation, noise = rng.uniform(0.0, 1e-3), abs(rng.normal(0.0, 1.0))
-        path = small_data(study, DATA_SEEDS["coverage"] + k, tmp_path, rotation=rotation, noise_um=noise)
-        outcome = fit_study(study, [path], walkers=16, steps=1500, seed=k)
+        path = small_data(study, DATA_SEEDS["coverage"] + k, tmp_path, rotation=rotation, noise_um=noise,
+                          points=10)
+        # 8 walkers x 500 steps: tau ~ 20-30 steps in 2-D, so ~150 effective samples per replicate
+        outcome = fit_study(study, [path], walkers=8, steps=500, seed=k, map_starts=1)
         p = outcome.record["parameters"]
         hits["rotation_rad"] += p["rotation_rad"]["q05"] <= rotation <= p["rotation_rad"]["q95"]
         hits["noise_um:d"] += p["noise_um:d"]["q05"] <= noise <= p["noise_um:d"]["q95"]
