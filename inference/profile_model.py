@@ -25,8 +25,8 @@ from __future__ import annotations
 import numpy as np
 
 from model.mesh import force_arm
-from model.params import K1_DEFINITIONS, Gear, Modification
-from model.profile import curve
+from model.params import Gear, Modification
+from model.profile import curve, gear_columns
 from model.relief import fit_relief, relief_offset
 
 __all__ = ["profile_parameter", "standard_point", "profile_deviation", "first_order_deviation"]
@@ -50,16 +50,9 @@ def profile_parameter(tooth, flank, phi) -> np.ndarray:
     return 2.0 * np.pi * (tooth - 1) + np.where(flank > 0, phi, 2.0 * np.pi - phi)
 
 
-def _gear_kw(gear: Gear, shift=0.0):
-    radius = _c(gear.pin_circle_radius + shift)
-    k1 = _c(K1_DEFINITIONS[gear.k1_definition](gear.eccentricity, gear.pins, gear.teeth,
-                                                 gear.pin_circle_radius + shift))
-    return dict(radius=radius, eccentricity=_c(gear.eccentricity), k1=k1, ratio=gear.ratio)
-
-
 def standard_point(gear: Gear, t):
     """Point and outward unit normal of the standard profile at ``t`` [mm]."""
-    x, y, dx, dy = curve(t, offset=_c(gear.pin_radius), derivatives=1, **_gear_kw(gear))
+    x, y, dx, dy = curve(t, offset=_c(gear.pin_radius), derivatives=1, **gear_columns(gear))
     norm = np.hypot(dx, dy)
     return x, y, dy / norm, -dx / norm  # t runs clockwise: the tangent turned clockwise points out
 
@@ -76,7 +69,7 @@ def _flank_point(gear: Gear, mod: Modification, t, flank, shape, turn):
         d1 = np.where(flank > 0, d1, -d1)  # d/dt of the mirrored relief on the left flank
     offset = _c(gear.pin_radius + mod.equidistant) + d0
     x, y, dx, dy = curve(t, offset=offset, d_offset=d1, rotation=flank * _c(mod.rotation), derivatives=1,
-                         **_gear_kw(gear, _c(mod.shift)))
+                         **gear_columns(gear, _c(mod.shift)))
     c, s = np.cos(turn), np.sin(turn)
     return x * c + y * s, -x * s + y * c, dx * c + dy * s, -dx * s + dy * c
 

@@ -21,7 +21,7 @@ from .params import K1_DEFINITIONS, Gear, Modification
 from .relief import fit_relief, relief_offset
 
 __all__ = ["curve", "standard_profile", "theoretical_profile", "modified_profile", "curvature_radius",
-           "curvature_radius_numeric", "flank_offset"]
+           "curvature_radius_numeric", "flank_offset", "gear_columns"]
 
 
 def curve(t, *, radius, eccentricity, k1, ratio, offset, d_offset=0.0, dd_offset=0.0, rotation=0.0,
@@ -69,7 +69,8 @@ def curve(t, *, radius, eccentricity, k1, ratio, offset, d_offset=0.0, dd_offset
     return x, y, dx, dy, ddx, ddy
 
 
-def _gear_columns(gear: Gear, shift=0.0):
+def gear_columns(gear: Gear, shift=0.0):
+    """Generating-motion parameters of :func:`curve` for a gear (batch fields as columns), shift Delta-r_p [mm]."""
     radius = _col(gear.pin_circle_radius + shift)
     k1 = _col(K1_DEFINITIONS[gear.k1_definition](gear.eccentricity, gear.pins, gear.teeth,
                                                    gear.pin_circle_radius + shift))
@@ -78,12 +79,12 @@ def _gear_columns(gear: Gear, shift=0.0):
 
 def theoretical_profile(gear: Gear, t):
     """Pin-centre path (r_rp = 0) at profile parameters ``t`` (``(P,)`` or ``batch + (P,)``) [mm]."""
-    return curve(np.asarray(t, float), offset=0.0, **_gear_columns(gear))
+    return curve(np.asarray(t, float), offset=0.0, **gear_columns(gear))
 
 
 def standard_profile(gear: Gear, t):
     """Unmodified actual profile (offset r_rp) at profile parameters ``t`` [mm]."""
-    return curve(np.asarray(t, float), offset=_col(gear.pin_radius), **_gear_columns(gear))
+    return curve(np.asarray(t, float), offset=_col(gear.pin_radius), **gear_columns(gear))
 
 
 def flank_offset(gear: Gear, mod: Modification, phi_right, *, derivatives: bool = False):
@@ -112,7 +113,7 @@ def modified_profile(gear: Gear, mod: Modification, t):
     phi_right = np.where(left, 2.0 * np.pi - m, m)
     offset = flank_offset(gear, mod, phi_right)
     rotation = _col(mod.rotation) * np.sign(np.sin(t))
-    return curve(t, offset=offset, rotation=rotation, **_gear_columns(gear, _col(mod.shift)))
+    return curve(t, offset=offset, rotation=rotation, **gear_columns(gear, _col(mod.shift)))
 
 
 def curvature_radius(gear: Gear, phi) -> np.ndarray:
@@ -139,6 +140,6 @@ def curvature_radius_numeric(gear: Gear, t) -> np.ndarray:
     oracle of :func:`curvature_radius` (SPEC V4), compared as 1/rho.
     """
     x, y, dx, dy, ddx, ddy = curve(np.asarray(t, float), offset=_col(gear.pin_radius), derivatives=2,
-                                   **_gear_columns(gear))
+                                   **gear_columns(gear))
     # t runs clockwise about O_c, so a concave flank (seen from outside) turns negatively in t.
     return -((dx**2 + dy**2) ** 1.5) / (dx * ddy - dy * ddx)

@@ -233,14 +233,21 @@ def cmd_fit(args) -> int:
     return EXIT_OK
 
 
-def _seed(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"--seed {text!r} must be a non-negative integer") from None
-    if value < 0:
-        raise argparse.ArgumentTypeError(f"--seed {value} must be a non-negative integer")
-    return value
+def _integer(minimum: int, what: str):
+    """argparse type: an integer >= ``minimum``; the error names ``what``."""
+    def parse(text: str) -> int:
+        try:
+            value = int(text)
+        except ValueError:
+            value = None
+        if value is None or value < minimum:
+            raise argparse.ArgumentTypeError(f"{text!r} must be {what}")
+        return value
+    return parse
+
+
+_seed = _integer(0, "a non-negative integer (--seed)")
+_positive = _integer(1, "a positive integer")
 
 
 def _setup_evaluate(p):
@@ -256,16 +263,6 @@ def _setup_run(p):
     p.add_argument("--fast", action="store_true", help="coarser curves, fewer crank phases and samples (CI)")
     p.add_argument("--workers", type=_positive, default=None, help="local worker processes (default: in process)")
     p.add_argument("--scheduler", default=None, metavar="ADDRESS", help="Dask scheduler address (tcp://host:port)")
-
-
-def _positive(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} must be a positive integer") from None
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"{value} must be a positive integer")
-    return value
 
 
 def _halfwidth(text: str) -> float:
