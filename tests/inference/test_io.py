@@ -362,7 +362,8 @@ def test_lost_motion_round_trip(tmp_path, data):
     np.testing.assert_allclose(back.angle, data.angle, rtol=0, atol=0.5001e-4 * ARCSEC)  # 4 decimals of arcsec
     np.testing.assert_array_equal(back.branch, data.branch)
     assert back.metadata == {k: v.strip() for k, v in data.metadata.items()}
-    assert ("branch" in path.read_text().splitlines()[len(data.metadata)]) == bool(np.all(data.branch != 0))
+    # split on newlines only: str.splitlines also breaks at control characters such as \x1e in metadata
+    assert ("branch" in path.read_text().split("\n")[len(data.metadata)]) == bool(np.all(data.branch != 0))
 
 
 def test_writer_formats_and_metadata_argument(tmp_path):
