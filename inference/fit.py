@@ -26,6 +26,7 @@ from model.evaluate import stage_outputs
 
 from .io import read_data
 from .posterior import PARAMETERS, build_posterior
+from .priors import prior_from_spec
 from .sampler import map_estimate, run_emcee
 
 __all__ = ["FitOutcome", "fit_study", "DERIVED_DRAWS", "PRIOR_ONLY_RATIO"]
@@ -128,10 +129,10 @@ def fit_study(study, data_paths, *, kind=None, walkers=None, steps=None, seed=No
     for name in ("root_clearance_mm", "tip_clearance_mm", "exponent_per_rad"):
         if name not in parameters and study.modification.relief is not None:
             spec = opts.priors.get(name, PARAMETERS[name][1])
-            from .priors import prior_from_spec
             prior = prior_from_spec(name, spec)
-            parameters[name] = {**_prior_summary(prior, rng_prior), "prior": _prior_summary(prior, rng_prior),
-                                "fixed": False, "informed": False, "from": "prior (not in this data's model)"}
+            summary_of_prior = _prior_summary(prior, rng_prior)
+            parameters[name] = {**summary_of_prior, "prior": summary_of_prior, "fixed": False, "informed": False,
+                                "from": "prior (not in this data's model)"}
     kinds = sorted({d.kind for d in posterior.datasets})
     notes = []
     if "lost-motion" in kinds and "profile" not in kinds:

@@ -37,6 +37,7 @@ import numpy as np
 from scipy.optimize import elementwise
 
 from . import mesh
+from .batch import batch_shape
 from .clearance import Clearance, flank_minimum
 from .errors import ConvergenceWarning, GeometryError, describe
 from .params import K1_DEFINITIONS, Gear, Modification
@@ -109,10 +110,7 @@ def _piece_point(prof_cols, phi, coef, derivatives):
 
 def close_profile(gear: Gear, mod: Modification) -> ClosedProfile:
     """Build the closed right flank of tooth 1 for the whole batch (SPEC section 2, exact definition)."""
-    batch = np.broadcast_shapes(*(np.shape(v) for v in (
-        gear.pin_circle_radius, gear.pin_radius, gear.eccentricity, mod.rotation, mod.equidistant, mod.shift,
-        *(() if mod.relief is None else (mod.relief.root_clearance, mod.relief.tip_clearance,
-                                           mod.relief.exponent, *mod.relief.working_segment)))))
+    batch = batch_shape(gear, mod)
     size = int(np.prod(batch)) if batch else 1
     flat = lambda v: np.broadcast_to(np.asarray(v, float), batch).reshape(size).copy()
     radius = flat(gear.pin_circle_radius + mod.shift)
@@ -359,7 +357,7 @@ def exact_clearance(gear: Gear, mod: Modification, phase=0.0, *, tol: float = 1e
     """
     prof = close_profile(gear, mod)
     phase = np.asarray(phase, float)
-    batch = np.broadcast_shapes(_batch_of(gear, mod), phase.shape,
+    batch = np.broadcast_shapes(batch_shape(gear, mod), phase.shape,
                                 np.shape(pin_dx)[:-1] if np.ndim(pin_dx) > 1 else (),
                                 np.shape(pin_dy)[:-1] if np.ndim(pin_dy) > 1 else (),
                                 np.shape(pin_radius_delta)[:-1] if np.ndim(pin_radius_delta) > 1 else (),
@@ -450,15 +448,6 @@ def exact_clearance(gear: Gear, mod: Modification, phase=0.0, *, tol: float = 1e
                      gap=gap0.reshape(shape), closing_angle=beta.reshape(shape),
                      free_angle=theta.reshape(batch + (2,)), clearance=clear.reshape(shape),
                      converged=converged.reshape(batch), model="exact")
-
-
-def _batch_of(gear: Gear, mod: Modification):
-    shapes = [np.shape(v) for v in (gear.pin_circle_radius, gear.pin_radius, gear.eccentricity, mod.rotation,
-                                    mod.equidistant, mod.shift)]
-    if mod.relief is not None:
-        shapes += [np.shape(v) for v in (mod.relief.root_clearance, mod.relief.tip_clearance,
-                                         mod.relief.exponent, *mod.relief.working_segment)]
-    return np.broadcast_shapes(*shapes)
 
 
 def _expand(prof: ClosedProfile, size: int) -> ClosedProfile:
