@@ -29,12 +29,14 @@ from .posterior import PARAMETERS, build_posterior
 from .priors import prior_from_spec
 from .sampler import map_estimate, run_emcee
 
-__all__ = ["FitOutcome", "fit_study", "DERIVED_DRAWS", "PRIOR_ONLY_RATIO"]
+__all__ = ["FitOutcome", "fit_study", "DERIVED_DRAWS", "PRIOR_ONLY_RATIO", "PRIOR_SUMMARY_DRAWS"]
 
 #: Posterior draws used for the derived outputs.
 DERIVED_DRAWS = 256
 #: A posterior sd above this fraction of the prior sd: the data taught (almost) nothing.
 PRIOR_ONLY_RATIO = 0.8
+#: Independent prior draws behind the prior summaries (mean, sd, quantiles) of the fit record.
+PRIOR_SUMMARY_DRAWS = 20000
 ARCMIN = 180.0 * 60.0 / math.pi
 
 
@@ -51,7 +53,7 @@ class FitOutcome:
 
 
 def _prior_summary(prior, rng):
-    draws = prior.sample(rng, 20000) if not prior.fixed else np.full(2, prior.value)
+    draws = prior.sample(rng, PRIOR_SUMMARY_DRAWS) if not prior.fixed else np.full(2, prior.value)
     q = np.quantile(draws, [0.05, 0.5, 0.95])
     return {"mean": float(np.mean(draws)), "sd": float(np.std(draws)), "q05": float(q[0]), "q50": float(q[1]),
             "q95": float(q[2]), "describe": prior.describe()}

@@ -26,8 +26,10 @@ from scipy import special
 
 from .montecarlo import CHUNK, ChunkSpec, crank_phases, evaluate_draws, run_chunk
 
-__all__ = ["AllocationResult", "allocate", "wilson_upper"]
+__all__ = ["AllocationResult", "allocate", "wilson_upper", "XTOL_REL"]
 
+#: COBYLA's relative step tolerance on the log width factors: the optimum is known to about this fraction.
+XTOL_REL = 1e-3
 Z_ONE_SIDED_95 = 1.6448536269514722
 
 
@@ -146,7 +148,7 @@ def allocate(study, *, seed: int = 0, executor=None, progress=None) -> Allocatio
     opt.set_min_objective(lambda x, grad: cost(x))
     opt.add_inequality_mconstraint(lambda result, x, grad: result.__setitem__(slice(None), constraints(x)),
                                    [1e-4] * len(reqs))
-    opt.set_xtol_rel(1e-3)
+    opt.set_xtol_rel(XTOL_REL)
     opt.set_maxeval(150)
     opt.set_initial_step([0.3] * n)
     try:

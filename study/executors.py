@@ -127,7 +127,12 @@ class Executor:
             handle = self._prepare(spec)
 
             def submit(index):
-                pending.append((index, self._submit(fn, handle, index)))
+                try:
+                    future = self._submit(fn, handle, index)
+                except Exception as exc:  # e.g. BrokenProcessPool: a worker died since the last result
+                    # the first chunk not yet delivered is the one that failed, as for a failing result
+                    raise _chunk_error(pending[0][0] if pending else index, exc) from exc
+                pending.append((index, future))
 
             for index in islice(indices, limit):
                 submit(index)

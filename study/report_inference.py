@@ -11,14 +11,15 @@ arcmin 4f, forces N 2f).  Data files are named by their file name only (no machi
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 
 import numpy as np
 
-from inference.fit import PRIOR_ONLY_RATIO
+from inference.fit import DERIVED_DRAWS, PRIOR_ONLY_RATIO, PRIOR_SUMMARY_DRAWS
 from inference.sampler import ACCEPTANCE, CONVERGED_TAUS, TAU_CHANGE, TENTATIVE_TAUS
 from study.analysis import FAST_FIT_STEPS
-from study.report import _num, _value
+from study.report import _choice, _est, _num, _se_mean, _se_proportion, _se_quantile, _se_sd, _value
 
 __all__ = ["inference_blocks", "param_spec", "truth_of"]
 
@@ -33,6 +34,12 @@ _DERIVED = (("dead_band_arcmin", "dead band of the mesh", "arcmin", ".4f"),
             ("max_contact_force_N", "F_max, reference force at the arm r'_c", "N", ".2f"))
 #: Gap [log posterior] above which the best chain sample shows that the MAP search missed the mode.
 MAP_GAP = 1.0
+#: Standard error taken for the best log posterior of a chain: posterior draws lie about chi^2_d / 2 below the
+#: mode, and the best of a few thousand effective draws comes within a few tenths of it, varying by about this.
+BEST_LOG_POSTERIOR_SE = 0.5
+#: Estimates this many standard errors from a threshold may fall on its other side in a rerun (the alternatives
+#: of a word decided by an estimate, :func:`study.report._choice`).
+BORDERLINE_SE = 5.0
 
 
 def param_spec(name: str) -> str:
@@ -56,6 +63,30 @@ def truth_of(fit, name: str):
 
 def _names(items) -> str:
     return ", ".join(items)
+
+
+def _se_tau(tau, n_steps: int, walkers: int) -> float:
+    """Of an integrated autocorrelation time estimated with a window of 5 tau on a chain of n_steps steps,
+    averaged over the walkers (Sokal 1997): tau sqrt(2 (2 x 5 tau + 1) / (n_steps walkers))."""
+    tau = float(tau)
+    if not math.isfinite(tau) or tau <= 0:
+        return math.nan
+    return tau * math.sqrt(2.0 * (10.0 * tau + 1.0) / (n_steps * walkers))
+
+
+def _set_choice(sentence, certain: list, borderline: list, order: list) -> str:
+    """``sentence(members)`` for the members decided now, with the sentences for every subset of the
+    ``borderline`` names flipped as alternatives (at most 2^4; more borderline names flip all at once)."""
+    now = [n for n in order if n in set(certain)]
+    flips = borderline if len(borderline) <= 4 else [tuple(borderline)]
+    options = set()
+    for mask in range(2 ** len(flips)):
+        chosen = set(now)
+        for i, name in enumerate(flips):
+            if mask >> i & 1:
+                chosen ^= set(name) if isinstance(name, tuple) else {name}
+        options.add(sentence([n for n in order if n in chosen]))
+    return _choice(sentence(now), options)
 
 
 def _describe_data(d) -> str:
@@ -87,10 +118,28 @@ def _data_blocks(rec) -> list:
     ]
 
 
-def _status_text(rec, d, ratio: float) -> str:
+def _statuses(status: str, ratio: float, ratio_se: float) -> set[str]:
+    """The statuses a rerun may reach: the chain length in tau_max units within BORDERLINE_SE errors of a
+    threshold of the status rule may fall on its other side."""
+    options = {status}
+    if not math.isfinite(ratio_se):
+        return options
+    low, high = ratio - BORDERLINE_SE * ratio_se, ratio + BORDERLINE_SE * ratio_se
+    if status != "converged" and low < TENTATIVE_TAUS <= high:
+        options |= {"unreliable", "tentative"}
+    if low < CONVERGED_TAUS <= high:
+        options |= {"tentative", "converged"}
+    return options
+
+
+_MEANINGS = {"tentative": "means and quantiles are usable, their sds and the tails are uncertain",
+             "unreliable": "they may still hold the start of the chain and can be far from the posterior"}
+
+
+def _status_text(rec, d, ratio: str, statuses: set[str]) -> str:
     steps, status = rec.study.inference.steps, d["status"]
     if status == "converged":
-        return (f"The chain is converged: {_num(ratio, '.1f')} tau_max long, tau stable and acceptance "
+        return (f"The chain is converged: {ratio} tau_max long, tau stable and acceptance "
                 f"{_num(d['acceptance'], '.3f')}.")
     if d["n_steps"] < steps:
         cap = (f"The run stopped at its step cap of {d['n_steps']} steps, below the study's [inference] steps = "
@@ -98,32 +147,48 @@ def _status_text(rec, d, ratio: float) -> str:
                              else "") + "; run without --fast, or topomod fit with more --steps, to converge.")
     else:
         cap = f"The run reached the study's step cap, [inference] steps = {steps}; raise it to converge."
-    meaning = ("means and quantiles are usable, their sds and the tails are uncertain" if status == "tentative"
-               else "they may still hold the start of the chain and can be far from the posterior")
-    return (f"This chain is NOT converged (status '{status}'): it is {_num(ratio, '.1f')} tau_max long. {cap} "
+    others = statuses - {"converged"}
+    word = _choice(status, others)
+    meaning = _choice(_MEANINGS[status], {_MEANINGS[o] for o in others})
+    return (f"This chain is NOT converged (status '{word}'): it is {ratio} tau_max long. {cap} "
             f"Read the posterior numbers below as indicative only: {meaning}.")
 
 
 def _sampler_blocks(rec) -> list:
     fit, r = rec.fit, rec.fit.record
     d, names = r["diagnostics"], list(fit.posterior.names)
+    n, walkers = d["n_steps"], d["n_walkers"]
     tau, ess = np.asarray(d["tau"], float), np.asarray(d["ess"], float)
+    tau_se = np.array([_se_tau(t, n, walkers) for t in tau])
     k = int(np.nanargmax(tau)) if np.isfinite(tau).any() else 0
-    ratio = d["n_steps"] / tau[k] if np.isfinite(tau[k]) and tau[k] > 0 else float("nan")
+    j = int(np.nanargmin(tau)) if np.isfinite(tau).any() else 0
+    ratio = n / tau[k] if np.isfinite(tau[k]) and tau[k] > 0 else float("nan")
+    ratio_se = ratio * tau_se[k] / tau[k] if np.isfinite(ratio) else float("nan")
     best = float(np.max(fit.result.log_prob))
-    rows = [["walkers", str(d["n_walkers"])],
-            ["steps run", f"{d['n_steps']} (study's cap {rec.study.inference.steps}, checks every "
+    # burn = int(2 tau_max) (at most n/2), thin = int(tau_min / 2), samples = walkers (n - burn) / thin
+    burn_se = 0.0 if d["burn"] >= n // 2 else 2.0 * tau_se[k]
+    thin_se = 0.5 * tau_se[j]
+    count = fit.result.samples.shape[0]
+    count_se = math.hypot(walkers * burn_se / d["thin"], count * thin_se / d["thin"])
+    acceptance_se = math.sqrt(d["acceptance"] * (1.0 - d["acceptance"]) * max(tau[k], 1.0) / (n * walkers)) \
+        if np.isfinite(tau[k]) else None
+    near_max = [names[i] for i in range(len(names)) if tau[i] + BORDERLINE_SE * tau_se[i] >= tau[k]] if names else []
+    text_ratio = _est(ratio, ratio_se, ".1f")
+    statuses = _statuses(d["status"], ratio, ratio_se)
+    rows = [["walkers", str(walkers)],
+            ["steps run", f"{n} (study's cap {rec.study.inference.steps}, checks every "
                           f"{rec.study.inference.check_every} steps)"],
             ["seed", str(r["seed"])],
-            ["burn-in", f"{d['burn']} steps (2 tau_max, at most half the chain)"],
-            ["thinning", f"every {d['thin']} steps (tau_min / 2)"],
-            ["posterior samples", f"{fit.result.samples.shape[0]} (after burn-in and thinning)"],
-            ["mean acceptance", _num(d["acceptance"], ".3f")],
-            ["tau_max", f"{_num(tau[k], '.1f')} steps ({names[k] if names else '-'})"],
-            ["chain length / tau_max", _num(ratio, ".1f")],
-            ["status", d["status"]],
+            ["burn-in", f"{_est(d['burn'], burn_se, integer=True)} steps (2 tau_max, at most half the chain)"],
+            ["thinning", f"every {_est(d['thin'], thin_se, integer=True)} steps (tau_min / 2)"],
+            ["posterior samples", f"{_est(count, count_se, integer=True)} (after burn-in and thinning)"],
+            ["mean acceptance", _est(d["acceptance"], acceptance_se, ".3f")],
+            ["tau_max", f"{_est(tau[k], tau_se[k], '.1f')} steps "
+                        f"({_choice(names[k], near_max) if names else '-'})"],
+            ["chain length / tau_max", text_ratio],
+            ["status", _choice(d["status"], statuses)],
             ["log posterior at the MAP point", _num(r["map_log_posterior"], ".2f")],
-            ["best log posterior in the chain", _num(best, ".2f")]]
+            ["best log posterior in the chain", _est(best, BEST_LOG_POSTERIOR_SE, ".2f")]]
     blocks = [
         ("h", 3, "Sampler and diagnostics"),
         ("table", ["item", "value"], rows),
@@ -131,16 +196,18 @@ def _sampler_blocks(rec) -> list:
               f"integrated autocorrelation time tau changed by less than {100 * TAU_CHANGE:g} % since the previous "
               f"check and the mean acceptance is in [{ACCEPTANCE[0]:g}, {ACCEPTANCE[1]:g}]; tentative when it is "
               f"at least {TENTATIVE_TAUS:g} tau_max long; unreliable otherwise."),
-        ("p", _status_text(rec, d, ratio)),
+        ("p", _status_text(rec, d, text_ratio, statuses)),
     ]
     if best > r["map_log_posterior"] + MAP_GAP:
-        blocks.append(("p", f"The best log posterior in the chain, {_num(best, '.2f')}, is "
-                            f"{_num(best - r['map_log_posterior'], '.2f')} above the MAP point's: the MAP search "
-                            f"did not find the mode. The MAP column below is not the posterior mode, and the walkers "
-                            f"started away from it (the log-posterior panel of fit_traces.png)."))
+        blocks.append(("p", f"The best log posterior in the chain, {_est(best, BEST_LOG_POSTERIOR_SE, '.2f')}, is "
+                            f"{_est(best - r['map_log_posterior'], BEST_LOG_POSTERIOR_SE, '.2f')} above the MAP "
+                            f"point's: the MAP search did not find the mode. The MAP column below is not the "
+                            f"posterior mode, and the walkers started away from it (the log-posterior panel of "
+                            f"fit_traces.png)."))
     blocks.append(("table", ["parameter", "tau [steps]", "chain / tau", "effective samples"],
-                   [[n, _num(t, ".1f"), _num(d["n_steps"] / t if t > 0 else None, ".1f"), _num(e, ".0f")]
-                    for n, t, e in zip(names, tau, ess)]))
+                   [[name, _est(t, se, ".1f"), _est(n / t if t > 0 else None, n * se / t ** 2 if t > 0 else None,
+                                                    ".1f"), _est(e, e * se / t if t > 0 else None, ".0f")]
+                    for name, t, se, e in zip(names, tau, tau_se, ess)]))
     return blocks
 
 
@@ -152,17 +219,39 @@ def _informed(p) -> str:
     return "yes" if p.get("informed") else "no"
 
 
+def _parameter_errors(rec) -> dict[str, tuple[int, float]]:
+    """Per parameter name: the effective sample count behind its summary and the sd of that summary's draws
+    (sampled: the chain's ESS; prior-only: the prior summary's independent draws; fixed: none)."""
+    fit, r = rec.fit, rec.fit.record
+    ess = dict(zip(fit.posterior.names, r["diagnostics"]["ess"]))
+    out = {}
+    for name, p in r["parameters"].items():
+        if p.get("fixed"):
+            continue
+        if name in ess and math.isfinite(ess[name]):
+            out[name] = (float(ess[name]), p.get("sd"))
+        elif p.get("from"):
+            out[name] = (float(PRIOR_SUMMARY_DRAWS), p["prior"]["sd"])
+    return out
+
+
 def _parameter_blocks(rec) -> list:
     fit, r = rec.fit, rec.fit.record
     params, map_ = r["parameters"], r["map"]
     truths = {n: truth_of(fit, n) for n in params}
     shown = any(v is not None for v in truths.values())
-    rows = []
+    errors = _parameter_errors(rec)
+    rows, ratio_se, quantile_se = [], {}, {}
     for name, p in params.items():
         spec, prior = param_spec(name), p["prior"]
+        n_eff, sd = errors.get(name, (None, None))
         ratio = None if p.get("fixed") or not prior["sd"] else p.get("sd", 0.0) / prior["sd"]
-        row = [name, prior["describe"], *(_num(p.get(k), spec) for k in ("mean", "sd", "q05", "q50", "q95")),
-               _num(map_.get(name), spec), _num(ratio, ".3f"), _informed(p)]
+        ratio_se[name] = None if ratio is None or n_eff is None else ratio / math.sqrt(2.0 * n_eff)
+        quantile_se[name] = {k: _se_quantile(sd, q, n_eff) for k, q in (("q05", 0.05), ("q50", 0.5), ("q95", 0.95))}
+        row = [name, prior["describe"], _est(p.get("mean"), _se_mean(sd, n_eff), spec),
+               _est(p.get("sd"), _se_sd(sd, n_eff), spec), *(_est(p.get(k), quantile_se[name][k], spec)
+                                                              for k in ("q05", "q50", "q95")),
+               _num(map_.get(name), spec), _est(ratio, ratio_se[name], ".3f"), _informed_cell(p, ratio, ratio_se[name])]
         rows.append(row + ([_num(truths[name], spec)] if shown else []))
     head = ["parameter", "prior", "mean", "sd", "5 %", "50 %", "95 %", "MAP", "sd / prior sd", "informed"]
     blocks = [
@@ -174,9 +263,15 @@ def _parameter_blocks(rec) -> list:
     ]
     free = [n for n, p in params.items() if not p.get("fixed") and not p.get("from")]
     blind = [n for n in free if not params[n].get("informed")]
-    blocks.append(("p", f"The data taught (almost) nothing about {_names(blind)} (posterior sd >= "
-                        f"{PRIOR_ONLY_RATIO:g} prior sd): read their rows as the prior." if blind else
-                        f"The data inform every sampled parameter (posterior sd < {PRIOR_ONLY_RATIO:g} prior sd)."))
+    near = [n for n in free if _near_threshold(params[n]["sd"] / params[n]["prior"]["sd"]
+                                               if params[n]["prior"]["sd"] else None, ratio_se[n], PRIOR_ONLY_RATIO)]
+
+    def taught(names):
+        return (f"The data taught (almost) nothing about {_names(names)} (posterior sd >= {PRIOR_ONLY_RATIO:g} "
+                f"prior sd): read their rows as the prior." if names else
+                f"The data inform every sampled parameter (posterior sd < {PRIOR_ONLY_RATIO:g} prior sd).")
+
+    blocks.append(("p", _set_choice(taught, blind, near, free)))
     prior_only = [n for n, p in params.items() if p.get("from")]
     if prior_only:
         why = sorted({params[n]["from"] for n in prior_only})
@@ -189,18 +284,45 @@ def _parameter_blocks(rec) -> list:
     if shown:
         checked = [n for n in free if truths[n] is not None]
         inside = [n for n in checked if params[n]["q05"] <= truths[n] <= params[n]["q95"]]
-        outside = [n for n in checked if n not in inside]
-        blocks.append(("p", f"The data files were simulated (topomod simulate); 'truth' is the value in their "
-                            f"metadata. {len(inside)} of {len(checked)} sampled parameters have their truth inside "
-                            f"the 5 .. 95 % interval" + (f"; outside: {_names(outside)}." if outside else ".")))
+        edge = [n for n in checked
+                if any(_near_threshold(params[n][k], quantile_se[n][k], truths[n]) for k in ("q05", "q95"))]
+
+        def covered(names):
+            outside = [n for n in checked if n not in names]
+            return (f"The data files were simulated (topomod simulate); 'truth' is the value in their metadata. "
+                    f"{len(names)} of {len(checked)} sampled parameters have their truth inside the 5 .. 95 % "
+                    f"interval" + (f"; outside: {_names(outside)}." if outside else "."))
+
+        blocks.append(("p", _set_choice(covered, inside, edge, checked)))
     return blocks
+
+
+def _near_threshold(value, se, threshold) -> bool:
+    """An estimate within BORDERLINE_SE standard errors of ``threshold``: a rerun may put it on either side."""
+    return (value is not None and se is not None and math.isfinite(se)
+            and abs(float(value) - threshold) <= BORDERLINE_SE * se)
+
+
+def _informed_cell(p, ratio, se) -> str:
+    word = _informed(p)
+    if word in ("yes", "no") and _near_threshold(ratio, se, PRIOR_ONLY_RATIO):
+        return _choice(word, {"yes", "no"})
+    return word
 
 
 def _derived_blocks(rec) -> list:
     r, st = rec.fit.record, rec.study
     der = r["derived"]
-    rows = [[key, words, unit, _num(rec.summary.get(key), spec),
-             *(_num(der[key].get(q), spec) for q in ("mean", "sd", "q05", "q50", "q95")), str(der[key]["draws"])]
+    ess = [e for e in r["diagnostics"]["ess"] if math.isfinite(e)]
+
+    def cells(key, spec):
+        d = der[key]
+        n_eff = min([d["draws"], *ess]) if d["draws"] else None
+        return [_est(d.get("mean"), _se_mean(d.get("sd"), n_eff), spec), _est(d.get("sd"), _se_sd(d.get("sd"), n_eff), spec),
+                *(_est(d.get(k), _se_quantile(d.get("sd"), q, n_eff), spec)
+                  for k, q in (("q05", 0.05), ("q50", 0.5), ("q95", 0.95))), _draws(d["draws"])]
+
+    rows = [[key, words, unit, _num(rec.summary.get(key), spec), *cells(key, spec)]
             for key, words, unit, spec in _DERIVED if key in der]
     draws = max((der[key]["draws"] for key, *_ in _DERIVED if key in der), default=0)
     p = der.get("interference_probability")
@@ -209,13 +331,18 @@ def _derived_blocks(rec) -> list:
         ("h", 3, "Notes of the fit"),
         ("list", notes) if notes else ("p", "The fit record has no notes."),
         ("h", 3, "Derived outputs"),
-        ("p", f"The stage model over {draws} posterior draws (without interference) at the study's disc torque "
-              f"T_c = {_num(st.load.disc_torque / 1e3, '.2f')} N*m, crank phase 0, the "
+        ("p", f"The stage model over {_draws(draws)} posterior draws (without interference) at the study's disc "
+              f"torque T_c = {_num(st.load.disc_torque / 1e3, '.2f')} N*m, crank phase 0, the "
               f"'{st.options.clearance_model}' clearance model; 'nominal' is the study's design (Key results)."),
         ("table", ["output", "meaning", "unit", "nominal", "mean", "sd", "5 %", "50 %", "95 %", "draws"], rows),
         ("p", f"Probability that the disc interferes with the pins over the posterior draws: "
-              f"{'-' if p is None else _num(100.0 * p, '.3f') + ' %'}."),
+              f"{'-' if p is None else _est(100.0 * p, 100.0 * _se_proportion(p, DERIVED_DRAWS), '.3f') + ' %'}."),
     ]
+
+
+def _draws(k: int) -> str:
+    """The posterior draws without interference, of DERIVED_DRAWS: a count with its binomial error."""
+    return _est(k, DERIVED_DRAWS * _se_proportion(1.0 - k / DERIVED_DRAWS, DERIVED_DRAWS), integer=True)
 
 
 def inference_blocks(rec) -> list:

@@ -17,7 +17,8 @@ import math
 import pandas as pd
 
 from study.figures import output_label, tolerance_outputs
-from study.report import _num, _value
+from study.allocation import XTOL_REL as ALLOCATION_XTOL
+from study.report import _est, _num, _se_mean, _se_proportion, _se_quantile, _se_sd, _value
 
 __all__ = ["WIDTH_SOURCES", "tolerance_blocks", "tolerance_tables", "tolerance_json"]
 
@@ -35,16 +36,30 @@ def _spec(output: str) -> str:
     return _SPECS.get(output_label(output)[1], ".3f")
 
 
-def _pct(p) -> str:
-    text = _num(None if p is None else 100.0 * p, ".3f")
+def _pct(p, se=None) -> str:
+    """A probability in %; an estimate with its standard error ``se`` (a fraction) when given."""
+    text = _est(None if p is None else 100.0 * p, None if se is None else 100.0 * se, ".3f")
     return "-" if text == "-" else f"{text} %"
 
 
-def _interval(pair) -> str:
+def _interval(pair, se=None) -> str:
+    """An interval of a probability in %, each bound an estimate with the standard error ``se``."""
     if pair is None:
         return "-"
-    low, high = pair
-    return f"{_num(100.0 * low, '.3f')} .. {_num(100.0 * high, '.3f')} %"
+    low, high = (_est(100.0 * x, None if se is None else 100.0 * se, ".3f") for x in pair)
+    return f"{low} .. {high} %"
+
+
+def _count(k, n) -> str:
+    """A count of k of n Monte Carlo samples, as an estimate with its binomial standard error."""
+    return _est(k, n * _se_proportion(k / n, n) if n else None, integer=True)
+
+
+def _proportion(record) -> tuple:
+    """Count, p and interval cells of a violation record {violations, samples, p, interval}."""
+    n = record["samples"]
+    se = _se_proportion(record["p"], n)
+    return (f"{_count(record['violations'], n)} / {n}", _pct(record["p"], se), _interval(record["interval"], se))
 
 
 def _limit(req) -> str:
@@ -65,6 +80,28 @@ def _drawn(t) -> str:
         return f"{_num(t.low / f, '.3f')} .. {_num(t.high / f, '.3f')} (width = half the range)"
     return (f"mean {_num(t.mean / f, '.3f')}, sigma {_num(t.sigma / f, '.4f')}, truncated to "
             f"{_num(t.low / f, '.3f')} .. {_num(t.high / f, '.3f')}")
+
+
+def _index_cells(value, low, high) -> tuple[str, str]:
+    """A Sobol index and its bootstrap interval; the standard error of both from the interval's width
+    (a 95 % percentile interval spans about 2 x 1.96 standard errors)."""
+    se = (float(high) - float(low)) / (2.0 * 1.96) if low is not None and high is not None else None
+    return _est(value, se, ".3f"), f"{_est(low, se, '.3f')} .. {_est(high, se, '.3f')}"
+
+
+def _noisy(k: int) -> str:
+    """A count of noisy estimates (wide intervals, indices outside [0, 1]): itself an estimate, with the
+    Poisson error sqrt(k)."""
+    return _est(k, math.sqrt(max(k, 1)), integer=True)
+
+
+def _se_share(share, n) -> float:
+    """Of a share of explained variance, as of a squared correlation r^2 (delta method): 2 r (1 - r^2) / sqrt(n),
+    with r^2 at least 1/n so that a share of zero still has an error."""
+    if not n or share is None or not math.isfinite(share):
+        return math.nan
+    r2 = min(max(float(share), 1.0 / n), 1.0)
+    return 2.0 * math.sqrt(r2) * max(1.0 - r2, 1.0 / n) / math.sqrt(n)
 
 
 # -- sections -------------------------------------------------------------------------------
@@ -127,12 +164,17 @@ def _distribution_blocks(rec) -> list:
     out = s["outputs"]
     rows = []
     for name, o in out.items():
-        spec, unit = _spec(name), output_label(name)[1]
+        spec, unit, n = _spec(name), output_label(name)[1], o["n"]
         how = "exact" if o["exact_percentiles"] else f"histogram, +-{_num(o['resolution'], '.3g')} {unit}"
+        binned = 0.0 if o["exact_percentiles"] else o["resolution"]
+        quantiles = [_est(o[k], _se_quantile(o["sd"], q, n) + binned, spec)
+                     for k, q in (("p01", 0.01), ("p50", 0.5), ("p99", 0.99))]
         rows.append([name, unit, _limit(reqs[name]) if name in reqs else "-", _num(rec.summary.get(name), spec),
-                     *(_num(o[k], spec) for k in ("mean", "sd", "p01", "p50", "p99")), str(o["n"]), how])
-    interfering = sorted({o["n_nan"] for o in out.values()})
-    n_ok = sorted({o["n"] for o in out.values()})
+                     _est(o["mean"], _se_mean(o["sd"], n), spec), _est(o["sd"], _se_sd(o["sd"], n), spec),
+                     *quantiles, _count(n, s["samples"]), how])
+    total = s["samples"]
+    interfering = [_count(k, total) for k in sorted({o["n_nan"] for o in out.values()})]
+    n_ok = [_count(k, total) for k in sorted({o["n"] for o in out.values()})]
     return [
         ("h", 3, "Output distributions"),
         ("p", f"Worst case over the K phases of each of the {s['samples']} samples; n counts the samples without "
@@ -153,9 +195,7 @@ def _violation_blocks(rec) -> list:
     reqs = {r.output: r for r in rec.study.requirements}
 
     def cells(record):
-        if record is None:
-            return ["-", "-", "-"]
-        return [f"{record['violations']} / {record['samples']}", _pct(record["p"]), _interval(record["interval"])]
+        return ["-", "-", "-"] if record is None else list(_proportion(record))
 
     events = [(name, _limit(req), lambda summ, n=name: summ["requirements"].get(n)) for name, req in reqs.items()]
     events += [("interference", "-", lambda summ: summ["interference"]),
@@ -181,9 +221,8 @@ def _sobol_blocks(rec) -> list:
         return []
     outputs = tolerance_outputs(rec, required_only=True)
     table = tol.sobol[tol.sobol.output.isin(outputs)]
-    span = lambda low, high: f"{_num(low, '.3f')} .. {_num(high, '.3f')}"
-    rows = [[r.output, r.group, _num(r.first_order, ".3f"), span(r.first_low, r.first_high),
-             _num(r.total_order, ".3f"), span(r.total_low, r.total_high), str(r.n_used)]
+    rows = [[r.output, r.group, *_index_cells(r.first_order, r.first_low, r.first_high),
+             *_index_cells(r.total_order, r.total_low, r.total_high), _count(r.n_used, tol.summary["sobol_samples"])]
             for r in table.itertuples()]
     first = table[["first_order", "first_low", "first_high"]].astype(float)
     wide = int(((first.first_high - first.first_low) > 1.0).sum())
@@ -200,7 +239,7 @@ def _sobol_blocks(rec) -> list:
     ]
     if wide or outside:
         blocks.append(("p", f"With {tol.summary['sobol_samples']} rows the first-order indices are not resolved: "
-                            f"{wide} of {len(table)} first-order intervals are wider than 1 and {outside} estimates "
+                            f"{_noisy(wide)} of {len(table)} first-order intervals are wider than 1 and {_noisy(outside)} estimates "
                             f"fall outside [0, 1]. Read the total-order indices, or raise sobol_samples."))
     return blocks
 
@@ -213,9 +252,12 @@ def _contribution_blocks(rec) -> list:
     groups = list(dict.fromkeys(c.group))
     share = c.pivot(index="group", columns="output", values="share")
     first = c.groupby("output", sort=False).first()
-    rows = [[g, *(_num(share.loc[g, n], ".3f") for n in outputs)] for g in groups]
-    rows.append(["R^2 of the regression", *(_num(first.loc[n, "r2"], ".3f") for n in outputs)])
-    rows.append(["samples", *(str(int(first.loc[n, "samples"])) for n in outputs)])
+    used = {n: int(first.loc[n, "samples"]) for n in outputs}
+    rows = [[g, *(_est(share.loc[g, n], _se_share(share.loc[g, n], used[n]), ".3f") for n in outputs)]
+            for g in groups]
+    rows.append(["R^2 of the regression",
+                 *(_est(first.loc[n, "r2"], _se_share(first.loc[n, "r2"], used[n]), ".3f") for n in outputs)])
+    rows.append(["samples", *(_count(used[n], rec.tolerance.summary["samples"]) for n in outputs)])
     # pins whose clearance after take-up is below 1 nm: tied (the seed: the working segment)
     tied = [int(p) for p, x in zip(rec.summary["pins"], rec.summary["clearance_um"]) if x is not None and abs(x) < 1e-3]
     where = (f" (as in this design: pins {tied[0]}..{tied[-1]}, {len(tied)} working pins, at zero clearance after "
@@ -236,9 +278,10 @@ def _contribution_blocks(rec) -> list:
         both = both[both.output.isin(outputs)]
         if len(both):
             gap = both.iloc[int((both.total_order - both.share).to_numpy(float).argmax())]
+            total, interval = _index_cells(gap.total_order, gap.total_low, gap.total_high)
             blocks.append(("p", f"Largest gap between the two: {gap.group} on {gap.output}, regression share "
-                                f"{_num(gap.share, '.3f')}, Sobol total order {_num(gap.total_order, '.3f')} "
-                                f"({_num(gap.total_low, '.3f')} .. {_num(gap.total_high, '.3f')})."))
+                                f"{_est(gap.share, _se_share(gap.share, used[gap.output]), '.3f')}, Sobol total "
+                                f"order {total} ({interval})."))
     return blocks
 
 
@@ -248,11 +291,15 @@ def _allocation_blocks(rec) -> list:
         return [("h", 3, "Tolerance allocation"), ("p", "No [requirements] in the study: no allocation.")]
     d, opts, st = a.to_dict(), rec.study.allocation, rec.study
     reqs = {r.output: r for r in st.requirements}
+    # The optimum is known to the optimiser's relative step tolerance; the probabilities to their binomial error.
+    opt = lambda x, spec: _est(x, ALLOCATION_XTOL * abs(x), spec)
     rows = [[t["name"], t["unit"], _num(t["stated"], ".3f"), _num(opts.cost.get(t["name"], 1.0), ".3g"),
-             _num(t["scale"], ".3f"), _num(t["allocated"], ".3f")] for t in d["tolerances"]]
+             opt(t["scale"], ".3f"), opt(t["allocated"], ".3f")] for t in d["tolerances"]]
     checks = [[r["output"], _limit(reqs[r["output"]]) if r["output"] in reqs else "-", _pct(r["target"]),
-               _pct(r["smoothed_upper95"]), _pct(r["verified"]), _pct(r["verified_upper95"]),
-               "yes" if r["verified"] <= r["target"] else "no"] for r in d["requirements"]]
+               _pct(r["smoothed_upper95"], _se_proportion(r["smoothed_upper95"], d["samples"])),
+               _pct(r["verified"], se := _se_proportion(r["verified"], d["verify_samples"])),
+               _pct(r["verified_upper95"], se), "yes" if r["verified"] <= r["target"] else "no"]
+              for r in d["requirements"]]
     stage = d["evaluations"] * d["samples"] * d["phases"]
     if d["feasible"]:
         verdict = f"The optimiser met every constraint (feasible); binding requirement: {d['binding'] or '-'}. "
@@ -277,7 +324,7 @@ def _allocation_blocks(rec) -> list:
               f"indicator. Each output is the worst case over the K phases, so it grows with K: more phases find "
               f"rarer mesh positions."),
         ("table", ["error", "unit", "stated width", "cost weight c_k", "factor s_k", "allocated width"], rows),
-        ("p", f"Cost {_num(d['cost_before'], '.4f')} at the stated widths, {_num(d['cost_after'], '.4f')} allocated."),
+        ("p", f"Cost {_num(d['cost_before'], '.4f')} at the stated widths, {opt(d['cost_after'], '.4f')} allocated."),
         ("table", ["requirement", "limit", "target", "smoothed 95 % bound at the optimum", "fresh estimate",
                    "fresh 95 % upper bound", "fresh meets target"], checks),
         ("p", verdict),
@@ -286,8 +333,9 @@ def _allocation_blocks(rec) -> list:
 
 def _convergence_blocks(rec) -> list:
     runs = [("MC", rec.tolerance.history), ("QMC", getattr(rec.tolerance_qmc, "history", None))]
-    rows = [[label, str(int(r.chunk)), str(int(r.samples)), str(int(r.violations)), _pct(r.p),
-             _interval((r.low, r.high))] for label, h in runs if h is not None for r in h.itertuples()]
+    rows = [[label, str(int(r.chunk)), str(int(r.samples)), _count(r.violations, r.samples),
+             _pct(r.p, se := _se_proportion(r.p, r.samples)), _interval((r.low, r.high), se)]
+            for label, h in runs if h is not None for r in h.itertuples()]
     blocks = [
         ("h", 3, "Estimate against sample count"),
         ("p", f"P(any violation) and its {rec.tolerance.summary['interval']} interval after each chunk of "

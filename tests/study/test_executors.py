@@ -189,9 +189,23 @@ def test_error_names_chunk(make, kind, reference):
 
 
 def test_dead_worker_is_a_chunk_error_and_the_pool_restarts(make, reference):
-    """A worker process dying fails the first chunk not yet delivered; the next map starts a new pool."""
+    """A worker process dying fails the first chunk not yet delivered; the next map starts a new pool.
+
+    One chunk in flight makes it deterministic: chunks 0 and 1 are delivered before chunk 2 is submitted,
+    chunk 2 is alone in the pool when its worker dies, and nothing else is submitted before its result."""
     ex = make("processes")
-    with pytest.raises(ChunkError, match=r"^chunk [0-2] failed: BrokenProcessPool"):
+    with pytest.raises(ChunkError, match=r"^chunk 2 failed: BrokenProcessPool") as info:
+        run(ex, toy_spec(die_at=2), max_in_flight=1)
+    assert info.value.index == 2
+    assert_identical(run(ex, toy_spec(), indices=range(2)), reference[:2])
+
+
+def test_dead_worker_with_chunks_in_flight_is_a_chunk_error(make, reference):
+    """With two chunks in flight the death may break the pool while a result is awaited (chunk 1 or 2 fails)
+    or while the next chunk is submitted (the oldest undelivered chunk, 1 or 2, fails): in every order a
+    ChunkError, never a raw BrokenProcessPool."""
+    ex = make("processes")
+    with pytest.raises(ChunkError, match=r"^chunk [12] failed: BrokenProcessPool"):
         run(ex, toy_spec(die_at=2), max_in_flight=2)
     assert_identical(run(ex, toy_spec(), indices=range(2)), reference[:2])
 

@@ -18,6 +18,7 @@ import base64
 import dataclasses
 import difflib
 import json
+import math
 import os
 import re
 import sys
@@ -87,18 +88,112 @@ def hostile(records):
 
 # -- Markdown ------------------------------------------------------------------------------------
 
+#: A Monte Carlo or MCMC number of a rerun may differ from the golden one by this many combined standard
+#: errors (sqrt(2) se: both are estimates): at 5 a pass fails by chance with probability 6e-7 per number.
+GOLDEN_SE = 5.0
+_MARKED = re.compile(re.escape(report.MARK_OPEN) + "([^" + report.MARK_SEP + "]*)" + re.escape(report.MARK_SEP)
+                     + "([^" + report.MARK_CLOSE + "]*)" + re.escape(report.MARK_CLOSE))
+_NUMBER = r"[-+]?(?:\d+\.?\d*|\.\d+)(?:e[-+]?\d+)?"
+
+
+def _quantum(text: str) -> float:
+    """The unit of the last printed digit of a number; for a whole number without a decimal point, the unit of
+    its last non-zero digit (an estimate may be rounded to tens or hundreds: 470 for 468)."""
+    mantissa, _, exponent = text.lower().partition("e")
+    whole, point, decimals = mantissa.partition(".")
+    if not point and not exponent:
+        digits = whole.lstrip("+-")
+        return 10.0 ** (len(digits) - len(digits.rstrip("0"))) if digits.strip("0") else 1.0
+    return 10.0 ** (int(exponent or 0) - len(decimals))
+
+
+def _strip_marks(marked: str) -> str:
+    return _MARKED.sub(lambda m: m.group(1), marked)
+
+
+def golden_problems(marked: str, golden: str) -> list[str]:
+    """Compare a marked rendering (study.report.marked_estimates) with a plain golden text, line by line:
+    the deterministic text exactly; each estimate within GOLDEN_SE combined standard errors (plus half a unit
+    of the last printed digit of both); each word decided by an estimate one of its alternatives."""
+    new, old = marked.splitlines(), golden.splitlines()
+    if len(new) != len(old):
+        return [f"{len(new)} lines rendered, {len(old)} in the golden file"]
+    problems = []
+    for number, (line, expected) in enumerate(zip(new, old), 1):
+        pattern, checks, end = [], [], 0
+        for m in _MARKED.finditer(line):
+            pattern.append(re.escape(line[end:m.start()]))
+            text, info = m.groups()
+            if info.startswith("choice:"):
+                alternatives = json.loads(base64.b64decode(info[len("choice:"):]))
+                pattern.append("(" + "|".join(re.escape(report._md(a)) for a in alternatives) + ")")
+                checks.append(None)
+            else:
+                value, se = (float(x) for x in info.split(report.MARK_SEP))
+                pattern.append(f"({_NUMBER})")
+                checks.append((text, value, se))
+            end = m.end()
+        pattern.append(re.escape(line[end:]))
+        found = re.fullmatch("".join(pattern), expected)
+        if found is None:
+            problems.append(f"line {number}: text differs\n  golden: {expected}\n  now:    {_strip_marks(line)}")
+            continue
+        for got, check in zip(found.groups(), checks):
+            if check is None:
+                continue
+            text, value, se = check
+            # a whole number's trailing zeros may be rounding, but no coarser than its error allows
+            rounding = min(_quantum(got), 10.0 ** (math.floor(math.log10(se)) + 1))
+            allowed = GOLDEN_SE * math.sqrt(2.0) * se + 0.5 * (rounding + _quantum(text))
+            if abs(float(got) - value) > allowed:
+                problems.append(f"line {number}: {text} (se {se:.3g}) against the golden {got}: differs by "
+                                f"{abs(float(got) - value) / se:.1f} se, more than {GOLDEN_SE:g} sqrt(2) se")
+    return problems
+
+
 def test_markdown_matches_golden(records):
+    """Deterministic text exactly; Monte Carlo and MCMC numbers within their standard error (see golden_problems)."""
+    with report.marked_estimates():
+        marked = report.render_markdown(records)
     text = report.render_markdown(records)
+    assert _strip_marks(marked) == text, "the marked rendering is the report with marks"
     if os.environ.get("TOPOMOD_UPDATE_GOLDEN") == "1":
         GOLDEN.parent.mkdir(exist_ok=True)
         GOLDEN.write_text(text, encoding="utf-8", newline="\n")
         pytest.skip(f"golden file {GOLDEN.name} rewritten (TOPOMOD_UPDATE_GOLDEN=1)")
     expected = GOLDEN.read_text(encoding="utf-8")
-    if text != expected:
+    problems = golden_problems(marked, expected)
+    if problems:
         diff = "".join(difflib.unified_diff(expected.splitlines(True), text.splitlines(True),
                                             fromfile=f"golden {GOLDEN.name}", tofile="render_markdown(seed)"))
-        pytest.fail(f"report differs from the golden file (see the module docstring to update):\n{diff}",
-                    pytrace=False)
+        pytest.fail("report differs from the golden file (see the module docstring to update):\n"
+                    + "\n".join(problems) + f"\n\nfull diff:\n{diff}", pytrace=False)
+
+
+def test_golden_comparison_can_fail():
+    """The comparison is not a check that always passes: a number moved by 10 combined errors, a changed word and
+    a word outside its alternatives are caught; a number moved by one error and an alternative word pass."""
+    with report.marked_estimates():
+        line = (f"p = {report._est(0.5, 0.01, '.3f')} after {report._est(128, 4.0, integer=True)} draws, status "
+                f"{report._choice('unreliable', ['unreliable', 'tentative'])}.")
+    assert _strip_marks(line) == "p = 0.500 after 128 draws, status unreliable."
+    assert golden_problems(line, "p = 0.500 after 128 draws, status unreliable.") == []
+    assert golden_problems(line, "p = 0.514 after 122 draws, status tentative.") == []
+    assert golden_problems(line, "p = 0.64 after 128 draws, status unreliable.")  # 14 se
+    assert golden_problems(line, "p = 0.500 after 200 draws, status unreliable.")  # 18 se, 200 not a rounded 128
+    assert golden_problems(line, "p = 0.500 after 128 draws, status converged.")  # not an alternative
+    assert golden_problems(line, "p = 0.500 after 128 samples, status unreliable.")  # deterministic text
+    assert golden_problems(line + "\nmore", "p = 0.500 after 128 draws, status unreliable.")  # line count
+
+
+@pytest.mark.parametrize("value, se, spec, text", [
+    (0.039571, 1.8e-5, ".5g", "0.039571"), (2.3272e-4, 2.6e-8, ".4e", "2.32720e-04"), (2005.83, 11.0, ".2f", "2006"),
+    (1558.52, 0.5, ".2f", "1558.5"), (4.004, 0.306, ".3f", "4.00"), (-1e-4, 0.01, ".3f", "0.000"),
+    (7.0048, 0.0035, ".4f", "7.0048"), (0.0029402, 2e-6, ".5g", "0.0029402"), (3.0, float("nan"), ".2f", "3.00"),
+    (1234.5, 150.0, ".1f", "1230"), (0.1234, 0.04, ".3f", "0.12")])
+def test_estimates_print_the_digits_their_error_supports(value, se, spec, text):
+    """The last digit is at the decade of the error's leading digit, one finer when that digit is 1..3.5."""
+    assert report._est(value, se, spec) == text
 
 
 def test_markdown_is_pure(records):
@@ -284,8 +379,34 @@ def test_a_failure_while_writing_leaves_nothing(records, tmp_path, monkeypatch):
 
 # -- the tolerance study -------------------------------------------------------------------------
 
-def _pct(p) -> str:
-    return f"{100 * p:.3f} %"
+def _cells(text: str, *first: str, width: int | None = None) -> list[str]:
+    """The cells of the one table row of ``text`` that starts with the cells ``first`` (and has ``width``
+    cells, to tell tables apart)."""
+    head = "| " + " | ".join(first) + " |"
+    rows = [line for line in text.splitlines() if line.startswith(head)
+            and (width is None or line.count(" | ") == width - 1)]
+    assert len(rows) == 1, f"{len(rows)} rows start with {head!r}"
+    return [c.strip() for c in rows[0].strip().strip("|").split(" | ")]
+
+
+def _section(text: str, heading: str) -> str:
+    """The text from the heading line ``heading`` (e.g. '### Parameters') to the next heading of its level or above."""
+    start = text.index(heading + "\n")
+    body = start + len(heading) + 1
+    level = len(heading.split(" ")[0])
+    end = re.search(rf"^#{{1,{level}}} ", text[body:], flags=re.M)
+    return text[start:body + end.start()] if end else text[start:]
+
+
+def _shows(cell: str, value: float, scale: float = 1.0) -> bool:
+    """``cell`` (a number, optionally with ' %') is ``value * scale`` rounded to its printed digits."""
+    number = cell.removesuffix(" %")
+    return abs(float(number) - value * scale) <= 0.5 * _quantum(number) * (1 + 1e-9)
+
+
+def _shows_interval(cell: str, pair, scale: float = 100.0) -> bool:
+    low, high = cell.removesuffix(" %").split(" .. ")
+    return _shows(low, pair[0], scale) and _shows(high, pair[1], scale)
 
 
 def test_tolerance_sections_follow_the_records(records):
@@ -306,20 +427,25 @@ def test_tolerance_sections_follow_the_records(records):
     for r in records.study.requirements:  # MC and QMC side by side
         a, b = mc["requirements"][r.output], qmc["requirements"][r.output]
         sign = "\\<=" if r.sense == "max" else ">="
-        assert (f"| {r.output} | {sign} {r.limit:g} | {a['violations']} / {a['samples']} | {_pct(a['p'])} | "
-                f"{100 * a['interval'][0]:.3f} .. {100 * a['interval'][1]:.3f} % | {b['violations']} / "
-                f"{b['samples']} | {_pct(b['p'])} |") in text, r.output
+        cells = _cells(text, r.output, f"{sign} {r.limit:g}", width=8)
+        assert cells[2] == f"{a['violations']} / {a['samples']}" and cells[5] == f"{b['violations']} / {b['samples']}"
+        assert _shows(cells[3], a["p"], 100.0) and _shows_interval(cells[4], a["interval"]), r.output
+        assert _shows(cells[6], b["p"], 100.0) and _shows_interval(cells[7], b["interval"]), r.output
     assert f"| interference | - | {mc['interference']['violations']} / {mc['samples']} |" in text
-    assert f"| {_pct(mc['any_violation']['p'])} |" in text and f"| {_pct(qmc['any_violation']['p'])} |" in text
+    cells = _cells(text, "any (at least one requirement, interference included)")
+    assert _shows(cells[3], mc["any_violation"]["p"], 100.0) and _shows(cells[6], qmc["any_violation"]["p"], 100.0)
     assert "linearisation at the nominal point is not defined where working pins tie" in text
     assert "regression on the Monte Carlo sample" in text or "regression of each output" in text
     for row in records.tolerance.sobol[records.tolerance.sobol.output == "backlash_arcmin"].itertuples():
-        assert f"| backlash_arcmin | {row.group} | {report._num(row.first_order)} |" in text
+        cells = _cells(text, "backlash_arcmin", row.group)
+        assert _shows(cells[2], row.first_order) and _shows_interval(cells[3], (row.first_low, row.first_high), 1.0)
+        assert _shows(cells[4], row.total_order) and _shows_interval(cells[5], (row.total_low, row.total_high), 1.0)
     d = records.allocation.to_dict()
     for t in d["tolerances"]:
-        row = f"| {t['name']} | {t['unit']} | {t['stated']:.3f} | 1 | {t['scale']:.3f} | {t['allocated']:.3f} |"
-        assert row in text, t["name"]
-    assert f"Cost {d['cost_before']:.4f} at the stated widths, {d['cost_after']:.4f} allocated." in text
+        cells = _cells(text, t["name"], t["unit"], f"{t['stated']:.3f}", "1")
+        assert _shows(cells[4], t["scale"]) and _shows(cells[5], t["allocated"]), t["name"]
+    cost = re.search(rf"Cost {d['cost_before']:.4f} at the stated widths, ({_NUMBER}) allocated\.", text)
+    assert cost and _shows(cost.group(1), d["cost_after"])
     assert f"{d['evaluations']} evaluations of the constraints" in text and f"{d['verify_samples']} samples" in text
     assert ("met every constraint (feasible)" if d["feasible"] else "(infeasible)") in text
     assert f"binding requirement: {d['binding']}" in text
@@ -400,7 +526,8 @@ def test_convergence_figure_and_text_with_several_chunks(records):
                             "high": [0.079, 0.075, 0.074]})
     longer = dataclasses.replace(records, tolerance=dataclasses.replace(records.tolerance, history=history))
     text = report.render_markdown(longer)
-    assert "| MC | 2 | 12288 | 860 | 6.999 % | 6.600 .. 7.400 % |" in text
+    cells = _cells(text, "MC", "2", "12288", "860")
+    assert _shows(cells[4], 860 / 12288, 100.0) and _shows_interval(cells[5], (0.066, 0.074))
     assert "Each run is one chunk" not in text
     ax = figures.plot_convergence(history, records.tolerance_qmc.history)
     assert ax.get_xscale() == "log" and ax.get_xlim()[0] <= 4096 and ax.get_xlim()[1] >= 12288
@@ -455,30 +582,31 @@ def test_identification_section_follows_the_fit(records):
     assert f"with a {r['noise_model']} noise model" in text
     assert f"| walkers | {d['n_walkers']} |" in text and f"| steps run | {d['n_steps']} (study's cap" in text
     assert f"| status | {d['status']} |" in text and f"| burn-in | {d['burn']} steps" in text
-    assert f"| mean acceptance | {d['acceptance']:.3f} |" in text
+    assert _shows(_cells(text, "mean acceptance")[1], d["acceptance"])
     assert "converged when the chain is at least 50 tau_max long" in text
     assert "tentative when it is at least 20 tau_max long" in text
     assert ("This chain is NOT converged" in text) == (d["status"] != "converged")
     if d["status"] != "converged" and d["n_steps"] < records.study.inference.steps:
         assert "(--fast runs stop at 600 steps)" in text
-    for name, tau in zip(fit.posterior.names, d["tau"]):
-        assert f"| {name} | {tau:.1f} |" in text, name
+    for name, tau, ess in zip(fit.posterior.names, d["tau"], d["ess"]):
+        cells = _cells(_section(text, "### Sampler and diagnostics"), name, width=4)
+        assert _shows(cells[1], tau) and _shows(cells[2], d["n_steps"] / tau) and _shows(cells[3], ess), name
     for name, p in r["parameters"].items():
         spec = report_inference.param_spec(name)
-        row = (f"| {name} | {p['prior']['describe']} | {report._num(p['mean'], spec)} | {report._num(p['sd'], spec)} "
-               f"| {report._num(p['q05'], spec)} | {report._num(p['q50'], spec)} | {report._num(p['q95'], spec)} "
-               f"| {report._num(r['map'].get(name), spec)} | {p['sd'] / p['prior']['sd']:.3f} "
-               f"| {'yes' if p['informed'] else 'no'} |")
-        assert row in text, name
+        cells = _cells(text, name, p["prior"]["describe"])
+        assert all(_shows(c, p[k]) for c, k in zip(cells[2:7], ("mean", "sd", "q05", "q50", "q95"))), name
+        assert cells[7] == report._num(r["map"].get(name), spec), name
+        assert _shows(cells[8], p["sd"] / p["prior"]["sd"]) and cells[9] == ("yes" if p["informed"] else "no"), name
     blind = [n for n, p in r["parameters"].items() if not p["informed"]]
     assert (f"The data taught (almost) nothing about {', '.join(blind)}" in text if blind else
             "The data inform every sampled parameter" in text)
     for key in ("dead_band_arcmin", "max_contact_force_N"):
         q = r["derived"][key]
-        spec = ".4f" if key.endswith("arcmin") else ".2f"
-        assert re.search(rf"\| {key} \| [^|]+ \| [^|]+ \| [^|]+ \| {q['mean']:{spec}} \| {q['sd']:{spec}} "
-                         rf"\| {q['q05']:{spec}} \| {q['q50']:{spec}} \| {q['q95']:{spec}} \| {q['draws']} \|", text)
-    assert f"over the posterior draws: {100 * r['derived']['interference_probability']:.3f} %." in text
+        cells = _cells(text, key, width=10)
+        assert all(_shows(c, q[k]) for c, k in zip(cells[4:9], ("mean", "sd", "q05", "q50", "q95"))), key
+        assert cells[9] == str(q["draws"])
+    share = re.search(rf"over the posterior draws: ({_NUMBER}) %\.", text)
+    assert share and _shows(share.group(1), r["derived"]["interference_probability"], 100.0)
     for name in figures_inference.INFERENCE_FIGURES:
         assert f"(figures/{name})" in text
 
