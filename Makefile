@@ -26,7 +26,7 @@ test-fast: .venv
 bench: .venv
 	@set -e; for f in benchmarks/*.py; do \
 	    [ -e "$$f" ] || continue; \
-	    echo "== $$f"; $(VPY) -P "$$f"; \
+	    echo "== $$f"; $(VPY) "$$f"; \
 	done
 
 # Generated reports (all but reports/README.md) and caches; keeps .venv.

@@ -3,7 +3,7 @@
 Prints samples per second of
   1. the closed-form load solve: `consistent` clearance + load distribution of
      one sense, on 10^5 perturbed designs, evaluated chunk by chunk as the Monte
-     Carlo pipeline does (model.batch.CHUNK samples per call);
+     Carlo pipeline does (topomod.model.batch.CHUNK samples per call);
   2. the whole stage (evaluate_stage: clearance, load at +-T_c, wind-up at +-B)
      on the same 10^5 designs in one call (per-pin results of every sample kept);
   3. the exact clearance path (point-to-profile distance, take-up) on 2000 designs, as the
@@ -28,10 +28,10 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 import numpy as np  # noqa: E402
 
-from model.batch import CHUNK, take  # noqa: E402
-from model.clearance import clearance  # noqa: E402
-from model.evaluate import evaluate_stage, flank_load  # noqa: E402
-from model.params import Gear, Material, Modification, Relief  # noqa: E402
+from topomod.model.batch import CHUNK, take  # noqa: E402
+from topomod.model.clearance import clearance  # noqa: E402
+from topomod.model.evaluate import evaluate_stage, flank_load  # noqa: E402
+from topomod.model.params import Gear, Material, Modification, Relief  # noqa: E402
 
 MATERIAL = Material(youngs_modulus=2.06e5, poisson_ratio=0.3)
 TORQUE, BAND = 230e3, 0.03 * 418.18e3 * 0.55

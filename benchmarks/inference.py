@@ -26,11 +26,11 @@ from pathlib import Path  # noqa: E402
 
 import numpy as np  # noqa: E402
 
-from inference.io import read_data  # noqa: E402
-from inference.posterior import build_posterior  # noqa: E402
-from inference.fit import MAP_EVALUATIONS  # noqa: E402
-from inference.sampler import map_estimate, run_emcee  # noqa: E402
-from study.schema import load_study  # noqa: E402
+from topomod.inference.io import read_data  # noqa: E402
+from topomod.inference.posterior import build_posterior  # noqa: E402
+from topomod.inference.fit import MAP_EVALUATIONS  # noqa: E402
+from topomod.inference.sampler import map_estimate, run_emcee  # noqa: E402
+from topomod.study.studyfile.schema import load_study  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 

@@ -6,7 +6,7 @@ phase) of the seed study's tolerances
      sample-phases (125 000 samples x 8 phases), in process and on 2 local processes;
   2. with the exact clearance path on 2048 samples x 8 phases;
 and the ratio of each against a loop calling the same public function
-(study.montecarlo.evaluate_draws) with batch size 1.
+(topomod.study.tolerance.montecarlo.evaluate_draws) with batch size 1.
 
 Run: ``.venv/bin/python benchmarks/tolerance.py`` (or ``make bench``).
 """
@@ -26,10 +26,10 @@ from pathlib import Path  # noqa: E402
 
 import numpy as np  # noqa: E402
 
-from study.executors import InProcess, Processes  # noqa: E402
-from study.montecarlo import crank_phases, evaluate_draws  # noqa: E402
-from study.propagation import run_tolerance  # noqa: E402
-from study.schema import load_study  # noqa: E402
+from topomod.study.tolerance.executors import InProcess, Processes  # noqa: E402
+from topomod.study.tolerance.montecarlo import crank_phases, evaluate_draws  # noqa: E402
+from topomod.study.tolerance.propagation import run_tolerance  # noqa: E402
+from topomod.study.studyfile.schema import load_study  # noqa: E402
 
 SEED = Path(__file__).resolve().parents[1] / "study" / "seed.toml"
 

@@ -1,8 +1,8 @@
 """Fit the as-ground modification to data: MAP start by nlopt, emcee with checkpoints, summary and derived outputs.
 
 :func:`fit_study` reads the data files (their kind from their columns), builds the
-posterior (:mod:`inference.posterior`), finds a multi-start MAP point
-(:func:`inference.sampler.map_estimate`), starts the walkers in a small ball around
+posterior (:mod:`topomod.inference.posterior`), finds a multi-start MAP point
+(:func:`topomod.inference.sampler.map_estimate`), starts the walkers in a small ball around
 it and samples with ``emcee.EnsembleSampler(vectorize=True)`` until converged (chain
 >= 50 tau_max, tau stable to 1 % between checks, acceptance in [0.15, 0.7]) or at
 the step cap, checkpointing to an HDF5 file so that ``resume`` continues a killed
@@ -21,13 +21,14 @@ from pathlib import Path
 
 import numpy as np
 
-from model.errors import ModelInputError
-from model.evaluate import stage_outputs
+from topomod.model.errors import ModelInputError
+from topomod.model.evaluate import stage_outputs
 
 from .io import read_data
 from .posterior import PARAMETERS, build_posterior
 from .priors import prior_from_spec
 from .sampler import map_estimate, run_emcee
+from topomod.model.units import ARCMIN_PER_RAD
 
 __all__ = ["FitOutcome", "fit_study", "DERIVED_DRAWS", "PRIOR_ONLY_RATIO", "PRIOR_SUMMARY_DRAWS"]
 
@@ -37,7 +38,6 @@ DERIVED_DRAWS = 256
 PRIOR_ONLY_RATIO = 0.8
 #: Independent prior draws behind the prior summaries (mean, sd, quantiles) of the fit record.
 PRIOR_SUMMARY_DRAWS = 20000
-ARCMIN = 180.0 * 60.0 / math.pi
 
 
 @dataclass
@@ -47,7 +47,7 @@ class FitOutcome:
     record: dict
     posterior: object
     result: object
-    """inference.sampler.FitResult."""
+    """topomod.inference.sampler.FitResult."""
     datasets: list
     prior_draws: np.ndarray
 
@@ -73,7 +73,7 @@ def _derived(posterior, flat, rng) -> dict:
                         clearance_model=study.options.clearance_model, hertz=study.options.hertz,
                         approach=study.options.approach)
     record = {}
-    for name, key, factor in (("dead_band_arcmin", "dead_band", ARCMIN), ("teeth_in_contact", "teeth_in_contact", 1),
+    for name, key, factor in (("dead_band_arcmin", "dead_band", ARCMIN_PER_RAD), ("teeth_in_contact", "teeth_in_contact", 1),
                               ("max_contact_force_N", "max_contact_force", 1.0)):
         v = np.asarray(out[key], float) * factor
         v = v[np.isfinite(v)]

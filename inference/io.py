@@ -17,9 +17,10 @@ from pathlib import Path
 
 import numpy as np
 
-from model.errors import ModelInputError
-from model.params import Gear, choose
-from model.profile import curve
+from topomod.model.errors import ModelInputError
+from topomod.model.params import Gear, choose
+from topomod.model.profile import curve
+from topomod.model.units import RAD_PER_ARCSEC
 
 __all__ = ["DataError", "ProfileData", "LostMotionData", "LAYOUTS", "OPTIONAL", "KINDS", "MIN_ROWS",
            "MAX_POINT_DEVIATION", "read_data", "project_points", "write_profile_csv", "write_lost_motion_csv"]
@@ -40,7 +41,6 @@ MAX_POINT_DEVIATION = 1.0
 _FLANKS = {"right": 1, "left": -1}
 _BRANCHES = {"loading": 1, "unloading": -1}
 _UM = 1e-3  # mm per um
-_ARCSEC = np.pi / (180.0 * 3600.0)  # rad per arcsec
 
 
 class DataError(ModelInputError):
@@ -240,7 +240,7 @@ def _choices(path, column, values, lines, allowed):
 
 def _lost_motion(path, cols, lines, metadata):
     torque = _numbers(path, "torque_Nm", cols["torque_Nm"], lines) * 1e3
-    angle = _numbers(path, "angle_arcsec", cols["angle_arcsec"], lines) * _ARCSEC
+    angle = _numbers(path, "angle_arcsec", cols["angle_arcsec"], lines) * RAD_PER_ARCSEC
     for sign, name in ((1, "positive"), (-1, "negative")):
         if not np.any(sign * torque > 0):
             _fail(path, lines[-1], "torque_Nm", f"no {name} torque; a lost-motion test needs both signs")
@@ -321,7 +321,7 @@ def write_lost_motion_csv(path, data: LostMotionData, metadata: dict | None = No
     if given.any() and not given.all():
         raise ModelInputError("branch must be given on every row or on none to be written")
     names = {1: "loading", -1: "unloading"}
-    rows = [f"{t / 1e3:.6g},{a / _ARCSEC:.4f}" + (f",{names[int(b)]}" if given.all() else "")
+    rows = [f"{t / 1e3:.6g},{a / RAD_PER_ARCSEC:.4f}" + (f",{names[int(b)]}" if given.all() else "")
             for t, a, b in zip(data.torque, data.angle, data.branch)]
     columns = LAYOUTS["lost-motion"] if given.all() else ["torque_Nm", "angle_arcsec"]
     return _write(path, data.metadata if metadata is None else metadata, columns, rows)

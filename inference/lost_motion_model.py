@@ -30,8 +30,8 @@ import dataclasses
 
 import numpy as np
 
-from model.clearance import clearance
-from model.evaluate import flank_windup
+from topomod.model.clearance import clearance
+from topomod.model.evaluate import flank_windup
 
 __all__ = ["WindupTable", "windup_table", "lost_motion_angle", "branches_from_sequence"]
 

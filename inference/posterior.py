@@ -23,16 +23,15 @@ from pathlib import Path
 import numpy as np
 from scipy import special
 
-from model.errors import ModelInputError
+from topomod.model.errors import ModelInputError
 
 from .lost_motion_model import branches_from_sequence, lost_motion_angle, windup_table
 from .priors import PriorSet, prior_from_spec
 from .profile_model import profile_deviation
+from topomod.model.units import RAD_PER_ARCMIN, RAD_PER_ARCSEC
 
 __all__ = ["PARAMETERS", "Posterior", "build_posterior", "NOISE_MODELS"]
 
-ARCMIN = math.pi / 10800.0
-ARCSEC = math.pi / 648000.0
 
 #: Parameters: name -> (internal units per unit of the name, default prior, scope).
 PARAMETERS = {
@@ -44,12 +43,12 @@ PARAMETERS = {
     "offset_x_mm": (1.0, {"normal": [0.0, 0.01]}, "profile"),
     "offset_y_mm": (1.0, {"normal": [0.0, 0.01]}, "profile"),
     "noise_um": (1e-3, {"halfnormal": 1.0}, "profile"),
-    "crank_play_arcmin": (ARCMIN, {"halfnormal": 0.3}, "lost-motion"),
-    "other_backlash_arcmin": (ARCMIN, {"halfnormal": 0.5}, "lost-motion"),
-    "other_compliance_arcmin_per_kNm": (ARCMIN / 1e6, {"halfnormal": 2.0}, "lost-motion"),
+    "crank_play_arcmin": (RAD_PER_ARCMIN, {"halfnormal": 0.3}, "lost-motion"),
+    "other_backlash_arcmin": (RAD_PER_ARCMIN, {"halfnormal": 0.5}, "lost-motion"),
+    "other_compliance_arcmin_per_kNm": (RAD_PER_ARCMIN / 1e6, {"halfnormal": 2.0}, "lost-motion"),
     "friction_Nm": (1e3, {"halfnormal": 5.0}, "lost-motion"),
-    "angle_offset_arcsec": (ARCSEC, {"normal": [0.0, 60.0]}, "lost-motion"),
-    "angle_noise_arcsec": (ARCSEC, {"halfnormal": 5.0}, "lost-motion"),
+    "angle_offset_arcsec": (RAD_PER_ARCSEC, {"normal": [0.0, 60.0]}, "lost-motion"),
+    "angle_noise_arcsec": (RAD_PER_ARCSEC, {"halfnormal": 5.0}, "lost-motion"),
 }
 
 #: Where the model is defined (beyond the priors): name -> (low, high) in the units of the name.
@@ -76,7 +75,7 @@ class Posterior:
 
     study: object
     datasets: list
-    """inference.io ProfileData / LostMotionData, in the order given."""
+    """topomod.inference.io ProfileData / LostMotionData, in the order given."""
     priors: PriorSet
     noise: str
     dof: float
@@ -172,7 +171,7 @@ class _Tagged:
 
 def build_posterior(study, datasets, *, priors: dict | None = None, noise: str = "gaussian",
                     dof: float = 4.0) -> Posterior:
-    """The posterior of the study's modification given ``datasets`` (inference.io records).
+    """The posterior of the study's modification given ``datasets`` (topomod.inference.io records).
 
     ``priors`` maps parameter names (without the file suffix) to study-file prior specs and
     overrides the defaults of :data:`PARAMETERS`.  The alignment angle of a profile file is

@@ -5,7 +5,7 @@ A study file gives each parameter one form, e.g. ``{ uniform = [0.0, 1e-3] }``: 
 [mu_log, sd_log]`` (log x ~ N(mu_log, sd_log)), ``truncnormal = [mu, sd, lo, hi]`` (either end may
 be infinite) and ``fixed = value`` (not sampled).  Every ``logpdf`` is vectorised and returns
 ``-inf`` outside the support and for NaN, never raising, so it can sit inside the sampler.  Bad
-specs raise :class:`~model.errors.ModelInputError` naming the parameter, spec and allowed forms.
+specs raise :class:`~topomod.model.errors.ModelInputError` naming the parameter, spec and allowed forms.
 """
 
 from __future__ import annotations
@@ -17,7 +17,7 @@ from numbers import Real
 import numpy as np
 from scipy.special import log_ndtr, ndtr, ndtri
 
-from model.errors import ModelInputError
+from topomod.model.errors import ModelInputError
 
 _LOG_SQRT_2PI = 0.5 * math.log(2.0 * math.pi)
 

@@ -24,10 +24,10 @@ from __future__ import annotations
 
 import numpy as np
 
-from model.mesh import force_arm
-from model.params import Gear, Modification
-from model.profile import curve, gear_columns
-from model.relief import fit_relief, relief_offset
+from topomod.model.mesh import force_arm
+from topomod.model.params import Gear, Modification
+from topomod.model.profile import curve, gear_columns
+from topomod.model.relief import fit_relief, relief_offset
 
 __all__ = ["profile_parameter", "standard_point", "profile_deviation", "first_order_deviation"]
 

@@ -23,7 +23,7 @@ import nlopt
 import numpy as np
 from tqdm import tqdm
 
-from model.errors import ModelInputError
+from topomod.model.errors import ModelInputError
 
 #: Objective given to nlopt (which minimises -log_post) where log_post is -inf.
 PENALTY = 1e30

@@ -1,12 +1,12 @@
 """Simulated measurements from the forward model, with documented noise and nuisances.
 
 Profile traces (:func:`simulate_profile`): the exact deviation of the study's
-modification (the same routine as the likelihood, :func:`inference.profile_model.profile_deviation`)
+modification (the same routine as the likelihood, :func:`topomod.inference.profile_model.profile_deviation`)
 on both flanks of a few teeth, the disc turned by an alignment angle and moved by a
 mounting eccentricity on the machine, plus Gaussian noise (default 0.5 um) and a
 small fraction of outliers.  Lost motion (:func:`simulate_lost_motion`): one
 hysteresis loop 0 -> +T -> -T -> 0 of the rated output torque with the observation
-model of :mod:`inference.lost_motion_model` (other-stage compliance and backlash,
+model of :mod:`topomod.inference.lost_motion_model` (other-stage compliance and backlash,
 crank play, Coulomb friction, zero offset) plus Gaussian noise.  Every value used
 goes into the file's metadata (``truth_*``, ``noise_*``), so a data set documents
 its own truth.
@@ -20,8 +20,8 @@ import numpy as np
 
 from .io import LostMotionData, ProfileData
 from .lost_motion_model import lost_motion_angle, windup_table
-from .posterior import ARCMIN, ARCSEC
 from .profile_model import profile_deviation
+from topomod.model.units import RAD_PER_ARCMIN, RAD_PER_ARCSEC
 
 __all__ = ["PROFILE_DEFAULTS", "LOST_MOTION_DEFAULTS", "simulate_profile", "simulate_lost_motion"]
 
@@ -56,7 +56,7 @@ def simulate_profile(study, *, seed: int, **options):
     tooth = np.repeat(teeth, 2 * phi_one.size)
     flank = np.tile(np.repeat(np.array([1, -1], np.int8), phi_one.size), teeth.size)
     phi = np.tile(phi_one, 2 * teeth.size)
-    alignment = o["alignment_arcsec"] * ARCSEC
+    alignment = o["alignment_arcsec"] * RAD_PER_ARCSEC
     clean = profile_deviation(study.gear, study.modification, tooth, flank, phi, alignment=alignment,
                               offset_x=o["offset_x_um"] * 1e-3, offset_y=o["offset_y_um"] * 1e-3)
     noise = rng.normal(0.0, o["noise_um"] * 1e-3, phi.size)
@@ -86,11 +86,11 @@ def simulate_lost_motion(study, *, seed: int, **options):
     branch = np.concatenate([np.ones(up.size), -np.ones(down.size), np.ones(back.size)]).astype(np.int8)
     table = windup_table(study, top * study.load.disc_share * 1.5)
     clean = lost_motion_angle(study, table, torque, branch, rotation=study.modification.rotation,
-                              crank_play=o["crank_play_arcmin"] * ARCMIN,
-                              other_backlash=o["other_backlash_arcmin"] * ARCMIN,
-                              other_compliance=o["other_compliance_arcmin_per_kNm"] * ARCMIN / 1e6,
-                              friction=o["friction_Nm"] * 1e3, offset=o["angle_offset_arcsec"] * ARCSEC)
-    angle = clean + rng.normal(0.0, o["noise_arcsec"] * ARCSEC, torque.size)
+                              crank_play=o["crank_play_arcmin"] * RAD_PER_ARCMIN,
+                              other_backlash=o["other_backlash_arcmin"] * RAD_PER_ARCMIN,
+                              other_compliance=o["other_compliance_arcmin_per_kNm"] * RAD_PER_ARCMIN / 1e6,
+                              friction=o["friction_Nm"] * 1e3, offset=o["angle_offset_arcsec"] * RAD_PER_ARCSEC)
+    angle = clean + rng.normal(0.0, o["noise_arcsec"] * RAD_PER_ARCSEC, torque.size)
     data = LostMotionData(torque=torque, angle=angle, branch=branch)
     meta = {"kind": "lost-motion", "simulated_by": "topomod simulate", "seed": seed, "study": study.name,
             **_truth(study), "truth_crank_play_arcmin": o["crank_play_arcmin"],

@@ -1,6 +1,6 @@
 """Initial meshing clearance per pin: closed forms `paper` and `consistent` (SPEC section 2).
 
-The exact geometric path (the oracle of both) lives in :mod:`model.exact`; all
+The exact geometric path (the oracle of both) lives in :mod:`topomod.model.exact`; all
 three are reached through :func:`clearance` with ``model=`` one of
 ``CLEARANCE_MODELS``.  Every model returns a :class:`Clearance` whose per-pin
 fields have shape ``batch + (z_p,)``, ``batch`` being ``()`` or ``(S,)``.

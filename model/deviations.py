@@ -11,7 +11,7 @@ crank.
 * :func:`first_order_gap` is the closed form: the change e_j of the normal gap
   at every pin (+ = more clearance), added to the `consistent` g0.
 * :func:`exact_arguments` turns the same errors into geometry for
-  :func:`model.exact.exact_clearance`: moved pin centres and radii, a moved disc
+  :func:`topomod.model.exact.exact_clearance`: moved pin centres and radii, a moved disc
   centre, each pin's extra rotation relative to the tooth it meets (tooth pitch),
   and the profile size and shift as equidistant and shift modifications.
 """

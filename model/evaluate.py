@@ -99,7 +99,7 @@ def evaluate_stage(gear: Gear, material: Material, mod: Modification, *, disc_to
     phase : ``()`` or ``(S,)``
         Crank phase psi [rad].
 
-    Large batches are evaluated in cache-sized chunks of samples (:mod:`model.batch`).
+    Large batches are evaluated in cache-sized chunks of samples (:mod:`topomod.model.batch`).
     """
     args = (gear, material, mod)
     kwargs = dict(disc_torque=np.asarray(disc_torque, float), band_torque=np.asarray(band_torque, float),
@@ -143,7 +143,7 @@ def stage_outputs(gear: Gear, material: Material, mod: Modification, *, disc_tor
                   approach: str = "puttock-thwaite") -> dict:
     """Per-sample scalar outputs of the stage (no per-pin arrays kept): the Monte Carlo forward model.
 
-    ``deviations`` (:class:`model.deviations.Deviations`) enter as the SPEC
+    ``deviations`` (:class:`topomod.model.deviations.Deviations`) enter as the SPEC
     section 5 first-order gap change with the `consistent` model and as moved
     geometry with `exact`.  The load results are NaN and ``interference`` True
     where the disc does not fit.  Returns a dict of ``batch`` arrays (keys

@@ -350,7 +350,7 @@ def exact_clearance(gear: Gear, mod: Modification, phase=0.0, *, tol: float = 1e
     the manufacturing and assembly errors of SPEC section 5 without linearisation;
     ``pin_rotation`` (``batch + (z_p,)``) turns the disc clockwise for that pin only
     (the tooth the pin meets turned by its pitch error) [rad].  See
-    :func:`model.deviations.exact_arguments`.  ``refine_closing`` solves every pin's
+    :func:`topomod.model.deviations.exact_arguments`.  ``refine_closing`` solves every pin's
     own closing angle beta_i (gap_i(beta_i) = 0); without it only the pins that set
     the free angle have one (beta_i = theta) and the others are NaN (the Monte Carlo
     path needs only theta and the clearances).

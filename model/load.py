@@ -326,7 +326,7 @@ def load_distribution(gear: Gear, material: Material, lever, clearance, torque, 
 
 
 class _ColumnGear:
-    """The Gear fields :func:`model.profile.curvature_radius` reads, for flattened batches."""
+    """The Gear fields :func:`topomod.model.profile.curvature_radius` reads, for flattened batches."""
 
     def __init__(self, rp, r_rp, k1, pins, *, eccentricity=None, k1_definition="a*zp/rp", teeth=None):
         self.pin_circle_radius, self.pin_radius, self.k1, self.pins = rp, r_rp, k1, pins

@@ -4,8 +4,8 @@ Every field may be a scalar or an array with a leading sample axis ``(S,)``;
 the integer tooth counts are shared by the whole batch.  Internal units: mm,
 rad, N, N*mm, MPa.  Derived quantities (K1, i_H, r'_c, phi0) are properties
 with one definition each.  Validation happens here, at construction, and
-raises :class:`~model.errors.ModelInputError` or
-:class:`~model.errors.GeometryError` with the parameter, the value and the
+raises :class:`~topomod.model.errors.ModelInputError` or
+:class:`~topomod.model.errors.GeometryError` with the parameter, the value and the
 valid range.
 """
 

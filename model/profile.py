@@ -105,7 +105,7 @@ def modified_profile(gear: Gear, mod: Modification, t):
     """Modified actual profile at profile parameters ``t`` (``(P,)`` or ``batch + (P,)``) [mm].
 
     The pieces are evaluated as formulas, without closing gaps or cutting the
-    tip overlap (see :mod:`model.exact` for the closed profile).
+    tip overlap (see :mod:`topomod.model.exact` for the closed profile).
     """
     t = np.asarray(t, float)
     m = np.mod(t, 2.0 * np.pi)

@@ -13,7 +13,7 @@ import json
 import sys
 from pathlib import Path
 
-from model.errors import ModelInputError
+from topomod.model.errors import ModelInputError
 
 __all__ = ["main", "COMMANDS"]
 
@@ -59,8 +59,8 @@ def _format_text(s: dict) -> str:
 
 
 def cmd_evaluate(args) -> int:
-    from study.analysis import evaluate_study, summary
-    from study.schema import load_study
+    from topomod.study.nominal.records import evaluate_study, summary
+    from topomod.study.studyfile.schema import load_study
 
     study = load_study(args.study, args.overrides)
     record = summary(study, evaluate_study(study))
@@ -69,10 +69,10 @@ def cmd_evaluate(args) -> int:
 
 
 def cmd_run(args) -> int:
-    from study import manifest as mf
-    from study.analysis import build_records
-    from study.report import write_report
-    from study.schema import load_study
+    from topomod.study.report import manifest as mf
+    from topomod.study.run import build_records
+    from topomod.study.report.render import write_report
+    from topomod.study.studyfile.schema import load_study
 
     study = load_study(args.study, args.overrides)
     seed = study.monte_carlo.seed if args.seed is None else args.seed
@@ -80,7 +80,7 @@ def cmd_run(args) -> int:
     out = args.out if args.out is not None else Path("reports") / study.name / run
     if out.exists() and any(out.iterdir()):
         raise ModelInputError(f"--out {out} exists and is not empty; choose a new folder")
-    from study.executors import make_executor
+    from topomod.study.tolerance.executors import make_executor
 
     with make_executor(args.workers, args.scheduler) as executor:
         records = build_records(study, fast=args.fast, seed=seed, executor=executor)
@@ -92,7 +92,7 @@ def cmd_run(args) -> int:
 
 
 def _with_tolerances(args):
-    from study.schema import load_study
+    from topomod.study.studyfile.schema import load_study
 
     study = load_study(args.study, args.overrides)
     if study.tolerances is None:
@@ -101,8 +101,8 @@ def _with_tolerances(args):
 
 
 def cmd_tolerance(args) -> int:
-    from study.executors import make_executor
-    from study.propagation import run_tolerance
+    from topomod.study.tolerance.executors import make_executor
+    from topomod.study.tolerance.propagation import run_tolerance
 
     study = _with_tolerances(args)
     mc = study.monte_carlo
@@ -135,9 +135,9 @@ def _interval(record) -> str:
 
 
 def cmd_allocate(args) -> int:
-    from study import manifest as mf
-    from study.allocation import allocate
-    from study.executors import make_executor
+    from topomod.study.report import manifest as mf
+    from topomod.study.tolerance.allocation import allocate
+    from topomod.study.tolerance.executors import make_executor
 
     study = _with_tolerances(args)
     if not study.requirements:
@@ -173,10 +173,10 @@ def cmd_allocate(args) -> int:
 
 
 def cmd_simulate(args) -> int:
-    from inference.io import write_lost_motion_csv, write_profile_csv
-    from inference.simulate import simulate_lost_motion, simulate_profile
-    from study import manifest as mf
-    from study.schema import load_study
+    from topomod.inference.io import write_lost_motion_csv, write_profile_csv
+    from topomod.inference.simulate import simulate_lost_motion, simulate_profile
+    from topomod.study.report import manifest as mf
+    from topomod.study.studyfile.schema import load_study
 
     study = load_study(args.study, args.overrides)
     options = {}
@@ -199,9 +199,9 @@ def cmd_simulate(args) -> int:
 
 
 def cmd_fit(args) -> int:
-    from inference.fit import fit_study
-    from study import manifest as mf
-    from study.schema import load_study
+    from topomod.inference.fit import fit_study
+    from topomod.study.report import manifest as mf
+    from topomod.study.studyfile.schema import load_study
 
     study = load_study(args.study, args.overrides)
     paths = args.data or list(study.inference.data)

@@ -243,7 +243,7 @@ def test_extras_left_out_of_conda_are_extras(pyproject):
 
 
 def test_console_script(pyproject):
-    assert pyproject["project"]["scripts"] == {"topomod": "study.cli:main"}
+    assert pyproject["project"]["scripts"] == {"topomod": "topomod.study.cli:main"}
 
 
 def test_ci_runs_make_test():

@@ -7,9 +7,7 @@ one lucky seed.
 
 from __future__ import annotations
 
-import json
 import math
-import os
 import signal
 import subprocess
 import sys
@@ -19,13 +17,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from inference.fit import fit_study
-from inference.io import read_data, write_profile_csv
-from inference.posterior import build_posterior
-from inference.profile_model import first_order_deviation, profile_deviation
-from inference.simulate import simulate_lost_motion, simulate_profile
-from study.cli import main
-from study.schema import load_study, load_study_text
+from topomod.inference.fit import fit_study
+from topomod.inference.io import read_data, write_profile_csv
+from topomod.inference.posterior import build_posterior
+from topomod.inference.profile_model import first_order_deviation, profile_deviation
+from topomod.inference.simulate import simulate_lost_motion, simulate_profile
+from topomod.study.cli import main
+from topomod.study.studyfile.schema import load_study, load_study_text
 
 ROOT = Path(__file__).resolve().parents[2]
 SEED_TEXT = (ROOT / "study" / "seed.toml").read_text()
@@ -80,9 +78,9 @@ def test_exact_deviation_against_first_order_and_a_polyline_oracle():
     exact = profile_deviation(g, m, tooth, flank, phi, **kw)
     linear = first_order_deviation(g, m, tooth, flank, phi, **kw)
     assert np.max(np.abs(exact - linear)) < 2e-4
-    # oracle: polyline of the modified profile (model.profile.modified_profile), turned and shifted
-    from inference.profile_model import profile_parameter, standard_point
-    from model.profile import modified_profile
+    # oracle: polyline of the modified profile (topomod.model.profile.modified_profile), turned and shifted
+    from topomod.inference.profile_model import profile_parameter, standard_point
+    from topomod.model.profile import modified_profile
 
     t = profile_parameter(tooth, flank, phi)
     px, py, nx, ny = standard_point(g, t)
@@ -102,7 +100,7 @@ def test_one_flank_refuses_a_free_alignment(tmp_path):
     study = load_study(ROOT / "study" / "seed.toml")
     data, _ = simulate_profile(study, seed=1, teeth=(1,), points_per_flank=15)
     keep = data.flank > 0
-    from inference.io import ProfileData
+    from topomod.inference.io import ProfileData
     one = ProfileData(tooth=data.tooth[keep], flank=data.flank[keep], phi=data.phi[keep],
                       deviation=data.deviation[keep], path=tmp_path / "right.csv")
     with pytest.raises(ValueError, match="only one flank"):
@@ -199,7 +197,7 @@ def test_resume_after_a_kill_equals_an_uninterrupted_run(tmp_path):
     # a run that cannot converge early: the step cap decides its length
     args = ["fit", str(study_path), "--data", str(data), "--steps", "1500", "--seed", "9"]
     killed = tmp_path / "killed"
-    proc = subprocess.Popen([sys.executable, "-m", "study", *args, "--out", str(killed)], cwd=ROOT,
+    proc = subprocess.Popen([sys.executable, "-m", "topomod", *args, "--out", str(killed)], cwd=ROOT,
                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     chain = killed / "chain.h5"
     deadline = time.time() + 120
@@ -226,7 +224,7 @@ def test_resume_after_a_kill_equals_an_uninterrupted_run(tmp_path):
 def test_lost_motion_only_keeps_the_relief_at_its_prior_and_says_so(tmp_path):
     study = small_study()
     data, meta = simulate_lost_motion(study, seed=5, points=81)
-    from inference.io import write_lost_motion_csv
+    from topomod.inference.io import write_lost_motion_csv
     path = tmp_path / "lm.csv"
     write_lost_motion_csv(path, data, {k: str(v) for k, v in meta.items()})
     outcome = fit_study(study, [path], walkers=16, steps=300, seed=1)

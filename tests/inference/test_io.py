@@ -17,11 +17,11 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from inference import io
-from inference.io import DataError, LostMotionData, ProfileData, read_data, write_lost_motion_csv, write_profile_csv
-from model.errors import ModelInputError
-from model.params import Gear
-from model.profile import standard_profile
+from topomod.inference import io
+from topomod.inference.io import DataError, LostMotionData, ProfileData, read_data, write_lost_motion_csv, write_profile_csv
+from topomod.model.errors import ModelInputError
+from topomod.model.params import Gear
+from topomod.model.profile import standard_profile
 
 #: The seed gear of SPEC section 0 (z_p = 40, r_p = 114.5, r_rp = 5, a = 2.2, b = 10 mm).
 SEED = Gear(pins=40, teeth=39, pin_circle_radius=114.5, pin_radius=5.0, eccentricity=2.2, face_width=10.0)

@@ -33,10 +33,10 @@ from hypothesis import given, settings
 from hypothesis import strategies as hst
 from scipy import stats
 
-import inference.sampler as sampler
-from inference.priors import PRIORS, PriorSet, prior_from_spec
-from inference.sampler import FitResult, convergence_status, map_estimate, run_emcee
-from model.errors import ModelInputError
+import topomod.inference.sampler as sampler
+from topomod.inference.priors import PRIORS, PriorSet, prior_from_spec
+from topomod.inference.sampler import FitResult, convergence_status, map_estimate, run_emcee
+from topomod.model.errors import ModelInputError
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -385,7 +385,7 @@ def test_resume_after_sigkill_is_exact(tmp_path):
     path = tmp_path / "chain.h5"
     script = SOURCE + textwrap.dedent(f"""
         import time
-        from inference.sampler import run_emcee
+        from topomod.inference.sampler import run_emcee
         def slow(theta):
             time.sleep(0.004)
             return log_post(theta)

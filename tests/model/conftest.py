@@ -27,7 +27,7 @@ import numpy as np
 import pytest
 from scipy.optimize import brentq
 
-from model.params import Gear, Material, Modification, Relief
+from topomod.model.params import Gear, Material, Modification, Relief
 
 REFERENCE_DIR = Path(__file__).resolve().parents[1] / "reference"
 

@@ -9,11 +9,11 @@ import math
 import numpy as np
 import pytest
 
-from model import backlash as bl
-from model.clearance import clearance, side_clearance
-from model.errors import ModelInputError
-from model.evaluate import evaluate_stage
-from model.params import Modification
+from topomod.model import backlash as bl
+from topomod.model.clearance import clearance, side_clearance
+from topomod.model.errors import ModelInputError
+from topomod.model.evaluate import evaluate_stage
+from topomod.model.params import Modification
 
 ARCMIN = 180 * 60 / math.pi
 

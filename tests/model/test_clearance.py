@@ -13,10 +13,10 @@ import math
 import numpy as np
 import pytest
 
-from model.clearance import CLEARANCE_MODELS, clearance, closed_form_gap, radial_clearance, side_clearance
-from model.errors import ModelInputError
-from model.params import Modification
-from model.relief import fit_relief, relief_offset
+from topomod.model.clearance import CLEARANCE_MODELS, clearance, closed_form_gap, radial_clearance, side_clearance
+from topomod.model.errors import ModelInputError
+from topomod.model.params import Modification
+from topomod.model.relief import fit_relief, relief_offset
 
 ARCMIN = 180 * 60 / math.pi
 

@@ -14,9 +14,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from model.deviations import Deviations, exact_arguments, first_order_gap, tooth_of_pin
-from model.exact import exact_clearance
-from model.params import Gear, Modification
+from topomod.model.deviations import Deviations, exact_arguments, first_order_gap, tooth_of_pin
+from topomod.model.exact import exact_clearance
+from topomod.model.params import Gear, Modification
 
 GEAR = Gear(pins=40, teeth=39, pin_circle_radius=114.5, pin_radius=5.0, eccentricity=2.2, face_width=10.0)
 # a uniform 10 um equidistant gap: a smooth profile without relief steps or rotation junctions

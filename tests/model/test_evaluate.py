@@ -10,9 +10,9 @@ import math
 import numpy as np
 import pytest
 
-from model.evaluate import evaluate_stage
-from model.load import load_distribution
-from model.params import Modification, Relief
+from topomod.model.evaluate import evaluate_stage
+from topomod.model.load import load_distribution
+from topomod.model.params import Modification, Relief
 
 
 def run(seed, model="exact", approach="puttock-thwaite", **kw):
@@ -164,8 +164,8 @@ def test_exact_batch_equals_single_to_1e12(seed):
 
 
 def test_chunked_batch_equals_unchunked(seed):
-    """A batch larger than the chunk size (model.batch.CHUNK) gives the same per-sample results (1e-12)."""
-    from model.batch import CHUNK
+    """A batch larger than the chunk size (topomod.model.batch.CHUNK) gives the same per-sample results (1e-12)."""
+    from topomod.model.batch import CHUNK
 
     size = CHUNK + 7
     rng = np.random.default_rng(3)

@@ -19,10 +19,10 @@ import warnings
 import numpy as np
 import pytest
 
-from model.clearance import clearance
-from model.errors import ConvergenceWarning
-from model.exact import close_profile, exact_clearance
-from model.params import Modification, Relief
+from topomod.model.clearance import clearance
+from topomod.model.errors import ConvergenceWarning
+from topomod.model.exact import close_profile, exact_clearance
+from topomod.model.params import Modification, Relief
 
 ARCMIN = 180 * 60 / math.pi
 DEG = math.pi / 180
@@ -486,7 +486,7 @@ def test_take_up_converges_when_the_tip_pin_decides(seed):
 def test_subnormal_phase_raises_no_warning(seed):
     """FINDING (fixed): at a subnormal crank phase (psi = 5e-324 rad) the pins at 0 and 180 deg
     have arms ~1e-322 mm; exact_clearance computes gap0/lever for all pins before masking the
-    root/tip ones, and numpy's 'overflow encountered in divide' is raised from model.exact (an error
+    root/tip ones, and numpy's 'overflow encountered in divide' is raised from topomod.model.exact (an error
     under the project's warnings-as-errors configuration).  The errstate there ignores divide and
     invalid but not over.  Found by hypothesis (phase 2.2e-313).
     """

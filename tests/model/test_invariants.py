@@ -16,10 +16,10 @@ import pytest
 from hypothesis import HealthCheck, Phase, assume, given, settings
 from hypothesis import strategies as st
 
-from model.clearance import clearance
-from model.errors import ConvergenceWarning, GeometryError
-from model.evaluate import evaluate_stage
-from model.params import Gear, Material, Modification, Relief
+from topomod.model.clearance import clearance
+from topomod.model.errors import ConvergenceWarning, GeometryError
+from topomod.model.evaluate import evaluate_stage
+from topomod.model.params import Gear, Material, Modification, Relief
 
 MATERIAL = Material(youngs_modulus=2.06e5, poisson_ratio=0.3)
 SEED_GEAR = Gear(pins=40, teeth=39, pin_circle_radius=114.5, pin_radius=5.0, eccentricity=2.2, face_width=10.0)
@@ -244,7 +244,7 @@ def test_unit_round_trips(x, spec_ref, printed, units):
     """rad -> arcmin -> rad, rad -> arcsec -> rad and rad -> deg -> rad are identities (to 2 ulps).
 
     The model has no unit-conversion function (SPEC: internal units are rad, conversions happen at
-    the edges; the project's edge constant is study.analysis.ARCMIN, not importable without pandas
+    the edges; the project's edge constant is topomod.study.nominal.records.ARCMIN, not importable without pandas
     in the model's test environment), so the round trips are checked with the exact definitions
     used by these tests, which must reproduce SPEC's printed 1 rad = 3437.747' = 206 264.8".
     """

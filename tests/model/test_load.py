@@ -9,17 +9,16 @@ method, with its own contact approach W(F) and its own rho(phi0).
 from __future__ import annotations
 
 import math
-import warnings
 
 import numpy as np
 import pytest
 
-from model.clearance import clearance
-from model.errors import ConvergenceWarning, ModelInputError
-from model.evaluate import evaluate_stage, flank_load
-from model.load import (APPROACHES, HERTZ_CONSTANTS, contact_approach, contact_stress, half_width,
+from topomod.model.clearance import clearance
+from topomod.model.errors import ConvergenceWarning, ModelInputError
+from topomod.model.evaluate import evaluate_stage, flank_load
+from topomod.model.load import (APPROACHES, HERTZ_CONSTANTS, contact_approach, contact_stress, half_width,
                         load_distribution, reduced_radius)
-from model.params import Material, Modification
+from topomod.model.params import Modification
 
 E, NU = 2.06e5, 0.3
 COMPLIANCE = 2 * (1 - NU**2) / E

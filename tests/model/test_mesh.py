@@ -12,7 +12,7 @@ import math
 import numpy as np
 import pytest
 
-from model import mesh
+from topomod.model import mesh
 
 
 def test_mesh_angles_and_pin_centres(seed):
@@ -78,7 +78,7 @@ def test_force_arm_largest_at_phi0(seed):
 
 def test_batch_columns(seed):
     """A batch parameter (S,) against z_p pins gives (S, z_p), row by row the scalar result."""
-    from model.params import Gear
+    from topomod.model.params import Gear
 
     ecc = np.array([1.5, 2.2, 2.6])
     g = Gear(pins=40, teeth=39, pin_circle_radius=114.5, pin_radius=3.0, eccentricity=ecc, face_width=10.0)

@@ -11,8 +11,8 @@ import math
 import numpy as np
 import pytest
 
-from model.errors import GeometryError, ModelInputError
-from model.params import Gear, Material, Modification, Relief
+from topomod.model.errors import GeometryError, ModelInputError
+from topomod.model.params import Gear, Material, Modification, Relief
 
 SEED_GEAR = dict(pins=40, teeth=39, pin_circle_radius=114.5, pin_radius=5.0, eccentricity=2.2, face_width=10.0)
 

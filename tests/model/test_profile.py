@@ -14,8 +14,8 @@ import numpy as np
 import pytest
 from scipy.optimize import brentq, minimize_scalar
 
-from model.params import Gear, Modification, Relief
-from model.profile import (curvature_radius, curvature_radius_numeric, modified_profile, standard_profile,
+from topomod.model.params import Gear, Modification, Relief
+from topomod.model.profile import (curvature_radius, curvature_radius_numeric, modified_profile, standard_profile,
                            theoretical_profile)
 
 DEG = math.pi / 180
@@ -81,7 +81,7 @@ def _oracle_points(oracle, t):
 
 @pytest.mark.parametrize("which", ["topological", "mixed", "e1"])
 def test_modified_profile_matches_spec_formula(which, seed, oracle_for):
-    """model.profile.modified_profile against SPEC section 2's formula written out by the oracle.
+    """topomod.model.profile.modified_profile against SPEC section 2's formula written out by the oracle.
 
     Random profile parameters over the whole closed profile t in [0, 2 pi z_c).  Tolerance 1e-11 mm:
     coordinates of ~110 mm and trigonometric arguments up to 2 pi z_c ~ 245 rad carry a rounding

@@ -14,9 +14,9 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from model.errors import ModelInputError
-from model.params import Relief
-from model.relief import RELIEF_FITS, SEGMENT_TOL, fit_relief, relief_offset
+from topomod.model.errors import ModelInputError
+from topomod.model.params import Relief
+from topomod.model.relief import RELIEF_FITS, SEGMENT_TOL, fit_relief, relief_offset
 
 PHI1, PHI2 = math.pi / 6, 3 * math.pi / 4
 KAPPA = 5 * math.sqrt(2)
@@ -105,7 +105,7 @@ def test_relief_matches_independent_oracle_on_a_grid(fit, oracle_for, seed):
     Tolerance 1e-14 mm: the relief is at most 0.04 mm, so this is a few ulps; both sides are the
     same formula evaluated in a different arrangement.
     """
-    from model.params import Modification
+    from topomod.model.params import Modification
 
     rel = relief(fit, mu1=0.05, mu2=0.03)
     oracle = oracle_for(seed.gear, Modification(relief=rel))
@@ -126,7 +126,7 @@ def test_two_term_fits_match_independent_lstsq(phi1, width, mu1, mu2, kappa, fit
     Tolerance: 1e-12 relative to the largest relief value (the problems are solved in scaled
     bases of condition number < 1e3 for kappa <= 12, so 1e-12 leaves a factor ~10 over rounding).
     """
-    from model.params import Modification
+    from topomod.model.params import Modification
 
     phi2 = min(phi1 + width, math.pi - 0.1)
     rel = relief(fit, kappa=kappa, mu1=mu1, mu2=mu2, segment=(phi1, phi2))

@@ -10,7 +10,7 @@ from pathlib import Path
 
 import pytest
 
-from study.cli import main
+from topomod.study.cli import main
 
 ROOT = Path(__file__).resolve().parents[2]
 SEED = ROOT / "study" / "seed.toml"
@@ -152,7 +152,7 @@ def test_run_writes_report(capsys, tmp_path):
 
 
 def test_python_dash_m_study_is_the_same_command():
-    proc = subprocess.run([sys.executable, "-m", "study", "evaluate", str(SEED), "--json"], capture_output=True,
+    proc = subprocess.run([sys.executable, "-m", "topomod", "evaluate", str(SEED), "--json"], capture_output=True,
                           text=True, cwd=ROOT, timeout=120)
     assert proc.returncode == 0, proc.stderr
     assert json.loads(proc.stdout)["teeth_in_contact"] == 14

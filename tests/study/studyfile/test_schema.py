@@ -15,12 +15,12 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from model.clearance import CLEARANCE_MODELS
-from model.errors import ModelInputError
-from study.schema import (SCHEMA, StudyError, apply_overrides, load_study, load_study_text,
+from topomod.model.clearance import CLEARANCE_MODELS
+from topomod.model.errors import ModelInputError
+from topomod.study.studyfile.schema import (SCHEMA, StudyError, apply_overrides, load_study, load_study_text,
                           parse_override)
 
-SEED = Path(__file__).resolve().parents[2] / "study" / "seed.toml"
+SEED = Path(__file__).resolve().parents[3] / "study" / "seed.toml"
 FULL_SEED_TEXT = SEED.read_text(encoding="utf-8")
 # The forward-model part of the seed (issue 2): without the tolerance study and the crank circle
 # radius it needs, so that every key below is unique and the crank-radius rule can be exercised.

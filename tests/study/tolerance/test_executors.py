@@ -1,4 +1,4 @@
-"""study.executors: ordered, bounded, bit-identical chunk maps in process, on processes and on Dask.
+"""topomod.study.tolerance.executors: ordered, bounded, bit-identical chunk maps in process, on processes and on Dask.
 
 The Dask tests run against an in-process ``LocalCluster`` (two single-thread
 workers), closed at the end of the module.  The worker processes of
@@ -19,10 +19,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from model.errors import ModelInputError
-from study.executors import ChunkError, DaskCluster, Executor, InProcess, Processes, make_executor
+from topomod.model.errors import ModelInputError
+from topomod.study.tolerance.executors import ChunkError, DaskCluster, Executor, InProcess, Processes, make_executor
 
-ROOT = Path(__file__).resolve().parents[2]
+ROOT = Path(__file__).resolve().parents[3]
 N_CHUNKS = 12
 KINDS = ["inprocess", "processes", "dask"]
 

@@ -3,8 +3,8 @@
 Every quantity in a study file carries its unit in its key (``pin_radius_mm``,
 ``disc_torque_Nm``, ``working_segment_deg``); :func:`load_study` converts to the
 internal units of the model (mm, rad, N, N*mm, MPa, SPEC preamble) and builds
-:class:`~model.params.Gear`, :class:`~model.params.Material`,
-:class:`~model.params.Modification` plus the study's :class:`LoadCase` and
+:class:`~topomod.model.params.Gear`, :class:`~topomod.model.params.Material`,
+:class:`~topomod.model.params.Modification` plus the study's :class:`LoadCase` and
 :class:`Options`.
 
 The schema is one declarative table, :data:`SCHEMA`: a :class:`Table` per TOML
@@ -13,7 +13,7 @@ required, range, unit factor, registry of allowed names, model field name).
 New tables are added there.  The schema checks what only the file knows (types,
 units, the ranges of the study's own keys); the model constructors check the
 physics (K1 < 1, undercut, overlapping pins, teeth = pins - 1, ...) and their
-:class:`~model.errors.ModelInputError` is re-raised as :class:`StudyError`
+:class:`~topomod.model.errors.ModelInputError` is re-raised as :class:`StudyError`
 with the TOML key names.  Every error is one line: file, table and key, value,
 what is allowed.  NaN policy: inf and nan are refused everywhere.
 """
@@ -31,11 +31,11 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Iterable, Mapping
 
-from model.clearance import CLEARANCE_MODELS
-from model.errors import ModelInputError
-from model.load import APPROACHES, HERTZ_CONSTANTS
-from model.params import K1_DEFINITIONS, Gear, Material, Modification, Relief
-from model.relief import RELIEF_FITS
+from topomod.model.clearance import CLEARANCE_MODELS
+from topomod.model.errors import ModelInputError
+from topomod.model.load import APPROACHES, HERTZ_CONSTANTS
+from topomod.model.params import K1_DEFINITIONS, Gear, Material, Modification, Relief
+from topomod.model.relief import RELIEF_FITS
 
 __all__ = ["StudyError", "Range", "Key", "Table", "SCHEMA", "LoadCase", "Options", "Study",
            "load_study", "load_study_text", "parse_override", "apply_overrides"]
@@ -225,13 +225,13 @@ class Options:
     """Model variants chosen by name (registries of model/) and report settings."""
 
     clearance_model: str
-    """Name in model.clearance.CLEARANCE_MODELS [-]."""
+    """Name in topomod.model.clearance.CLEARANCE_MODELS [-]."""
     hertz: str
-    """Name in model.load.HERTZ_CONSTANTS [-]."""
+    """Name in topomod.model.load.HERTZ_CONSTANTS [-]."""
     approach: str
-    """Name in model.load.APPROACHES [-]."""
+    """Name in topomod.model.load.APPROACHES [-]."""
     k1: str
-    """Name in model.params.K1_DEFINITIONS [-]."""
+    """Name in topomod.model.params.K1_DEFINITIONS [-]."""
     lost_motion_band: float
     """Lost-motion band as a fraction of the rated output torque [-]."""
 
@@ -256,8 +256,8 @@ class Study:
     monte_carlo: "MonteCarloOptions" = None      # [monte_carlo]
     allocation: "AllocationOptions" = None       # [allocation] with [allocation.cost]
     inference: "InferenceOptions" = None         # [inference] with [inference.priors] and [inference.data]
-    tolerances: object = None    # study.tolerances.ToleranceModel, None without [tolerances]
-    requirements: tuple = ()     # study.tolerances.Requirement entries
+    tolerances: object = None    # topomod.study.studyfile.tolerances.ToleranceModel, None without [tolerances]
+    requirements: tuple = ()     # topomod.study.studyfile.tolerances.Requirement entries
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -472,8 +472,8 @@ def _build(values: dict, fname: str) -> dict:
 
 
 def _build_extensions(document: dict, values: dict, parts: dict, fname: str, base: Path | None = None) -> dict:
-    """Tolerances, correlations, requirements and allocation costs (study.tolerances)."""
-    from study.tolerances import ERRORS, parse_requirements, parse_tolerances
+    """Tolerances, correlations, requirements and allocation costs (topomod.study.studyfile.tolerances)."""
+    from topomod.study.studyfile.tolerances import ERRORS, parse_requirements, parse_tolerances
 
     alloc = values["allocation"]
     tolerances = parse_tolerances(document.get("tolerances"), document.get("correlations"), parts, fname)
@@ -497,8 +497,8 @@ def _build_extensions(document: dict, values: dict, parts: dict, fname: str, bas
 
 def _inference(document: dict, values: dict, fname: str, base: Path | None) -> InferenceOptions:
     """[inference] settings, its priors (checked now) and its data files."""
-    from inference.posterior import PARAMETERS
-    from inference.priors import prior_from_spec
+    from topomod.inference.posterior import PARAMETERS
+    from topomod.inference.priors import prior_from_spec
 
     raw = document.get("inference", {})
     priors = raw.get("priors", {})

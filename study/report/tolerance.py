@@ -1,9 +1,9 @@
-"""The tolerance-study sections of the report (issue 3), as blocks for :mod:`study.report`.
+"""The tolerance-study sections of the report (issue 3), as blocks for :mod:`topomod.study.report.render`.
 
 :func:`tolerance_blocks` gives the sections when ``records.tolerance`` is not None (and nothing
 otherwise): settings and tolerances, output distributions, violation probabilities (plain and
 quasi Monte Carlo), Sobol indices, the regression contribution table, the allocation and the
-estimate against the sample count.  The blocks are those of :func:`study.report._blocks`, so the
+estimate against the sample count.  The blocks are those of :func:`topomod.study.report.render._blocks`, so the
 Markdown and the HTML show the same content; numbers have a fixed format per quantity (arcmin 4
 decimals, um 3, N 2, MPa 1, probabilities in % with 3, indices and shares 3).  Every number is
 read from the records; the only fixed text about the study is :data:`WIDTH_SOURCES`.
@@ -16,9 +16,9 @@ import math
 
 import pandas as pd
 
-from study.figures import output_label, tolerance_outputs
-from study.allocation import XTOL_REL as ALLOCATION_XTOL
-from study.report import _est, _num, _se_mean, _se_proportion, _se_quantile, _se_sd, _value
+from topomod.study.report.figures import output_label, tolerance_outputs
+from topomod.study.tolerance.allocation import XTOL_REL as ALLOCATION_XTOL
+from topomod.study.report.numbers import estimate, num, se_mean, se_proportion, se_quantile, se_sd, toml_value
 
 __all__ = ["WIDTH_SOURCES", "tolerance_blocks", "tolerance_tables", "tolerance_json"]
 
@@ -38,7 +38,7 @@ def _spec(output: str) -> str:
 
 def _pct(p, se=None) -> str:
     """A probability in %; an estimate with its standard error ``se`` (a fraction) when given."""
-    text = _est(None if p is None else 100.0 * p, None if se is None else 100.0 * se, ".3f")
+    text = estimate(None if p is None else 100.0 * p, None if se is None else 100.0 * se, ".3f")
     return "-" if text == "-" else f"{text} %"
 
 
@@ -46,19 +46,19 @@ def _interval(pair, se=None) -> str:
     """An interval of a probability in %, each bound an estimate with the standard error ``se``."""
     if pair is None:
         return "-"
-    low, high = (_est(100.0 * x, None if se is None else 100.0 * se, ".3f") for x in pair)
+    low, high = (estimate(100.0 * x, None if se is None else 100.0 * se, ".3f") for x in pair)
     return f"{low} .. {high} %"
 
 
 def _count(k, n) -> str:
     """A count of k of n Monte Carlo samples, as an estimate with its binomial standard error."""
-    return _est(k, n * _se_proportion(k / n, n) if n else None, integer=True)
+    return estimate(k, n * se_proportion(k / n, n) if n else None, integer=True)
 
 
 def _proportion(record) -> tuple:
     """Count, p and interval cells of a violation record {violations, samples, p, interval}."""
     n = record["samples"]
-    se = _se_proportion(record["p"], n)
+    se = se_proportion(record["p"], n)
     return (f"{_count(record['violations'], n)} / {n}", _pct(record["p"], se), _interval(record["interval"], se))
 
 
@@ -75,24 +75,24 @@ def _sources(st) -> str:
 def _drawn(t) -> str:
     f = t.factor
     if t.distribution == "normal":
-        return f"mean {_num(t.mean / f, '.3f')}, sigma {_num(t.sigma / f, '.4f')} (width = 3 sigma)"
+        return f"mean {num(t.mean / f, '.3f')}, sigma {num(t.sigma / f, '.4f')} (width = 3 sigma)"
     if t.distribution == "uniform":
-        return f"{_num(t.low / f, '.3f')} .. {_num(t.high / f, '.3f')} (width = half the range)"
-    return (f"mean {_num(t.mean / f, '.3f')}, sigma {_num(t.sigma / f, '.4f')}, truncated to "
-            f"{_num(t.low / f, '.3f')} .. {_num(t.high / f, '.3f')}")
+        return f"{num(t.low / f, '.3f')} .. {num(t.high / f, '.3f')} (width = half the range)"
+    return (f"mean {num(t.mean / f, '.3f')}, sigma {num(t.sigma / f, '.4f')}, truncated to "
+            f"{num(t.low / f, '.3f')} .. {num(t.high / f, '.3f')}")
 
 
 def _index_cells(value, low, high) -> tuple[str, str]:
     """A Sobol index and its bootstrap interval; the standard error of both from the interval's width
     (a 95 % percentile interval spans about 2 x 1.96 standard errors)."""
     se = (float(high) - float(low)) / (2.0 * 1.96) if low is not None and high is not None else None
-    return _est(value, se, ".3f"), f"{_est(low, se, '.3f')} .. {_est(high, se, '.3f')}"
+    return estimate(value, se, ".3f"), f"{estimate(low, se, '.3f')} .. {estimate(high, se, '.3f')}"
 
 
 def _noisy(k: int) -> str:
     """A count of noisy estimates (wide intervals, indices outside [0, 1]): itself an estimate, with the
     Poisson error sqrt(k)."""
-    return _est(k, math.sqrt(max(k, 1)), integer=True)
+    return estimate(k, math.sqrt(max(k, 1)), integer=True)
 
 
 def _se_share(share, n) -> float:
@@ -123,7 +123,7 @@ def _settings_blocks(rec) -> list:
         ["crank phases K per sample", f"{s['phases']} over one {s['phase_span']} ({span:g} deg = {periods} mesh "
                                       f"periods 360/z_p): psi_k = (2 pi/z_p)(floor(k N/K) + (k + 1/2)/K), "
                                       f"N = {periods}"],
-        ["phases psi_k [deg]", ", ".join(_num(p, ".4f") for p in s["phases_deg"])],
+        ["phases psi_k [deg]", ", ".join(num(p, ".4f") for p in s["phases_deg"])],
         ["clearance model", model + ("" if model == nominal else
                                      f" ([monte_carlo] clearance_model; the nominal results use '{nominal}')")],
         ["interval of a probability", s["interval"]],
@@ -140,7 +140,7 @@ def _settings_blocks(rec) -> list:
         rows.append(["quasi Monte Carlo run", f"{q['samples']} samples (requested {q['samples_requested']}), "
                                               f"{_METHODS.get(q['method'], q['method'])}, seed {q['seed']}, "
                                               f"K = {q['phases']}"])
-    tols = [[t.name, t.distribution, _PER.get(t.per, t.per), _num(t.width(), ".3f"), t.unit, _drawn(t)]
+    tols = [[t.name, t.distribution, _PER.get(t.per, t.per), num(t.width(), ".3f"), t.unit, _drawn(t)]
             for t in st.tolerances.tolerances]
     joint = [label for label, members in st.tolerances.groups if len(members) > 1]
     return [
@@ -165,12 +165,12 @@ def _distribution_blocks(rec) -> list:
     rows = []
     for name, o in out.items():
         spec, unit, n = _spec(name), output_label(name)[1], o["n"]
-        how = "exact" if o["exact_percentiles"] else f"histogram, +-{_num(o['resolution'], '.3g')} {unit}"
+        how = "exact" if o["exact_percentiles"] else f"histogram, +-{num(o['resolution'], '.3g')} {unit}"
         binned = 0.0 if o["exact_percentiles"] else o["resolution"]
-        quantiles = [_est(o[k], _se_quantile(o["sd"], q, n) + binned, spec)
+        quantiles = [estimate(o[k], se_quantile(o["sd"], q, n) + binned, spec)
                      for k, q in (("p01", 0.01), ("p50", 0.5), ("p99", 0.99))]
-        rows.append([name, unit, _limit(reqs[name]) if name in reqs else "-", _num(rec.summary.get(name), spec),
-                     _est(o["mean"], _se_mean(o["sd"], n), spec), _est(o["sd"], _se_sd(o["sd"], n), spec),
+        rows.append([name, unit, _limit(reqs[name]) if name in reqs else "-", num(rec.summary.get(name), spec),
+                     estimate(o["mean"], se_mean(o["sd"], n), spec), estimate(o["sd"], se_sd(o["sd"], n), spec),
                      *quantiles, _count(n, s["samples"]), how])
     total = s["samples"]
     interfering = [_count(k, total) for k in sorted({o["n_nan"] for o in out.values()})]
@@ -209,8 +209,8 @@ def _violation_blocks(rec) -> list:
         ("h", 3, "Violation probabilities"),
         ("p", f"P(violation) of every requirement, of interference and of at least one requirement, with the "
               f"{s['interval']} interval: the plain Monte Carlo run (MC)"
-              + (f" beside the same study on scrambled Sobol points (QMC; its interval treats the points as "
-                 f"independent)" if q is not None else "") + ". An interfering sample violates every requirement."),
+              + (" beside the same study on scrambled Sobol points (QMC; its interval treats the points as "
+                 "independent)" if q is not None else "") + ". An interfering sample violates every requirement."),
         ("table", head, rows),
     ]
 
@@ -253,10 +253,10 @@ def _contribution_blocks(rec) -> list:
     share = c.pivot(index="group", columns="output", values="share")
     first = c.groupby("output", sort=False).first()
     used = {n: int(first.loc[n, "samples"]) for n in outputs}
-    rows = [[g, *(_est(share.loc[g, n], _se_share(share.loc[g, n], used[n]), ".3f") for n in outputs)]
+    rows = [[g, *(estimate(share.loc[g, n], _se_share(share.loc[g, n], used[n]), ".3f") for n in outputs)]
             for g in groups]
     rows.append(["R^2 of the regression",
-                 *(_est(first.loc[n, "r2"], _se_share(first.loc[n, "r2"], used[n]), ".3f") for n in outputs)])
+                 *(estimate(first.loc[n, "r2"], _se_share(first.loc[n, "r2"], used[n]), ".3f") for n in outputs)])
     rows.append(["samples", *(_count(used[n], rec.tolerance.summary["samples"]) for n in outputs)])
     # pins whose clearance after take-up is below 1 nm: tied (the seed: the working segment)
     tied = [int(p) for p, x in zip(rec.summary["pins"], rec.summary["clearance_um"]) if x is not None and abs(x) < 1e-3]
@@ -280,7 +280,7 @@ def _contribution_blocks(rec) -> list:
             gap = both.iloc[int((both.total_order - both.share).to_numpy(float).argmax())]
             total, interval = _index_cells(gap.total_order, gap.total_low, gap.total_high)
             blocks.append(("p", f"Largest gap between the two: {gap.group} on {gap.output}, regression share "
-                                f"{_est(gap.share, _se_share(gap.share, used[gap.output]), '.3f')}, Sobol total "
+                                f"{estimate(gap.share, _se_share(gap.share, used[gap.output]), '.3f')}, Sobol total "
                                 f"order {total} ({interval})."))
     return blocks
 
@@ -292,12 +292,12 @@ def _allocation_blocks(rec) -> list:
     d, opts, st = a.to_dict(), rec.study.allocation, rec.study
     reqs = {r.output: r for r in st.requirements}
     # The optimum is known to the optimiser's relative step tolerance; the probabilities to their binomial error.
-    opt = lambda x, spec: _est(x, ALLOCATION_XTOL * abs(x), spec)
-    rows = [[t["name"], t["unit"], _num(t["stated"], ".3f"), _num(opts.cost.get(t["name"], 1.0), ".3g"),
+    opt = lambda x, spec: estimate(x, ALLOCATION_XTOL * abs(x), spec)
+    rows = [[t["name"], t["unit"], num(t["stated"], ".3f"), num(opts.cost.get(t["name"], 1.0), ".3g"),
              opt(t["scale"], ".3f"), opt(t["allocated"], ".3f")] for t in d["tolerances"]]
     checks = [[r["output"], _limit(reqs[r["output"]]) if r["output"] in reqs else "-", _pct(r["target"]),
-               _pct(r["smoothed_upper95"], _se_proportion(r["smoothed_upper95"], d["samples"])),
-               _pct(r["verified"], se := _se_proportion(r["verified"], d["verify_samples"])),
+               _pct(r["smoothed_upper95"], se_proportion(r["smoothed_upper95"], d["samples"])),
+               _pct(r["verified"], se := se_proportion(r["verified"], d["verify_samples"])),
                _pct(r["verified_upper95"], se), "yes" if r["verified"] <= r["target"] else "no"]
               for r in d["requirements"]]
     stage = d["evaluations"] * d["samples"] * d["phases"]
@@ -313,10 +313,10 @@ def _allocation_blocks(rec) -> list:
     return [
         ("h", 3, "Tolerance allocation"),
         ("p", f"The cheapest widths whose violation probabilities meet their targets ({d['optimiser']}). Each "
-              f"width is its stated width times a factor s_k in [{_value(opts.lower)}, {_value(opts.upper)}] (for a "
+              f"width is its stated width times a factor s_k in [{toml_value(opts.lower)}, {toml_value(opts.upper)}] (for a "
               f"bounded error at most up to its physical range); cost sum c_k / s_k^p with p = "
-              f"{_value(opts.cost_exponent)}. Constraint: the one-sided 95 % Wilson upper bound of each smoothed "
-              f"violation probability (logistic of width {_value(opts.smoothing)} x |limit|) at most its target, on "
+              f"{toml_value(opts.cost_exponent)}. Constraint: the one-sided 95 % Wilson upper bound of each smoothed "
+              f"violation probability (logistic of width {toml_value(opts.smoothing)} x |limit|) at most its target, on "
               f"{d['samples']} fixed samples (scrambled Sobol, common random numbers) at K = {d['phases']} crank "
               f"phases: {d['evaluations']} evaluations of the constraints, {d['evaluations']} x {d['samples']} x "
               f"{d['phases']} = {stage} stage evaluations. The optimum is verified by a fresh plain Monte Carlo run "
@@ -324,7 +324,7 @@ def _allocation_blocks(rec) -> list:
               f"indicator. Each output is the worst case over the K phases, so it grows with K: more phases find "
               f"rarer mesh positions."),
         ("table", ["error", "unit", "stated width", "cost weight c_k", "factor s_k", "allocated width"], rows),
-        ("p", f"Cost {_num(d['cost_before'], '.4f')} at the stated widths, {opt(d['cost_after'], '.4f')} allocated."),
+        ("p", f"Cost {num(d['cost_before'], '.4f')} at the stated widths, {opt(d['cost_after'], '.4f')} allocated."),
         ("table", ["requirement", "limit", "target", "smoothed 95 % bound at the optimum", "fresh estimate",
                    "fresh 95 % upper bound", "fresh meets target"], checks),
         ("p", verdict),
@@ -334,7 +334,7 @@ def _allocation_blocks(rec) -> list:
 def _convergence_blocks(rec) -> list:
     runs = [("MC", rec.tolerance.history), ("QMC", getattr(rec.tolerance_qmc, "history", None))]
     rows = [[label, str(int(r.chunk)), str(int(r.samples)), _count(r.violations, r.samples),
-             _pct(r.p, se := _se_proportion(r.p, r.samples)), _interval((r.low, r.high), se)]
+             _pct(r.p, se := se_proportion(r.p, r.samples)), _interval((r.low, r.high), se)]
             for label, h in runs if h is not None for r in h.itertuples()]
     blocks = [
         ("h", 3, "Estimate against sample count"),
@@ -351,7 +351,7 @@ def _convergence_blocks(rec) -> list:
 
 
 def tolerance_blocks(rec) -> list:
-    """The tolerance-study sections (blocks of :func:`study.report._blocks`); [] without a tolerance study."""
+    """The tolerance-study sections (blocks of :func:`topomod.study.report.render._blocks`); [] without a tolerance study."""
     if rec.tolerance is None:
         return []
     return (_settings_blocks(rec) + _distribution_blocks(rec) + _violation_blocks(rec) + _sobol_blocks(rec)

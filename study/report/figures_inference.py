@@ -1,6 +1,6 @@
-"""Figures of the identification section (records.fit, an :class:`inference.fit.FitOutcome`).
+"""Figures of the identification section (records.fit, an :class:`topomod.inference.fit.FitOutcome`).
 
-As in :mod:`study.figures`, each ``plot_*`` function draws one panel and takes ``ax=None`` (a new
+As in :mod:`topomod.study.report.figures`, each ``plot_*`` function draws one panel and takes ``ax=None`` (a new
 :class:`matplotlib.figure.Figure`, no pyplot); a figure of several panels calls it per Axes of a grid.
 :data:`INFERENCE_FIGURES` is the report's registry (chains, corner plot, prior against posterior,
 predictive band, residuals), given by :func:`inference_figures` when the records hold a fit and
@@ -17,13 +17,13 @@ import textwrap
 import numpy as np
 from matplotlib import ticker
 
-from study.figures import _axes, _grid, _png
+from topomod.study.report.figures import _axes, _grid, _png
+from topomod.model.units import ARCMIN_PER_RAD
 
 __all__ = ["INFERENCE_FIGURES", "PREDICTIVE_DRAWS", "plot_trace", "plot_marginal", "plot_pair",
            "plot_prior_posterior", "plot_predictive", "plot_residuals", "predictive", "inference_figures",
            "make_inference_figures"]
 
-ARCMIN = 10800.0 / math.pi
 #: Posterior draws of the predictive band and the median prediction.
 PREDICTIVE_DRAWS = 100
 #: Walkers drawn in each trace panel; points of each corner panel.
@@ -157,7 +157,7 @@ def predictive(fit, data, draws: int = PREDICTIVE_DRAWS) -> np.ndarray:
     s = fit.result.samples if fit.result.samples.size else fit.result.chain.reshape(-1, len(fit.posterior.names))
     take = s[np.random.default_rng(0).choice(len(s), size=min(draws, len(s)), replace=False)]
     pred = fit.posterior.predict(fit.posterior.priors.full(take), data)
-    return pred * (1e3 if data.kind == "profile" else ARCMIN)
+    return pred * (1e3 if data.kind == "profile" else ARCMIN_PER_RAD)
 
 
 def _groups(data, flank=None):
@@ -174,7 +174,7 @@ def _groups(data, flank=None):
 
 
 def _observed(data):
-    return data.deviation * 1e3 if data.kind == "profile" else data.angle * ARCMIN
+    return data.deviation * 1e3 if data.kind == "profile" else data.angle * ARCMIN_PER_RAD
 
 
 def _frame(ax, data, flank, what, ylabel):
@@ -274,8 +274,8 @@ def _corner(records):
 
 
 def _prior_panels(records):
-    from inference.posterior import PARAMETERS
-    from inference.priors import prior_from_spec
+    from topomod.inference.posterior import PARAMETERS
+    from topomod.inference.priors import prior_from_spec
 
     fit, params = records.fit, records.fit.record["parameters"]
     names = [n for n, p in params.items() if not p.get("fixed")]
@@ -286,7 +286,7 @@ def _prior_panels(records):
             k, p = free.index(name), params[name]
             plot_prior_posterior(fit.prior_draws[:, k], fit.result.samples[:, k], name, bool(p.get("informed")),
                                  p["sd"] / p["prior"]["sd"] if p["prior"]["sd"] else None, ax=ax)
-        else:  # reported at its prior: draw it from the study's spec, as inference.fit does
+        else:  # reported at its prior: draw it from the study's spec, as topomod.inference.fit does
             base = name.split(":")[0]
             prior = prior_from_spec(base, records.study.inference.priors.get(base, PARAMETERS[base][1]))
             plot_prior_posterior(prior.sample(rng, len(fit.prior_draws)), None, name, False, ax=ax)

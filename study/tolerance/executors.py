@@ -41,7 +41,7 @@ from concurrent.futures.process import BrokenProcessPool
 from itertools import islice
 from typing import Any
 
-from model.errors import ModelInputError
+from topomod.model.errors import ModelInputError
 
 __all__ = ["ChunkError", "Executor", "InProcess", "Processes", "DaskCluster", "make_executor"]
 
@@ -215,7 +215,7 @@ class Processes(Executor):
     different ``spec`` object is passed (the spec travels in the pool initializer,
     once per worker, never with a task).  A program that uses this must guard its
     entry point with ``if __name__ == "__main__":`` (the ``topomod`` script and
-    ``python -m study`` do).
+    ``python -m topomod`` do).
     """
 
     def __init__(self, workers: int):

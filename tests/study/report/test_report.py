@@ -30,11 +30,16 @@ import pytest
 from matplotlib.axes import Axes
 from matplotlib.figure import Figure
 
-from study import figures, figures_inference, report, report_inference, report_tolerance
-from study.analysis import build_records
-from study.schema import load_study, load_study_text
+from topomod.study.report import figures
+from topomod.study.report import figures_inference
+from topomod.study.report import numbers
+from topomod.study.report import render as report
+from topomod.study.report import inference as report_inference
+from topomod.study.report import tolerance as report_tolerance
+from topomod.study.run import build_records
+from topomod.study.studyfile.schema import load_study, load_study_text
 
-ROOT = Path(__file__).resolve().parents[2]
+ROOT = Path(__file__).resolve().parents[3]
 SEED = ROOT / "study" / "seed.toml"
 GOLDEN = ROOT / "tests" / "reference" / "seed_report.md"
 PNG = b"\x89PNG\r\n\x1a\n"
@@ -91,8 +96,8 @@ def hostile(records):
 #: A Monte Carlo or MCMC number of a rerun may differ from the golden one by this many combined standard
 #: errors (sqrt(2) se: both are estimates): at 5 a pass fails by chance with probability 6e-7 per number.
 GOLDEN_SE = 5.0
-_MARKED = re.compile(re.escape(report.MARK_OPEN) + "([^" + report.MARK_SEP + "]*)" + re.escape(report.MARK_SEP)
-                     + "([^" + report.MARK_CLOSE + "]*)" + re.escape(report.MARK_CLOSE))
+_MARKED = re.compile(re.escape(numbers.MARK_OPEN) + "([^" + numbers.MARK_SEP + "]*)" + re.escape(numbers.MARK_SEP)
+                     + "([^" + numbers.MARK_CLOSE + "]*)" + re.escape(numbers.MARK_CLOSE))
 _NUMBER = r"[-+]?(?:\d+\.?\d*|\.\d+)(?:e[-+]?\d+)?"
 
 
@@ -112,7 +117,7 @@ def _strip_marks(marked: str) -> str:
 
 
 def golden_problems(marked: str, golden: str) -> list[str]:
-    """Compare a marked rendering (study.report.marked_estimates) with a plain golden text, line by line:
+    """Compare a marked rendering (topomod.study.report.render.marked_estimates) with a plain golden text, line by line:
     the deterministic text exactly; each estimate within GOLDEN_SE combined standard errors (plus half a unit
     of the last printed digit of both); each word decided by an estimate one of its alternatives."""
     new, old = marked.splitlines(), golden.splitlines()
@@ -129,7 +134,7 @@ def golden_problems(marked: str, golden: str) -> list[str]:
                 pattern.append("(" + "|".join(re.escape(report._md(a)) for a in alternatives) + ")")
                 checks.append(None)
             else:
-                value, se = (float(x) for x in info.split(report.MARK_SEP))
+                value, se = (float(x) for x in info.split(numbers.MARK_SEP))
                 pattern.append(f"({_NUMBER})")
                 checks.append((text, value, se))
             end = m.end()
@@ -153,7 +158,7 @@ def golden_problems(marked: str, golden: str) -> list[str]:
 
 def test_markdown_matches_golden(records):
     """Deterministic text exactly; Monte Carlo and MCMC numbers within their standard error (see golden_problems)."""
-    with report.marked_estimates():
+    with numbers.marked_estimates():
         marked = report.render_markdown(records)
     text = report.render_markdown(records)
     assert _strip_marks(marked) == text, "the marked rendering is the report with marks"
@@ -173,9 +178,9 @@ def test_markdown_matches_golden(records):
 def test_golden_comparison_can_fail():
     """The comparison is not a check that always passes: a number moved by 10 combined errors, a changed word and
     a word outside its alternatives are caught; a number moved by one error and an alternative word pass."""
-    with report.marked_estimates():
-        line = (f"p = {report._est(0.5, 0.01, '.3f')} after {report._est(128, 4.0, integer=True)} draws, status "
-                f"{report._choice('unreliable', ['unreliable', 'tentative'])}.")
+    with numbers.marked_estimates():
+        line = (f"p = {numbers.estimate(0.5, 0.01, '.3f')} after {numbers.estimate(128, 4.0, integer=True)} draws, status "
+                f"{numbers.choice('unreliable', ['unreliable', 'tentative'])}.")
     assert _strip_marks(line) == "p = 0.500 after 128 draws, status unreliable."
     assert golden_problems(line, "p = 0.500 after 128 draws, status unreliable.") == []
     assert golden_problems(line, "p = 0.514 after 122 draws, status tentative.") == []
@@ -193,7 +198,7 @@ def test_golden_comparison_can_fail():
     (1234.5, 150.0, ".1f", "1230"), (0.1234, 0.04, ".3f", "0.12")])
 def test_estimates_print_the_digits_their_error_supports(value, se, spec, text):
     """The last digit is at the decade of the error's leading digit, one finer when that digit is 1..3.5."""
-    assert report._est(value, se, spec) == text
+    assert numbers.estimate(value, se, spec) == text
 
 
 def test_markdown_is_pure(records):
@@ -218,10 +223,10 @@ def test_markdown_shows_every_summary_key_and_the_seed_discrepancy(records):
 
 
 def test_number_formatting_has_no_negative_zero():
-    assert report._num(-1e-12, ".3f") == "0.000"
-    assert report._num(1e-12, "+.4f") == "0.0000"
-    assert report._num(0.80357, "+.4f") == "+0.8036"
-    assert report._num(float("nan")) == report._num(None) == "-"
+    assert numbers.num(-1e-12, ".3f") == "0.000"
+    assert numbers.num(1e-12, "+.4f") == "0.0000"
+    assert numbers.num(0.80357, "+.4f") == "+0.8036"
+    assert numbers.num(float("nan")) == numbers.num(None) == "-"
 
 
 def test_markdown_escapes_hostile_strings(hostile):
@@ -595,7 +600,7 @@ def test_identification_section_follows_the_fit(records):
         spec = report_inference.param_spec(name)
         cells = _cells(text, name, p["prior"]["describe"])
         assert all(_shows(c, p[k]) for c, k in zip(cells[2:7], ("mean", "sd", "q05", "q50", "q95"))), name
-        assert cells[7] == report._num(r["map"].get(name), spec), name
+        assert cells[7] == numbers.num(r["map"].get(name), spec), name
         assert _shows(cells[8], p["sd"] / p["prior"]["sd"]) and cells[9] == ("yes" if p["informed"] else "no"), name
     blind = [n for n, p in r["parameters"].items() if not p["informed"]]
     assert (f"The data taught (almost) nothing about {', '.join(blind)}" in text if blind else

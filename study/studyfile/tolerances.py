@@ -34,8 +34,9 @@ from dataclasses import dataclass
 import numpy as np
 from scipy import special, stats
 
-from model.deviations import Deviations
-from model.errors import ModelInputError
+from topomod.model.deviations import Deviations
+from topomod.model.errors import ModelInputError
+from topomod.model.units import ARCMIN_PER_RAD, RAD_PER_ARCMIN, RAD_PER_ARCSEC, RAD_PER_DEG
 
 __all__ = ["ERRORS", "UNITS", "REQUIREMENT_OUTPUTS", "Tolerance", "Requirement", "ToleranceModel",
            "parse_tolerances", "parse_requirements"]
@@ -48,7 +49,7 @@ class ToleranceError(ModelInputError):
 #: Unit suffixes by kind of quantity, to internal units (mm, rad, 1/rad).
 UNITS = {
     "length": {"um": 1e-3, "mm": 1.0},
-    "angle": {"arcsec": math.pi / 648000.0, "arcmin": math.pi / 10800.0, "deg": math.pi / 180.0, "rad": 1.0},
+    "angle": {"arcsec": RAD_PER_ARCSEC, "arcmin": RAD_PER_ARCMIN, "deg": RAD_PER_DEG, "rad": 1.0},
     "per_rad": {"per_rad": 1.0},
 }
 
@@ -72,13 +73,12 @@ ERRORS = {
 }
 
 #: Outputs a requirement may name: JSON key -> (worst case over crank phases, factor from internal units).
-ARCMIN = 180.0 * 60.0 / math.pi
 REQUIREMENT_OUTPUTS = {
-    "dead_band_arcmin": ("max", "dead_band", ARCMIN),
-    "backlash_arcmin": ("max", "backlash", ARCMIN),
-    "lost_motion_arcmin": ("max", "lost_motion", ARCMIN),
-    "free_angle_per_side_arcmin": ("max", "free_angle_right", ARCMIN),
-    "free_angle_left_arcmin": ("max", "free_angle_left", ARCMIN),
+    "dead_band_arcmin": ("max", "dead_band", ARCMIN_PER_RAD),
+    "backlash_arcmin": ("max", "backlash", ARCMIN_PER_RAD),
+    "lost_motion_arcmin": ("max", "lost_motion", ARCMIN_PER_RAD),
+    "free_angle_per_side_arcmin": ("max", "free_angle_right", ARCMIN_PER_RAD),
+    "free_angle_left_arcmin": ("max", "free_angle_left", ARCMIN_PER_RAD),
     "teeth_in_contact": ("min", "teeth_in_contact", 1.0),
     "max_contact_force_N": ("max", "max_contact_force", 1.0),
     "max_pin_force_N": ("max", "max_pin_force", 1.0),

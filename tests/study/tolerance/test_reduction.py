@@ -20,8 +20,8 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy import stats
 
-from model.errors import ModelInputError
-from study.statistics import OutputAccumulator, Reduction, ViolationCounter, stop_rule
+from topomod.model.errors import ModelInputError
+from topomod.study.tolerance.reduction import OutputAccumulator, Reduction, ViolationCounter, stop_rule
 
 QS = (1, 5, 50, 95, 99)
 KEYS = ("p01", "p05", "p50", "p95", "p99")
@@ -225,9 +225,9 @@ def test_wilson_fallback_against_scipy(k, n):
 
 
 def test_wilson_fallback_agrees_with_study_sensitivity_when_present():
-    wilson = getattr(pytest.importorskip("study.sensitivity"), "wilson_interval", None)
+    wilson = getattr(pytest.importorskip("topomod.study.tolerance.sensitivity"), "wilson_interval", None)
     if wilson is None:
-        pytest.skip("study.sensitivity.wilson_interval not written yet")
+        pytest.skip("topomod.study.tolerance.sensitivity.wilson_interval not written yet")
     for k, n in [(0, 0), (0, 5), (5, 5), (3, 7), (17, 40_000)]:
         c = ViolationCounter(["r"])
         c.add({"r": np.arange(n) < k})

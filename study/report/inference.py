@@ -1,9 +1,9 @@
-"""The identification section of the report (issue 4, item 6), as blocks for :mod:`study.report`.
+"""The identification section of the report (issue 4, item 6), as blocks for :mod:`topomod.study.report.render`.
 
-:func:`inference_blocks` gives the section when ``records.fit`` (an :class:`inference.fit.FitOutcome`)
+:func:`inference_blocks` gives the section when ``records.fit`` (an :class:`topomod.inference.fit.FitOutcome`)
 is not None, and nothing otherwise: the data files and the noise model, the sampler settings and
 diagnostics with the status rule, the parameter table (prior, posterior, MAP, informed), the notes of
-the fit record and the derived outputs.  The blocks are those of :func:`study.report._blocks`, so the
+the fit record and the derived outputs.  The blocks are those of :func:`topomod.study.report.render._blocks`, so the
 Markdown and the HTML show the same content; every number is read from ``records.fit`` and has a fixed
 format per unit of the parameter's name (rad 4e, mm 5g, um 3f, arcmin 4f, arcsec 2f, N*m 3f, dead band
 arcmin 4f, forces N 2f).  Data files are named by their file name only (no machine path).
@@ -16,10 +16,10 @@ from pathlib import Path
 
 import numpy as np
 
-from inference.fit import DERIVED_DRAWS, PRIOR_ONLY_RATIO, PRIOR_SUMMARY_DRAWS
-from inference.sampler import ACCEPTANCE, CONVERGED_TAUS, TAU_CHANGE, TENTATIVE_TAUS
-from study.analysis import FAST_FIT_STEPS
-from study.report import _choice, _est, _num, _se_mean, _se_proportion, _se_quantile, _se_sd, _value
+from topomod.inference.fit import DERIVED_DRAWS, PRIOR_ONLY_RATIO, PRIOR_SUMMARY_DRAWS
+from topomod.inference.sampler import ACCEPTANCE, CONVERGED_TAUS, TAU_CHANGE, TENTATIVE_TAUS
+from topomod.study.run import FAST_FIT_STEPS
+from topomod.study.report.numbers import choice, estimate, num, se_mean, se_proportion, se_quantile, se_sd, toml_value
 
 __all__ = ["inference_blocks", "param_spec", "truth_of"]
 
@@ -38,7 +38,7 @@ MAP_GAP = 1.0
 #: mode, and the best of a few thousand effective draws comes within a few tenths of it, varying by about this.
 BEST_LOG_POSTERIOR_SE = 0.5
 #: Estimates this many standard errors from a threshold may fall on its other side in a rerun (the alternatives
-#: of a word decided by an estimate, :func:`study.report._choice`).
+#: of a word decided by an estimate, :func:`topomod.study.report.render._choice`).
 BORDERLINE_SE = 5.0
 
 
@@ -86,7 +86,7 @@ def _set_choice(sentence, certain: list, borderline: list, order: list) -> str:
             if mask >> i & 1:
                 chosen ^= set(name) if isinstance(name, tuple) else {name}
         options.add(sentence([n for n in order if n in chosen]))
-    return _choice(sentence(now), options)
+    return choice(sentence(now), options)
 
 
 def _describe_data(d) -> str:
@@ -95,14 +95,14 @@ def _describe_data(d) -> str:
         flanks = [w for s, w in ((1, "right"), (-1, "left")) if s in set(np.asarray(d.flank).tolist())]
         phi = np.degrees(np.asarray(d.phi, float))
         return (f"teeth {', '.join(map(str, teeth))}; {' and '.join(flanks)} flank{'s' * (len(flanks) > 1)}; phi "
-                f"{_num(phi.min(), '.1f')} .. {_num(phi.max(), '.1f')} deg")
+                f"{num(phi.min(), '.1f')} .. {num(phi.max(), '.1f')} deg")
     torque = np.asarray(d.torque, float) / 1e3
-    return f"output torque {_num(torque.min(), '.2f')} .. {_num(torque.max(), '.2f')} N*m, input locked"
+    return f"output torque {num(torque.min(), '.2f')} .. {num(torque.max(), '.2f')} N*m, input locked"
 
 
 def _data_blocks(rec) -> list:
     fit, r = rec.fit, rec.fit.record
-    noise = r["noise_model"] + (f" (nu = {_value(r['student_dof'])})" if r.get("student_dof") else "")
+    noise = r["noise_model"] + (f" (nu = {toml_value(r['student_dof'])})" if r.get("student_dof") else "")
     rows = [[Path(d["path"]).name, d["kind"], str(d["points"]), d["tag"], _describe_data(ds)]
             for d, ds in zip(r["data"], fit.posterior.datasets)]
     return [
@@ -140,7 +140,7 @@ def _status_text(rec, d, ratio: str, statuses: set[str]) -> str:
     steps, status = rec.study.inference.steps, d["status"]
     if status == "converged":
         return (f"The chain is converged: {ratio} tau_max long, tau stable and acceptance "
-                f"{_num(d['acceptance'], '.3f')}.")
+                f"{num(d['acceptance'], '.3f')}.")
     if d["n_steps"] < steps:
         cap = (f"The run stopped at its step cap of {d['n_steps']} steps, below the study's [inference] steps = "
                f"{steps}" + (f" (--fast runs stop at {FAST_FIT_STEPS} steps)" if d["n_steps"] == FAST_FIT_STEPS
@@ -148,8 +148,8 @@ def _status_text(rec, d, ratio: str, statuses: set[str]) -> str:
     else:
         cap = f"The run reached the study's step cap, [inference] steps = {steps}; raise it to converge."
     others = statuses - {"converged"}
-    word = _choice(status, others)
-    meaning = _choice(_MEANINGS[status], {_MEANINGS[o] for o in others})
+    word = choice(status, others)
+    meaning = choice(_MEANINGS[status], {_MEANINGS[o] for o in others})
     return (f"This chain is NOT converged (status '{word}'): it is {ratio} tau_max long. {cap} "
             f"Read the posterior numbers below as indicative only: {meaning}.")
 
@@ -173,22 +173,22 @@ def _sampler_blocks(rec) -> list:
     acceptance_se = math.sqrt(d["acceptance"] * (1.0 - d["acceptance"]) * max(tau[k], 1.0) / (n * walkers)) \
         if np.isfinite(tau[k]) else None
     near_max = [names[i] for i in range(len(names)) if tau[i] + BORDERLINE_SE * tau_se[i] >= tau[k]] if names else []
-    text_ratio = _est(ratio, ratio_se, ".1f")
+    text_ratio = estimate(ratio, ratio_se, ".1f")
     statuses = _statuses(d["status"], ratio, ratio_se)
     rows = [["walkers", str(walkers)],
             ["steps run", f"{n} (study's cap {rec.study.inference.steps}, checks every "
                           f"{rec.study.inference.check_every} steps)"],
             ["seed", str(r["seed"])],
-            ["burn-in", f"{_est(d['burn'], burn_se, integer=True)} steps (2 tau_max, at most half the chain)"],
-            ["thinning", f"every {_est(d['thin'], thin_se, integer=True)} steps (tau_min / 2)"],
-            ["posterior samples", f"{_est(count, count_se, integer=True)} (after burn-in and thinning)"],
-            ["mean acceptance", _est(d["acceptance"], acceptance_se, ".3f")],
-            ["tau_max", f"{_est(tau[k], tau_se[k], '.1f')} steps "
-                        f"({_choice(names[k], near_max) if names else '-'})"],
+            ["burn-in", f"{estimate(d['burn'], burn_se, integer=True)} steps (2 tau_max, at most half the chain)"],
+            ["thinning", f"every {estimate(d['thin'], thin_se, integer=True)} steps (tau_min / 2)"],
+            ["posterior samples", f"{estimate(count, count_se, integer=True)} (after burn-in and thinning)"],
+            ["mean acceptance", estimate(d["acceptance"], acceptance_se, ".3f")],
+            ["tau_max", f"{estimate(tau[k], tau_se[k], '.1f')} steps "
+                        f"({choice(names[k], near_max) if names else '-'})"],
             ["chain length / tau_max", text_ratio],
-            ["status", _choice(d["status"], statuses)],
-            ["log posterior at the MAP point", _num(r["map_log_posterior"], ".2f")],
-            ["best log posterior in the chain", _est(best, BEST_LOG_POSTERIOR_SE, ".2f")]]
+            ["status", choice(d["status"], statuses)],
+            ["log posterior at the MAP point", num(r["map_log_posterior"], ".2f")],
+            ["best log posterior in the chain", estimate(best, BEST_LOG_POSTERIOR_SE, ".2f")]]
     blocks = [
         ("h", 3, "Sampler and diagnostics"),
         ("table", ["item", "value"], rows),
@@ -199,14 +199,14 @@ def _sampler_blocks(rec) -> list:
         ("p", _status_text(rec, d, text_ratio, statuses)),
     ]
     if best > r["map_log_posterior"] + MAP_GAP:
-        blocks.append(("p", f"The best log posterior in the chain, {_est(best, BEST_LOG_POSTERIOR_SE, '.2f')}, is "
-                            f"{_est(best - r['map_log_posterior'], BEST_LOG_POSTERIOR_SE, '.2f')} above the MAP "
+        blocks.append(("p", f"The best log posterior in the chain, {estimate(best, BEST_LOG_POSTERIOR_SE, '.2f')}, is "
+                            f"{estimate(best - r['map_log_posterior'], BEST_LOG_POSTERIOR_SE, '.2f')} above the MAP "
                             f"point's: the MAP search did not find the mode. The MAP column below is not the "
                             f"posterior mode, and the walkers started away from it (the log-posterior panel of "
                             f"fit_traces.png)."))
     blocks.append(("table", ["parameter", "tau [steps]", "chain / tau", "effective samples"],
-                   [[name, _est(t, se, ".1f"), _est(n / t if t > 0 else None, n * se / t ** 2 if t > 0 else None,
-                                                    ".1f"), _est(e, e * se / t if t > 0 else None, ".0f")]
+                   [[name, estimate(t, se, ".1f"), estimate(n / t if t > 0 else None, n * se / t ** 2 if t > 0 else None,
+                                                    ".1f"), estimate(e, e * se / t if t > 0 else None, ".0f")]
                     for name, t, se, e in zip(names, tau, tau_se, ess)]))
     return blocks
 
@@ -247,12 +247,12 @@ def _parameter_blocks(rec) -> list:
         n_eff, sd = errors.get(name, (None, None))
         ratio = None if p.get("fixed") or not prior["sd"] else p.get("sd", 0.0) / prior["sd"]
         ratio_se[name] = None if ratio is None or n_eff is None else ratio / math.sqrt(2.0 * n_eff)
-        quantile_se[name] = {k: _se_quantile(sd, q, n_eff) for k, q in (("q05", 0.05), ("q50", 0.5), ("q95", 0.95))}
-        row = [name, prior["describe"], _est(p.get("mean"), _se_mean(sd, n_eff), spec),
-               _est(p.get("sd"), _se_sd(sd, n_eff), spec), *(_est(p.get(k), quantile_se[name][k], spec)
+        quantile_se[name] = {k: se_quantile(sd, q, n_eff) for k, q in (("q05", 0.05), ("q50", 0.5), ("q95", 0.95))}
+        row = [name, prior["describe"], estimate(p.get("mean"), se_mean(sd, n_eff), spec),
+               estimate(p.get("sd"), se_sd(sd, n_eff), spec), *(estimate(p.get(k), quantile_se[name][k], spec)
                                                               for k in ("q05", "q50", "q95")),
-               _num(map_.get(name), spec), _est(ratio, ratio_se[name], ".3f"), _informed_cell(p, ratio, ratio_se[name])]
-        rows.append(row + ([_num(truths[name], spec)] if shown else []))
+               num(map_.get(name), spec), estimate(ratio, ratio_se[name], ".3f"), _informed_cell(p, ratio, ratio_se[name])]
+        rows.append(row + ([num(truths[name], spec)] if shown else []))
     head = ["parameter", "prior", "mean", "sd", "5 %", "50 %", "95 %", "MAP", "sd / prior sd", "informed"]
     blocks = [
         ("h", 3, "Parameters"),
@@ -306,7 +306,7 @@ def _near_threshold(value, se, threshold) -> bool:
 def _informed_cell(p, ratio, se) -> str:
     word = _informed(p)
     if word in ("yes", "no") and _near_threshold(ratio, se, PRIOR_ONLY_RATIO):
-        return _choice(word, {"yes", "no"})
+        return choice(word, {"yes", "no"})
     return word
 
 
@@ -318,11 +318,11 @@ def _derived_blocks(rec) -> list:
     def cells(key, spec):
         d = der[key]
         n_eff = min([d["draws"], *ess]) if d["draws"] else None
-        return [_est(d.get("mean"), _se_mean(d.get("sd"), n_eff), spec), _est(d.get("sd"), _se_sd(d.get("sd"), n_eff), spec),
-                *(_est(d.get(k), _se_quantile(d.get("sd"), q, n_eff), spec)
+        return [estimate(d.get("mean"), se_mean(d.get("sd"), n_eff), spec), estimate(d.get("sd"), se_sd(d.get("sd"), n_eff), spec),
+                *(estimate(d.get(k), se_quantile(d.get("sd"), q, n_eff), spec)
                   for k, q in (("q05", 0.05), ("q50", 0.5), ("q95", 0.95))), _draws(d["draws"])]
 
-    rows = [[key, words, unit, _num(rec.summary.get(key), spec), *cells(key, spec)]
+    rows = [[key, words, unit, num(rec.summary.get(key), spec), *cells(key, spec)]
             for key, words, unit, spec in _DERIVED if key in der]
     draws = max((der[key]["draws"] for key, *_ in _DERIVED if key in der), default=0)
     p = der.get("interference_probability")
@@ -332,21 +332,21 @@ def _derived_blocks(rec) -> list:
         ("list", notes) if notes else ("p", "The fit record has no notes."),
         ("h", 3, "Derived outputs"),
         ("p", f"The stage model over {_draws(draws)} posterior draws (without interference) at the study's disc "
-              f"torque T_c = {_num(st.load.disc_torque / 1e3, '.2f')} N*m, crank phase 0, the "
+              f"torque T_c = {num(st.load.disc_torque / 1e3, '.2f')} N*m, crank phase 0, the "
               f"'{st.options.clearance_model}' clearance model; 'nominal' is the study's design (Key results)."),
         ("table", ["output", "meaning", "unit", "nominal", "mean", "sd", "5 %", "50 %", "95 %", "draws"], rows),
         ("p", f"Probability that the disc interferes with the pins over the posterior draws: "
-              f"{'-' if p is None else _est(100.0 * p, 100.0 * _se_proportion(p, DERIVED_DRAWS), '.3f') + ' %'}."),
+              f"{'-' if p is None else estimate(100.0 * p, 100.0 * se_proportion(p, DERIVED_DRAWS), '.3f') + ' %'}."),
     ]
 
 
 def _draws(k: int) -> str:
     """The posterior draws without interference, of DERIVED_DRAWS: a count with its binomial error."""
-    return _est(k, DERIVED_DRAWS * _se_proportion(1.0 - k / DERIVED_DRAWS, DERIVED_DRAWS), integer=True)
+    return estimate(k, DERIVED_DRAWS * se_proportion(1.0 - k / DERIVED_DRAWS, DERIVED_DRAWS), integer=True)
 
 
 def inference_blocks(rec) -> list:
-    """The identification section (blocks of :func:`study.report._blocks`); [] without a fit."""
+    """The identification section (blocks of :func:`topomod.study.report.render._blocks`); [] without a fit."""
     if getattr(rec, "fit", None) is None:
         return []
     return _data_blocks(rec) + _sampler_blocks(rec) + _parameter_blocks(rec) + _derived_blocks(rec)

@@ -1,4 +1,4 @@
-"""Figures of a study report, drawn from the result records (study.analysis.Records).
+"""Figures of a study report, drawn from the result records (topomod.study.nominal.records.Records).
 
 Each ``plot_*`` function takes the records' table(s) it needs and ``ax=None``; without an Axes it
 draws on a new :class:`matplotlib.figure.Figure` (no pyplot, so nothing opens a window and no
@@ -249,7 +249,7 @@ def plot_histogram(name, histogram, stats, requirement=None, probability=None, n
     """Histogram of one Monte Carlo output with its requirement limit and the nominal value.
 
     ``histogram``: (counts, edges) of records.tolerance.histograms; ``stats``: its entry of
-    summary['outputs'] (n, mean, sd); ``requirement``: study.tolerances.Requirement or None;
+    summary['outputs'] (n, mean, sd); ``requirement``: topomod.study.studyfile.tolerances.Requirement or None;
     ``probability``: P(violation) of the requirement [-]; ``nominal``: the nominal value or None.
     An integer output (teeth in contact) is drawn as one bar per value.
     """

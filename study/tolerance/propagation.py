@@ -1,8 +1,8 @@
 """The tolerance study: Monte Carlo run, violation probabilities, Sobol indices, contribution table.
 
-:func:`run_tolerance` maps the chunk tasks of :mod:`study.montecarlo` over an
-executor (:mod:`study.executors`), reduces them strictly in chunk order
-(:mod:`study.statistics`), so that every executor gives the same numbers bit
+:func:`run_tolerance` maps the chunk tasks of :mod:`topomod.study.tolerance.montecarlo` over an
+executor (:mod:`topomod.study.tolerance.executors`), reduces them strictly in chunk order
+(:mod:`topomod.study.tolerance.reduction`), so that every executor gives the same numbers bit
 for bit and the stopping rule stops every executor at the same sample.
 Statistics are over the non-interfering samples (NaN outputs); the interference
 probability is reported beside them and counts as a violation of every
@@ -26,7 +26,7 @@ from scipy.stats import qmc
 from .executors import InProcess
 from .montecarlo import CHUNK, OUTPUT_NAMES, ChunkSpec, crank_phases, evaluate_draws, model_for, run_chunk
 from .sensitivity import ab_matrix, regression_contributions, sobol_indices
-from .statistics import Reduction, stop_rule
+from .reduction import Reduction, stop_rule
 
 __all__ = ["ToleranceResult", "run_tolerance", "REGRESSION_SAMPLES", "sobol_study"]
 

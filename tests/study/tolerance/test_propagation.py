@@ -13,14 +13,14 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from study.allocation import allocate
-from study.cli import main
-from study.executors import InProcess, Processes
-from study.montecarlo import CHUNK, ChunkSpec, crank_phases, evaluate_draws, run_chunk
-from study.propagation import run_tolerance
-from study.schema import load_study_text
+from topomod.study.tolerance.allocation import allocate
+from topomod.study.cli import main
+from topomod.study.tolerance.executors import InProcess, Processes
+from topomod.study.tolerance.montecarlo import CHUNK, ChunkSpec, crank_phases, evaluate_draws, run_chunk
+from topomod.study.tolerance.propagation import run_tolerance
+from topomod.study.studyfile.schema import load_study_text
 
-ROOT = Path(__file__).resolve().parents[2]
+ROOT = Path(__file__).resolve().parents[3]
 SEED_TEXT = (ROOT / "study" / "seed.toml").read_text()
 ARCMIN = 180 * 60 / math.pi
 
@@ -110,7 +110,7 @@ def test_executors_give_identical_numbers_and_stop_at_the_same_sample():
     """In process, two local processes and a Dask LocalCluster: the same summary, bit for bit, with the
     stopping rule on (it must stop every executor after the same chunk)."""
     distributed = pytest.importorskip("distributed")
-    from study.executors import DaskCluster
+    from topomod.study.tolerance.executors import DaskCluster
 
     study = _seed_study()
     kwargs = dict(samples=6 * CHUNK, method="mc", phases=2, seed=5, sobol=False, stop_halfwidth=0.02)

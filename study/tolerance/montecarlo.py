@@ -19,9 +19,9 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.stats import qmc
 
-from model.evaluate import stage_outputs
+from topomod.model.evaluate import stage_outputs
 
-from .tolerances import REQUIREMENT_OUTPUTS
+from topomod.study.studyfile.tolerances import REQUIREMENT_OUTPUTS
 
 __all__ = ["CHUNK", "crank_phases", "ChunkSpec", "draws", "evaluate_draws", "run_chunk", "OUTPUT_NAMES"]
 
@@ -44,7 +44,7 @@ class ChunkSpec:
     """Everything a chunk task needs (sent once per worker)."""
 
     study: object
-    """study.schema.Study with tolerances."""
+    """topomod.study.studyfile.schema.Study with tolerances."""
     method: str
     """'mc' or 'qmc'."""
     seed: int

@@ -7,7 +7,7 @@ and the statistics are exact while the sample fits in memory.
 NaN policy (where data enters, :meth:`OutputAccumulator.add`): a non-finite output value
 (NaN, +-inf) means "no result" for that sample (e.g. an interfering design); it is counted
 in ``n_nan`` and left out of every other statistic.  Violation flags are booleans; deciding
-whether a sample without result violates is the caller's business (study.tolerances).
+whether a sample without result violates is the caller's business (topomod.study.studyfile.tolerances).
 """
 
 from __future__ import annotations
@@ -19,7 +19,7 @@ import numpy as np
 import pandas as pd
 from scipy import special
 
-from model.errors import ModelInputError
+from topomod.model.errors import ModelInputError
 
 __all__ = ["OutputAccumulator", "ViolationCounter", "stop_rule", "Reduction"]
 
@@ -159,7 +159,7 @@ class OutputAccumulator:
 
 def _wilson(k: int, n: int, confidence: float) -> tuple[float, float]:
     # Private fallback (Wilson 1927, no continuity correction; (0, 1) for n = 0, exact ends at k = 0
-    # and k = n, as in study.sensitivity, which has the public Wilson and Clopper-Pearson intervals).
+    # and k = n, as in topomod.study.tolerance.sensitivity, which has the public Wilson and Clopper-Pearson intervals).
     z2 = float(special.ndtri(0.5 + 0.5 * confidence)) ** 2
     centre, half = (k + z2 / 2) / (n + z2), math.sqrt(z2 * k * (n - k) / max(n, 1) + z2 * z2 / 4) / (n + z2)
     return (0.0 if k == 0 else centre - half), (1.0 if k == n else centre + half)
@@ -175,7 +175,7 @@ class ViolationCounter:
     intervals : mapping of str to callable, optional
         Interval functions by method name (``'wilson'``, ``'clopper-pearson'``), each
         ``f(k, n, confidence) -> (low, high)``.  Without one, ``'wilson'`` uses a private
-        formula and ``'clopper-pearson'`` ``study.sensitivity.clopper_pearson_interval``.
+        formula and ``'clopper-pearson'`` ``topomod.study.tolerance.sensitivity.clopper_pearson_interval``.
     """
 
     def __init__(self, names=None, *, intervals: Mapping[str, Callable] | None = None):
@@ -220,7 +220,7 @@ class ViolationCounter:
             raise ModelInputError(f"confidence = {confidence!r} must be in (0, 1)")
         f = self.intervals.get(method, _wilson if method == "wilson" else None)
         if f is None and method == "clopper-pearson":
-            from study.sensitivity import clopper_pearson_interval as f   # lazily: may not exist yet
+            from topomod.study.tolerance.sensitivity import clopper_pearson_interval as f   # lazily: may not exist yet
         if f is None:
             raise ModelInputError(f"interval method {method!r} is not known; allowed: wilson, clopper-pearson")
         return tuple(float(v) for v in f(k, n, confidence))

@@ -20,7 +20,7 @@ from scipy import stats
 from scipy.optimize import brentq
 from scipy.stats import qmc
 
-from study.sensitivity import (ab_matrix, clopper_pearson_interval, pick_freeze_matrices,
+from topomod.study.tolerance.sensitivity import (ab_matrix, clopper_pearson_interval, pick_freeze_matrices,
                                regression_contributions, sobol_indices, wilson_interval)
 
 SEEDS = (0, 1, 2)

@@ -1,0 +1,2 @@
+"""Records of one design: the nominal evaluation and its tables (records), the seed paper against this model
+(seed_paper)."""

@@ -1,0 +1,177 @@
+"""From a study to result records: the nominal evaluation, the curves and tables of the report.
+
+Everything here is computation; nothing is written.  :func:`evaluate_study`
+gives the nominal design at psi = 0 and :func:`summary` the JSON record of
+``topomod evaluate --json`` (and ``summary.json``).  :func:`build_records`
+adds the per-pin table for the three clearance models, the profile and relief
+curves, the torque-angle curve, the crank-phase sweep and the comparison with
+the seed paper.  Units: internal values are mm, rad, N, N*mm, MPa; the records
+carry their units in their column names.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pandas as pd
+
+from topomod.model import mesh
+from topomod.model.clearance import CLEARANCE_MODELS, clearance
+from topomod.model.backlash import torque_angle
+from topomod.model.evaluate import StageResult, evaluate_stage, flank_windup
+from topomod.model.profile import curve, modified_profile, standard_profile
+from topomod.model.relief import fit_relief, relief_offset
+from topomod.model.units import ARCMIN_PER_RAD
+
+__all__ = ["stage_kwargs", "evaluate_study", "summary", "nominal_tables"]
+
+
+def stage_kwargs(study) -> dict:
+    """Keyword arguments of :func:`topomod.model.evaluate.evaluate_stage` for a study."""
+    load = study.load
+    return dict(disc_torque=load.disc_torque,
+                band_torque=study.options.lost_motion_band * load.rated_output_torque * load.disc_share,
+                crank_bearing_clearance=load.crank_bearing_clearance,
+                crank_circle_radius=load.crank_circle_radius,
+                clearance_model=study.options.clearance_model, hertz=study.options.hertz,
+                approach=study.options.approach)
+
+
+def evaluate_study(study, phase=0.0, **overrides) -> StageResult:
+    """The study's design at crank phase ``phase`` [rad] (``()`` or ``(S,)``)."""
+    kwargs = stage_kwargs(study) | overrides
+    return evaluate_stage(study.gear, study.material, study.modification, phase=phase, **kwargs)
+
+
+def _float(x):
+    x = float(x)
+    return None if not math.isfinite(x) else x
+
+
+def summary(study, result: StageResult) -> dict:
+    """The JSON record of one nominal evaluation (keys of ``topomod evaluate --json``)."""
+    clr, load = result.clearance, result.load
+    right = np.flatnonzero(clr.flank > 0)
+    interference = bool(result.interference)
+    shape = None if study.modification.relief is None else fit_relief(study.modification.relief)
+    first, last = load.pin_range()
+    nulls = lambda value: None if interference else value
+    return {
+        "study": study.name,
+        "clearance_model": study.options.clearance_model,
+        "hertz": study.options.hertz,
+        "approach": study.options.approach,
+        "k1_definition": study.gear.k1_definition,
+        "K1": _float(study.gear.k1),
+        "rotation_rad": _float(study.modification.rotation),
+        "relief_m1_mm": None if shape is None else _float(shape.m1),
+        "relief_m2_mm": None if shape is None else _float(shape.m2),
+        "pins": [int(i) for i in right],
+        "pin_angles_deg": [round(float(np.degrees(clr.phi[i])), 9) for i in right],
+        "teeth_in_contact": nulls(int(load.teeth_in_contact)),
+        "first_pin": nulls(int(first)),
+        "last_pin": nulls(int(last)),
+        "max_contact_force_N": nulls(_float(load.reference_force)),
+        "max_pin_force_N": nulls(_float(load.max_pin_force)),
+        "max_deformation_um": nulls(_float(load.max_deformation * 1e3)),
+        "max_contact_stress_MPa": nulls(_float(load.max_stress)),
+        "contact_forces_N": nulls([_float(load.forces[i]) for i in right]),
+        "clearance_um": [_float(clr.clearance[i] * 1e3) for i in right],
+        "free_angle_per_side_arcmin": _float(clr.free_angle[0] * ARCMIN_PER_RAD),
+        "free_angle_left_arcmin": _float(clr.free_angle[1] * ARCMIN_PER_RAD),
+        "dead_band_arcmin": _float(result.dead_band * ARCMIN_PER_RAD),
+        "backlash_arcmin": _float(result.backlash * ARCMIN_PER_RAD),
+        "lost_motion_arcmin": nulls(_float(result.lost_motion * ARCMIN_PER_RAD)),
+        "interference": interference,
+        "converged": bool(result.converged),
+    }
+
+
+def _pin_table(study, result: StageResult) -> pd.DataFrame:
+    gear, mod = study.gear, study.modification
+    clr = result.clearance
+    right = np.flatnonzero(clr.flank > 0)
+    shape = None if mod.relief is None else fit_relief(mod.relief)
+    table = {
+        "pin": right,
+        "phi_deg": np.degrees(clr.phi[right]),
+        "arm_mm": clr.arm[right],
+        "relief_um": relief_offset(np.mod(clr.phi[right], 2 * np.pi), shape) * 1e3 if shape else 0.0 * right,
+    }
+    for name in CLEARANCE_MODELS:
+        other = clr if name == clr.model else clearance(gear, mod, 0.0, model=name)
+        table[f"gap_um_{name}"] = other.gap[right] * 1e3
+        table[f"clearance_um_{name}"] = other.clearance[right] * 1e3
+    table["closing_angle_arcmin"] = clr.closing_angle[right] * ARCMIN_PER_RAD
+    table["force_N"] = result.load.forces[right]
+    table["stress_MPa"] = result.load.stress[right]
+    table["in_contact"] = result.load.contact[right]
+    return pd.DataFrame(table)
+
+
+def _profile_table(study, points: int) -> pd.DataFrame:
+    gear, mod = study.gear, study.modification
+    t = np.linspace(-np.pi, np.pi, points)
+    xs, ys = standard_profile(gear, t)
+    xm, ym = modified_profile(gear, mod, t)
+    _, _, dx, dy = curve(t, radius=gear.pin_circle_radius, eccentricity=gear.eccentricity, k1=gear.k1,
+                         ratio=gear.ratio, offset=gear.pin_radius, derivatives=1)
+    # outward normal of the standard profile: t runs clockwise about O_c, so the tangent turned
+    # clockwise by 90 degrees points out of the disc
+    nx, ny = dy, -dx
+    norm = np.hypot(nx, ny)
+    deviation = ((xm - xs) * nx + (ym - ys) * ny) / norm  # + = excess material (ISO sign)
+    return pd.DataFrame({"t_rad": t, "phi_deg": np.degrees(np.mod(t, 2 * np.pi)), "x_standard_mm": xs,
+                         "y_standard_mm": ys, "x_modified_mm": xm, "y_modified_mm": ym,
+                         "normal_x": nx / norm, "normal_y": ny / norm, "deviation_um": deviation * 1e3})
+
+
+def _relief_table(study, points: int) -> pd.DataFrame:
+    phi = np.linspace(0.0, np.pi, points)
+    mod = study.modification
+    shape = None if mod.relief is None else fit_relief(mod.relief)
+    return pd.DataFrame({"phi_deg": np.degrees(phi), "relief_um": relief_offset(phi, shape) * 1e3})
+
+
+def _torque_angle(study, result: StageResult, points: int) -> tuple[pd.DataFrame, dict]:
+    gear, material, load, opts = study.gear, study.material, study.load, study.options
+    rated_disc = load.rated_output_torque * load.disc_share
+    frac = np.linspace(-1.0, 1.0, points)
+    frac = frac[frac != 0]
+    disc = np.abs(frac) * rated_disc
+    clr = result.clearance
+    angle = np.full(frac.shape, np.nan)
+    if not bool(result.interference):
+        pos, neg = (flank_windup(gear, material, clr, disc, s, hertz=opts.hertz, approach=opts.approach)
+                    for s in (1, -1))
+        angle = torque_angle(frac, clr.free_angle, pos, neg, float(result.play))
+    table = pd.DataFrame({"output_torque_Nm": frac * load.rated_output_torque / 1e3,
+                          "disc_torque_Nm": np.sign(frac) * disc / 1e3, "angle_arcmin": angle * ARCMIN_PER_RAD})
+    band = opts.lost_motion_band * load.rated_output_torque
+    marks = {"band": opts.lost_motion_band, "band_output_torque_Nm": band / 1e3,
+             "band_disc_torque_Nm": band * load.disc_share / 1e3,
+             "angle_plus_arcmin": _float((clr.free_angle[0] + result.windup_band[0] + result.play) * ARCMIN_PER_RAD),
+             "angle_minus_arcmin": _float(-(clr.free_angle[1] + result.windup_band[1] + result.play) * ARCMIN_PER_RAD),
+             "lost_motion_arcmin": _float(result.lost_motion * ARCMIN_PER_RAD),
+             "backlash_arcmin": _float(result.backlash * ARCMIN_PER_RAD)}
+    return table, marks
+
+
+def _phase_sweep(study, points: int) -> pd.DataFrame:
+    psi = mesh.phase_grid(study.gear.pins, points)
+    res = evaluate_study(study, phase=psi)
+    first, last = res.load.pin_range()
+    return pd.DataFrame({"psi_deg": np.degrees(psi), "max_contact_force_N": res.load.reference_force,
+                         "max_pin_force_N": res.load.max_pin_force, "teeth_in_contact": res.load.teeth_in_contact,
+                         "first_pin": first, "last_pin": last, "dead_band_arcmin": res.dead_band * ARCMIN_PER_RAD,
+                         "max_contact_stress_MPa": res.load.max_stress, "converged": res.converged})
+
+
+def nominal_tables(study, result: StageResult, *, fast: bool) -> dict:
+    """The tables of one design: pins, profile, relief, torque_angle (with the band marks as lost_motion) and
+    phase_sweep; ``fast`` draws coarser curves and 8 instead of 32 crank phases."""
+    torque_angle, marks = _torque_angle(study, result, 21 if fast else 81)
+    return dict(pins=_pin_table(study, result), profile=_profile_table(study, 721 if fast else 2881),
+                relief=_relief_table(study, 181 if fast else 721), torque_angle=torque_angle, lost_motion=marks,
+                phase_sweep=_phase_sweep(study, 8 if fast else 32))

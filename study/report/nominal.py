@@ -1,0 +1,253 @@
+"""The report's sections on the nominal design: study and inputs, key results, the rotation's conversion,
+clearance per pin, load distribution, backlash and lost motion, the crank-phase sweep and the seed paper
+against this model (blocks of :func:`topomod.study.report.render.blocks`)."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from topomod.model.units import ARCMIN_PER_RAD
+from topomod.study.nominal.seed_paper import SEED_PUBLISHED
+from topomod.study.report.numbers import num, toml_value
+
+__all__ = ["nominal_blocks"]
+
+_SUFFIXES = (("_arcmin", "arcmin", ".4f"), ("_um", "um", ".3f"), ("_MPa", "MPa", ".1f"), ("_N", "N", ".2f"),
+             ("_mm", "mm", ".5g"), ("_rad", "rad", ".4e"), ("_deg", "deg", ".3f"))
+
+_MEANING = dict(
+    study="study name", clearance_model="clearance model of the results", hertz="Hertz half-width constant",
+    approach="contact approach formula", k1_definition="K1 definition", K1="shortening coefficient a*z_p/r_p",
+    rotation_rad="rotation modification Delta-delta", relief_m1_mm="relief coefficient m1 (tip term)",
+    relief_m2_mm="relief coefficient m2 (root term)", pins="right-flank pins",
+    pin_angles_deg="mesh angles of the right-flank pins", teeth_in_contact="pins in contact",
+    first_pin="first pin in contact", last_pin="last pin in contact",
+    max_contact_force_N="F_max, reference force at the arm r'_c", max_pin_force_N="largest pin force max F_i",
+    max_deformation_um="delta_max = W_max + f_max", max_contact_stress_MPa="largest contact stress",
+    contact_forces_N="contact force per pin", clearance_um="clearance per pin",
+    free_angle_per_side_arcmin="free angle, right flank (+)", free_angle_left_arcmin="free angle, left flank (-)",
+    dead_band_arcmin="dead band of the mesh", backlash_arcmin="backlash (mesh + series terms)",
+    lost_motion_arcmin="lost motion at +-band", interference="disc interferes with the pins",
+    converged="every solver converged")
+
+
+def _flatten(document: dict, prefix: str = ""):
+    for key, value in document.items():
+        if isinstance(value, dict):
+            yield from _flatten(value, f"{prefix}{key}.")
+        else:
+            yield prefix + key, toml_value(value)
+
+
+def _summary_row(key: str, value) -> list[str]:
+    unit, spec = next(((u, s) for suffix, u, s in _SUFFIXES if key.endswith(suffix)), ("-", ".6f"))
+    if isinstance(value, list):
+        text = ", ".join(map(str, value)) if key == "pins" else f"{len(value)} values, see Clearance per pin"
+    elif isinstance(value, float) or (isinstance(value, int) and unit != "-" and not isinstance(value, bool)):
+        text = num(value, spec)  # K1 and any other unitless float with 6 decimals
+    else:
+        text = "-" if value is None else toml_value(value)
+    return [key, text, unit, _MEANING.get(key, "")]
+
+
+def _pin_of(pins, column: str) -> str:
+    values = pins[column].to_numpy(float)
+    if not np.isfinite(values).any() or np.nanmax(values) <= 0:
+        return "-"
+    return str(int(pins.pin.iloc[int(np.nanargmax(values))]))
+
+
+def _pins(count, first, last) -> str:
+    """'first..last', or 'none' when no pin is in contact (count 0, first = last = -1)."""
+    if count is None or not math.isfinite(count) or int(count) <= 0:
+        return "none"
+    return f"{int(first)}..{int(last)}"
+
+
+def _frame(table) -> tuple:
+    """A table block of a DataFrame of preformatted text (seed_comparison, errata)."""
+    return ("table", list(table.columns), table.astype(str).to_numpy().tolist())
+
+
+def _range(series, spec: str) -> str:
+    return f"{num(series.min(), spec)} .. {num(series.max(), spec)}"
+
+
+# -- content --------------------------------------------------------------------------------
+
+def _study_blocks(rec) -> list:
+    """Title, study, inputs and the key results (every summary key)."""
+    st, opts = rec.study, rec.study.options
+    description, source = st.document.get("study", {}).get("description", ""), getattr(st.path, "name", "(text)")
+    inputs = [[k, v] for k, v in _flatten({k: v for k, v in st.document.items() if k != "study"})]
+    return [
+        ("h", 1, st.title),
+        ("p", f"Topomod report of the study '{st.name}'."),
+        ("h", 2, "Study"),
+        ("table", ["item", "value"], [
+            ["name", st.name], ["title", st.title], ["description", description or "-"], ["study file", source],
+            ["sha256 of the study file", st.source_sha256],
+            ["overrides (--set)", "; ".join(st.overrides) if st.overrides else "none"],
+            ["rotation given as", f"{st.rotation_key} = {toml_value(st.rotation_value)}"],
+            ["option clearance_model", opts.clearance_model], ["option hertz", opts.hertz],
+            ["option approach", opts.approach], ["option k1", opts.k1],
+            ["option lost_motion_band", f"{toml_value(opts.lost_motion_band)} "
+                                        f"(+-{100 * opts.lost_motion_band:g} % of the rated output torque)"]]),
+        ("p", "Inputs as read from the study file, after the overrides, in the file's units:"),
+        ("table", ["key", "value"], inputs),
+        ("h", 2, "Key results"),
+        ("p", f"Nominal design at crank phase psi = 0. The results use the '{opts.clearance_model}' clearance "
+              f"model, the '{opts.hertz}' Hertz constant, the '{opts.approach}' contact approach and "
+              f"K1 = {opts.k1}. Every key of summary.json:"),
+        ("table", ["key", "value", "unit", "meaning"], [_summary_row(k, v) for k, v in rec.summary.items()]),
+    ]
+
+
+def _rotation_blocks(rec) -> list:
+    st, s, rc = rec.study, rec.summary, float(rec.study.gear.pitch_radius)
+    seed_rad, side = SEED_PUBLISHED["rotation_rad"], SEED_PUBLISHED["rotation_side_clearance_mm"]
+    blocks = [
+        ("h", 2, "Why the rotation is given as 0.02 mm, not 0.005 rad"),
+        ("p", f"The seed sets the rotation modification Delta-delta = {seed_rad:g} rad and says it gives a side "
+              f"clearance of about {side:g} mm. A rotation Delta-delta opens the normal gap of a pin by "
+              f"l*Delta-delta, at most Delta-delta*r'_c at the arm r'_c = a*z_c = {rc:.2f} mm: {seed_rad:g} rad "
+              f"gives a normal gap of {seed_rad * rc:.3f} mm ({seed_rad * rc / side:.1f} times the intended "
+              f"clearance) and a free angle of {seed_rad * ARCMIN_PER_RAD:.2f}' per side (SPEC E6, section 4). "
+              f"The intended {side:g} mm needs Delta-delta = {side:g}/{rc:.2f} = {side / rc:.4e} rad "
+              f"= {side / rc * ARCMIN_PER_RAD:.4f}'."),
+    ]
+    rad = s["rotation_rad"] if s["rotation_rad"] is not None else math.nan
+    if st.rotation_key == "rotation_side_clearance_mm":
+        text = (f"This study therefore gives the side clearance, rotation_side_clearance_mm = "
+                f"{toml_value(st.rotation_value)} mm; the model uses rotation_rad = {num(rad, '.4e')} rad "
+                f"= {num(rad * ARCMIN_PER_RAD, '.4f')}'.")
+    else:
+        text = (f"This study gives rotation_rad = {toml_value(st.rotation_value)} rad directly: a normal gap of up "
+                f"to {num(rad * rc, '.4f')} mm and {num(rad * ARCMIN_PER_RAD, '.4f')}' per side.")
+    blocks.append(("p", text + f" Free angle per side: {num(s['free_angle_per_side_arcmin'], '.4f')}'."))
+    row = rec.seed_comparison[rec.seed_comparison.SPEC.str.contains("E6")]
+    if len(row):
+        blocks.append(_frame(row))
+    return blocks
+
+
+def _pin_blocks(rec) -> list:
+    p, model = rec.pins, rec.study.options.clearance_model
+    rows = [[str(int(r.pin)), num(r.phi_deg, ".3f"), num(r.relief_um, ".3f"),
+             num(r.clearance_um_exact, ".3f"), num(r.clearance_um_consistent, ".3f"),
+             num(r.clearance_um_paper, ".3f"), num(r.force_N, ".1f"), num(r.stress_MPa, ".1f"),
+             "yes" if r.in_contact else "no"] for r in p.itertuples()]
+    return [
+        ("h", 2, "Clearance per pin"),
+        ("p", f"Right-flank pins at crank phase 0. Clearance: the normal gap left when the disc has turned "
+              f"through the free angle (the smallest closing angle); the gaps before take-up are in "
+              f"tables/pins.csv. Models: exact (point-to-curve), consistent (closed forms), paper (the seed's "
+              f"factor, SPEC E8). Force and stress use the '{model}' model."),
+        ("table", ["pin", "phi [deg]", "relief [um]", "exact [um]", "consistent [um]", "paper [um]",
+                   "force [N]", "stress [MPa]", "contact"], rows),
+    ]
+
+
+def _q(x, spec: str, unit: str, where: str = "-") -> str:
+    """A quantity with its unit, '(pin k)' when ``where`` names one; '-' when there is no value."""
+    text = num(x, spec)
+    return "-" if text == "-" else f"{text} {unit}" + ("" if where == "-" else f" (pin {where})")
+
+
+def _load_blocks(rec) -> list:
+    s, st, p = rec.summary, rec.study, rec.pins
+    rc, zp, tc = float(st.gear.pitch_radius), int(st.gear.pins), st.load.disc_torque
+    moments = p.force_N.to_numpy(float) * p.arm_mm.to_numpy(float)
+    balance = float(np.nansum(moments)) / 1e3 if np.isfinite(moments).any() else None
+    count = s["teeth_in_contact"]
+    contact = "-" if count is None else f"{count} (pins {_pins(count, s['first_pin'], s['last_pin'])})"
+    return [
+        ("h", 2, "Load distribution"),
+        ("table", ["quantity", "value"], [
+            ["disc torque T_c", _q(tc / 1e3, ".2f", "N*m")],
+            [f"F_max, reference force at the arm r'_c = {rc:.2f} mm", _q(s["max_contact_force_N"], ".2f", "N")],
+            ["largest pin force max F_i", _q(s["max_pin_force_N"], ".2f", "N", _pin_of(p, "force_N"))],
+            ["teeth in contact", contact],
+            ["max deformation delta_max", _q(s["max_deformation_um"], ".3f", "um")],
+            ["max contact stress", _q(s["max_contact_stress_MPa"], ".1f", "MPa", _pin_of(p, "stress_MPa"))],
+            ["torque balance sum F_i*l_i", _q(balance, ".2f", "N*m")],
+            ["unmodified profile, 4*T_c/(z_p*r'_c) (SPEC V1)", _q(4 * tc / (zp * rc), ".2f", "N")]]),
+    ]
+
+
+def _backlash_blocks(rec) -> list:
+    s, lm, load = rec.summary, rec.lost_motion, rec.study.load
+    series = None if s["backlash_arcmin"] is None else s["backlash_arcmin"] - s["dead_band_arcmin"]
+    band = f"+-{100 * lm['band']:g} %"
+    return [
+        ("h", 2, "Backlash and lost motion"),
+        ("p", "Output angles, positive clockwise seen from +z; input locked, no friction. Lost motion "
+              "LM = theta(+B) - theta(-B) with B the disc torque at the band (SPEC section 4)."),
+        ("table", ["quantity", "value"], [
+            ["free angle, right flank (+)", _q(s["free_angle_per_side_arcmin"], ".4f", "arcmin")],
+            ["free angle, left flank (-)", _q(s["free_angle_left_arcmin"], ".4f", "arcmin")],
+            ["dead band of the mesh", _q(s["dead_band_arcmin"], ".4f", "arcmin")],
+            [f"series terms (crank bearings, u = {num(load.crank_bearing_clearance * 1e3, '.3f')} um)",
+             _q(series, ".4f", "arcmin")],
+            ["backlash", _q(s["backlash_arcmin"], ".4f", "arcmin")],
+            [f"band {band} of the rated output torque {num(load.rated_output_torque / 1e3, '.2f')} N*m",
+             f"+-{num(lm['band_output_torque_Nm'], '.3f')} N*m output, "
+             f"+-{num(lm['band_disc_torque_Nm'], '.3f')} N*m on one disc"],
+            ["angle at +band", _q(lm["angle_plus_arcmin"], "+.4f", "arcmin")],
+            ["angle at -band", _q(lm["angle_minus_arcmin"], "+.4f", "arcmin")],
+            [f"lost motion at {band}", _q(lm["lost_motion_arcmin"], ".4f", "arcmin")]]),
+    ]
+
+
+def _phase_blocks(rec) -> list:
+    ph = rec.phase_sweep
+    rows = [[num(r.psi_deg, ".3f"), num(r.max_contact_force_N, ".2f"), num(r.max_pin_force_N, ".2f"),
+             str(int(r.teeth_in_contact)), _pins(r.teeth_in_contact, r.first_pin, r.last_pin),
+             num(r.dead_band_arcmin, ".4f"),
+             num(r.max_contact_stress_MPa, ".1f"), "yes" if r.converged else "no"] for r in ph.itertuples()]
+    period = 360.0 / int(rec.study.gear.pins)
+    return [
+        ("h", 2, "Crank phase sweep"),
+        ("p", f"Over one mesh period (360/z_p = {period:g} deg, {len(ph)} phases): F_max "
+              f"{_range(ph.max_contact_force_N, '.2f')} N, largest pin force {_range(ph.max_pin_force_N, '.2f')} N, "
+              f"teeth in contact {int(ph.teeth_in_contact.min())} .. {int(ph.teeth_in_contact.max())}, max contact "
+              f"stress {_range(ph.max_contact_stress_MPa, '.1f')} MPa, dead band "
+              f"{_range(ph.dead_band_arcmin, '.4f')} arcmin; "
+              f"{'every phase converged' if bool(ph.converged.all()) else 'NOT every phase converged'}."),
+        ("table", ["psi [deg]", "F_max [N]", "max F_i [N]", "teeth", "pins", "dead band [arcmin]",
+                   "max stress [MPa]", "converged"], rows),
+    ]
+
+
+def _seed_blocks(rec) -> list:
+    r, o = rec.readings, rec.study.options
+    ok = r[r.hertz == "corrected"].max_contact_force_N
+    seed_f = SEED_PUBLISHED["max_contact_force_N"]
+    rows = [[x.clearance_model, x.approach, x.hertz, num(x.max_contact_force_N, ".2f"), str(int(x.teeth_in_contact)),
+             _pins(x.teeth_in_contact, x.first_pin, x.last_pin),
+             "yes" if (x.clearance_model, x.approach, x.hertz) == (o.clearance_model, o.approach, o.hertz) else ""]
+            for x in r.itertuples()]
+    return [
+        ("h", 2, "Seed paper vs this model"),
+        ("p", f"The seed's F_max = {seed_f:.2f} N does not follow from its inputs: every reading of the seed's "
+              f"switches (clearance model x contact approach x Hertz constant, last table) gives "
+              f"{_range(r.max_contact_force_N, '.1f')} N, {_range(ok, '.1f')} N with the corrected Hertz "
+              f"constant. The model is not tuned to {seed_f:.2f} N; the discrepancy is documented here "
+              f"(SPEC E12, V6)."),
+        ("p", "Every published number of the seed beside this model's:"),
+        _frame(rec.seed_comparison),
+        ("p", "The seed's errors (SPEC section 7) and their effect on this gear:"),
+        _frame(rec.errata),
+        ("p", "F_max and the contact set under every reading of the seed's switches (this study's K1, psi = 0):"),
+        ("table", ["clearance model", "approach", "hertz", "F_max [N]", "teeth", "pins", "this study"], rows),
+    ]
+
+
+
+
+def nominal_blocks(rec) -> list:
+    """The sections on the nominal design, in report order."""
+    return (_study_blocks(rec) + _rotation_blocks(rec) + _pin_blocks(rec) + _load_blocks(rec)
+            + _backlash_blocks(rec) + _phase_blocks(rec) + _seed_blocks(rec))
