@@ -1,8 +1,11 @@
-# Two-command setup:  `make test` (or `make study`) builds .venv on first use.
+# Two-command setup:  `make study` and `make test` build .venv on first use.
+#   make study  installs the package with what the study needs (editable, no test extras) and runs it;
+#   make test   also installs the test extras and runs the whole suite.
 PYTHON ?= python3
 VENV   := .venv
 VPY    := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed
+TESTSTAMP := $(VENV)/.installed-test
 
 .PHONY: .venv study test test-fast bench clean distclean
 
@@ -11,19 +14,23 @@ STAMP  := $(VENV)/.installed
 
 $(STAMP): pyproject.toml
 	test -x $(VPY) || $(PYTHON) -m venv $(VENV)
+	$(VPY) -m pip install -e .
+	touch $@
+
+$(TESTSTAMP): $(STAMP)
 	$(VPY) -m pip install -e '.[test]'
 	touch $@
 
-study: .venv
+study: $(STAMP)
 	$(VENV)/bin/topomod run study/seed.toml
 
-test: .venv
+test: $(TESTSTAMP)
 	$(VPY) -m pytest
 
-test-fast: .venv
+test-fast: $(TESTSTAMP)
 	$(VPY) -m pytest -m "not slow"
 
-bench: .venv
+bench: $(STAMP)
 	@set -e; for f in benchmarks/*.py; do \
 	    [ -e "$$f" ] || continue; \
 	    echo "== $$f"; $(VPY) "$$f"; \

@@ -18,20 +18,17 @@ Run: ``.venv/bin/python benchmarks/forward.py`` (or ``make bench``).
 from __future__ import annotations
 
 import os
-import sys
 import time
 
-# benchmarks/inference.py is named like the package: keep this folder off the import path
-sys.path[:] = [p for p in sys.path if os.path.abspath(p or ".") != os.path.dirname(os.path.abspath(__file__))]
 os.environ.setdefault("OMP_NUM_THREADS", "1")
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
-import numpy as np  # noqa: E402
+import numpy as np
 
-from topomod.model.batch import CHUNK, take  # noqa: E402
-from topomod.model.clearance import clearance  # noqa: E402
-from topomod.model.evaluate import evaluate_stage, flank_load  # noqa: E402
-from topomod.model.params import Gear, Material, Modification, Relief  # noqa: E402
+from topomod.model.batch import CHUNK, take
+from topomod.model.clearance import clearance
+from topomod.model.evaluate import evaluate_stage, flank_load
+from topomod.model.params import Gear, Material, Modification, Relief
 
 MATERIAL = Material(youngs_modulus=2.06e5, poisson_ratio=0.3)
 TORQUE, BAND = 230e3, 0.03 * 418.18e3 * 0.55

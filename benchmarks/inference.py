@@ -14,23 +14,20 @@ Run: ``.venv/bin/python benchmarks/inference.py`` (or ``make bench``).
 from __future__ import annotations
 
 import os
-import sys
 import time
 
-# this script is named like the package it measures: keep its own folder off the import path
-sys.path[:] = [p for p in sys.path if os.path.abspath(p or ".") != os.path.dirname(os.path.abspath(__file__))]
 os.environ.setdefault("OMP_NUM_THREADS", "1")
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
-from pathlib import Path  # noqa: E402
+from pathlib import Path
 
-import numpy as np  # noqa: E402
+import numpy as np
 
-from topomod.inference.io import read_data  # noqa: E402
-from topomod.inference.posterior import build_posterior  # noqa: E402
-from topomod.inference.fit import MAP_EVALUATIONS  # noqa: E402
-from topomod.inference.sampler import map_estimate, run_emcee  # noqa: E402
-from topomod.study.studyfile.schema import load_study  # noqa: E402
+from topomod.inference.io import read_data
+from topomod.inference.posterior import build_posterior
+from topomod.inference.fit import MAP_EVALUATIONS
+from topomod.inference.sampler import map_estimate, run_emcee
+from topomod.study.studyfile.schema import load_study
 
 ROOT = Path(__file__).resolve().parents[1]
 

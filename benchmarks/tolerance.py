@@ -14,22 +14,19 @@ Run: ``.venv/bin/python benchmarks/tolerance.py`` (or ``make bench``).
 from __future__ import annotations
 
 import os
-import sys
 import time
 
-# benchmarks/inference.py is named like the package: keep this folder off the import path
-sys.path[:] = [p for p in sys.path if os.path.abspath(p or ".") != os.path.dirname(os.path.abspath(__file__))]
 os.environ.setdefault("OMP_NUM_THREADS", "1")
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
-from pathlib import Path  # noqa: E402
+from pathlib import Path
 
-import numpy as np  # noqa: E402
+import numpy as np
 
-from topomod.study.tolerance.executors import InProcess, Processes  # noqa: E402
-from topomod.study.tolerance.montecarlo import crank_phases, evaluate_draws  # noqa: E402
-from topomod.study.tolerance.propagation import run_tolerance  # noqa: E402
-from topomod.study.studyfile.schema import load_study  # noqa: E402
+from topomod.study.tolerance.executors import InProcess, Processes
+from topomod.study.tolerance.montecarlo import crank_phases, evaluate_draws
+from topomod.study.tolerance.propagation import run_tolerance
+from topomod.study.studyfile.schema import load_study
 
 SEED = Path(__file__).resolve().parents[1] / "study" / "seed.toml"
 

@@ -9,14 +9,13 @@ section 0.  NaN policy: NaN and infinite values are refused, never dropped.  Eve
 from __future__ import annotations
 
 import csv
-import os
 import re
-import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
+from topomod.files import write_atomic
 from topomod.model.errors import ModelInputError
 from topomod.model.params import Gear, choose
 from topomod.model.profile import curve
@@ -337,13 +336,4 @@ def _write(path, metadata, columns, rows) -> Path:
                                   f"breaks, and its value without line breaks")
         head.append(f"# {key}: {value}")
     text = "\n".join([*head, ",".join(columns), *rows]) + "\n"
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8", newline="") as fh:
-            fh.write(text)
-        os.chmod(tmp, 0o644)  # mkstemp makes the file private; a data file is ordinary output
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-    return path
+    return write_atomic(path, text)

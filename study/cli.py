@@ -10,14 +10,20 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import sys
 from pathlib import Path
 
+from topomod.files import to_json
 from topomod.model.errors import ModelInputError
+from topomod.study.tolerance.executors import SCHEDULER_TIMEOUT
 
-__all__ = ["main", "COMMANDS"]
+__all__ = ["main", "COMMANDS", "EXIT_STATUS"]
 
-EXIT_OK, EXIT_BAD_INPUT, EXIT_INFEASIBLE = 0, 2, 3
+EXIT_OK, EXIT_PIPE, EXIT_BAD_INPUT, EXIT_INFEASIBLE = 0, 1, 2, 3
+#: Every exit status of every command, as the README's table gives them (tests/study/test_cli.py checks it).
+EXIT_STATUS = {EXIT_OK: "success", EXIT_PIPE: "the reader of the output closed the pipe",
+               EXIT_BAD_INPUT: "bad input", EXIT_INFEASIBLE: "allocate: infeasible, or its fresh verification failed"}
 
 
 class _Parser(argparse.ArgumentParser):
@@ -64,7 +70,7 @@ def cmd_evaluate(args) -> int:
 
     study = load_study(args.study, args.overrides)
     record = summary(study, evaluate_study(study))
-    print(json.dumps(record, indent=2, allow_nan=False) if args.json else _format_text(record))
+    print(to_json(record), end="") if args.json else print(_format_text(record))
     return EXIT_OK
 
 
@@ -78,11 +84,12 @@ def cmd_run(args) -> int:
     seed = study.monte_carlo.seed if args.seed is None else args.seed
     run = mf.run_id(study, seed)
     out = args.out if args.out is not None else Path("reports") / study.name / run
-    if out.exists() and any(out.iterdir()):
-        raise ModelInputError(f"--out {out} exists and is not empty; choose a new folder")
+    if out.exists() and (not out.is_dir() or any(out.iterdir())):
+        raise ModelInputError(f"--out {out} exists and is {'not a folder' if not out.is_dir() else 'not empty'}; "
+                              f"choose a new folder")
     from topomod.study.tolerance.executors import make_executor
 
-    with make_executor(args.workers, args.scheduler) as executor:
+    with make_executor(args.workers, args.scheduler, args.scheduler_timeout) as executor:
         records = build_records(study, fast=args.fast, seed=seed, executor=executor)
     manifest = mf.build_manifest(study, seed=seed, command=mf.command_line(args.argv), run=run, fast=args.fast)
     path = write_report(records, out, manifest)
@@ -106,14 +113,14 @@ def cmd_tolerance(args) -> int:
 
     study = _with_tolerances(args)
     mc = study.monte_carlo
-    with make_executor(args.workers, args.scheduler) as executor:
+    with make_executor(args.workers, args.scheduler, args.scheduler_timeout) as executor:
         result = run_tolerance(study, samples=args.samples or mc.samples, method="qmc" if args.qmc else mc.method,
                                phases=args.phases or mc.phases, seed=mc.seed if args.seed is None else args.seed,
                                executor=executor, stop_halfwidth=args.stop_halfwidth or mc.stop_halfwidth,
                                sobol_samples=args.sobol_samples or mc.sobol_samples, sobol=not args.no_sobol)
     s = result.summary
     if args.json:
-        print(json.dumps(s, indent=2, allow_nan=False))
+        print(to_json(s), end="")
         return EXIT_OK
     print(f"study {s['study']}: {s['samples']} samples x {s['phases']} crank phases ({s['method']}, "
           f"{s['clearance_model']} clearance), interval {s['interval']}")
@@ -143,7 +150,7 @@ def cmd_allocate(args) -> int:
     if not study.requirements:
         raise ModelInputError(f"{args.study} has no [requirements]; the allocation needs at least one")
     seed = study.monte_carlo.seed if args.seed is None else args.seed
-    with make_executor(args.workers, args.scheduler) as executor:
+    with make_executor(args.workers, args.scheduler, args.scheduler_timeout) as executor:
         result = allocate(study, seed=seed, executor=executor)
     record = result.to_dict()
     text = mf.dumps(record)
@@ -181,6 +188,9 @@ def cmd_simulate(args) -> int:
     study = load_study(args.study, args.overrides)
     options = {}
     if args.noise is not None:
+        if not 0.0 <= args.noise < math.inf:
+            raise ModelInputError(f"--noise {args.noise} must be a finite noise sd >= 0 "
+                                  f"({'um' if args.kind == 'profile' else 'arcsec'})")
         options["noise_um" if args.kind == "profile" else "noise_arcsec"] = args.noise
     if args.outliers is not None:
         if args.kind != "profile" or not 0 <= args.outliers < 0.5:
@@ -215,7 +225,7 @@ def cmd_fit(args) -> int:
                         out_dir=out, resume=args.resume, progress=sys.stderr.isatty())
     mf.write_text_atomic(out / "fit.json", mf.dumps(outcome.record))
     if args.json:
-        print(json.dumps(outcome.record, indent=2, allow_nan=False))
+        print(to_json(outcome.record), end="")
         return EXIT_OK
     d = outcome.record["diagnostics"]
     print(f"fit of {study.name} to {', '.join(x['path'] for x in outcome.record['data'])}: status {d['status']}, "
@@ -261,8 +271,7 @@ def _setup_run(p):
     p.add_argument("--seed", type=_seed, default=None,
                    help="random seed of the tolerance study (default [monte_carlo] seed), in the manifest")
     p.add_argument("--fast", action="store_true", help="coarser curves, fewer crank phases and samples (CI)")
-    p.add_argument("--workers", type=_positive, default=None, help="local worker processes (default: in process)")
-    p.add_argument("--scheduler", default=None, metavar="ADDRESS", help="Dask scheduler address (tcp://host:port)")
+    _add_executor(p)
 
 
 def _halfwidth(text: str) -> float:
@@ -275,10 +284,26 @@ def _halfwidth(text: str) -> float:
     return value
 
 
-def _setup_scale_out(p):
-    p.add_argument("--seed", type=_seed, default=None, help="random seed (default [monte_carlo] seed)")
+def _seconds(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        value = float("nan")
+    if not 0 < value < math.inf:
+        raise argparse.ArgumentTypeError(f"--scheduler-timeout {text!r} must be a number of seconds > 0")
+    return value
+
+
+def _add_executor(p):
     p.add_argument("--workers", type=_positive, default=None, help="local worker processes (default: in process)")
     p.add_argument("--scheduler", default=None, metavar="ADDRESS", help="Dask scheduler address (tcp://host:port)")
+    p.add_argument("--scheduler-timeout", type=_seconds, default=SCHEDULER_TIMEOUT, metavar="SECONDS",
+                   help=f"how long to wait for the Dask scheduler (default {SCHEDULER_TIMEOUT:g} s)")
+
+
+def _setup_scale_out(p):
+    p.add_argument("--seed", type=_seed, default=None, help="random seed (default [monte_carlo] seed)")
+    _add_executor(p)
 
 
 def _setup_tolerance(p):
@@ -339,7 +364,10 @@ COMMANDS = {
 
 
 def build_parser() -> argparse.ArgumentParser:
+    import topomod
+
     parser = _Parser(prog="topomod", description="Topologically modified cycloid-pin stage of RV reducers.")
+    parser.add_argument("--version", action="version", version=f"topomod {topomod.__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
     sub.required = True
     for name, (text, setup, handler) in COMMANDS.items():
@@ -362,7 +390,7 @@ def main(argv=None) -> int:
         import os
 
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
-        return 1
+        return EXIT_PIPE
     except ImportError as exc:  # an optional dependency (dask) is missing
         print(f"topomod: error: {exc}", file=sys.stderr)
         return EXIT_BAD_INPUT

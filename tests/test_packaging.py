@@ -5,11 +5,14 @@ Everything is located from this file, never from the working directory.
 
 from __future__ import annotations
 
+import json
 import os
 import re
 import shutil
 import subprocess
+import sys
 import tomllib
+import zipfile
 from pathlib import Path
 
 import pytest
@@ -273,3 +276,67 @@ def test_reports_holds_only_readme_in_git():
     assert listed.returncode == 0, listed.stderr
     files = sorted(set(filter(None, listed.stdout.split("\0"))))
     assert files == ["reports/README.md"], f"reports/ must hold only README.md in git, found {files}"
+
+
+# -- the wheel -----------------------------------------------------------------------------------
+
+@pytest.fixture(scope="module")
+def wheel(tmp_path_factory):
+    """The wheel pip builds from this checkout (in an isolated build environment, setuptools from the index)."""
+    out = tmp_path_factory.mktemp("wheel")
+    proc = subprocess.run([sys.executable, "-m", "pip", "wheel", "--no-deps", "-q", "-w", str(out), str(ROOT)],
+                          capture_output=True, text=True, timeout=600)
+    if proc.returncode != 0:
+        pytest.fail(f"pip wheel failed:\n{proc.stderr[-3000:]}")
+    (path,) = out.glob("topomod-*.whl")
+    return path
+
+
+def test_wheel_installs_only_the_topomod_namespace(wheel):
+    """Nothing but topomod/ and its dist-info at the top level of site-packages; the seed study and the data it
+    names are package data, at the same relative place as in the checkout (study/../data/)."""
+    with zipfile.ZipFile(wheel) as z:
+        names = z.namelist()
+        metadata = z.read(next(n for n in names if n.endswith(".dist-info/METADATA"))).decode()
+    name, version = wheel.name.split("-")[:2]
+    assert {n.split("/")[0] for n in names} == {"topomod", f"{name}-{version}.dist-info"}
+    for module in ("topomod/__init__.py", "topomod/__main__.py", "topomod/model/params.py", "topomod/inference/fit.py",
+                   "topomod/study/cli.py", "topomod/study/run.py", "topomod/study/report/render.py",
+                   "topomod/study/seed.toml", "topomod/data/profile_seed.csv", "topomod/data/README.md"):
+        assert module in names, module
+    seed = tomllib.loads(_wheel_text(wheel, "topomod/study/seed.toml"))
+    for relative in seed["inference"]["data"]["files"]:
+        assert os.path.normpath(f"topomod/study/{relative}") in names, relative
+    assert not any(n.startswith(("tests/", "benchmarks/", "docs/")) for n in names)
+    for field in ("Name: topomod", "License-Expression: MIT", "Author: ", "Classifier: ", "Requires-Python: >=3.11",
+                  "Description-Content-Type: text/markdown"):
+        assert field in metadata, field
+
+
+def _wheel_text(wheel, name: str) -> str:
+    with zipfile.ZipFile(wheel) as z:
+        return z.read(name).decode("utf-8")
+
+
+@pytest.mark.slow
+def test_installed_wheel_runs_the_shipped_seed_study(wheel, tmp_path):
+    """The wheel, installed on its own (pip --target, the dependencies of this environment), runs the shipped
+    seed study from a folder outside the checkout; the manifest holds the version and no commit (not a
+    checkout)."""
+    site = tmp_path / "site"
+    proc = subprocess.run([sys.executable, "-m", "pip", "install", "--no-deps", "-q", "--target", str(site),
+                           str(wheel)], capture_output=True, text=True, timeout=600)
+    assert proc.returncode == 0, proc.stderr
+    work = tmp_path / "work"
+    work.mkdir()
+    env = {**os.environ, "PYTHONPATH": str(site)}
+    where = subprocess.run([sys.executable, "-c", "import topomod; print(topomod.__file__)"], cwd=work, env=env,
+                           capture_output=True, text=True, timeout=120)
+    assert Path(where.stdout.strip()).is_relative_to(site), where.stdout + where.stderr
+    study = site / "topomod" / "study" / "seed.toml"
+    proc = subprocess.run([sys.executable, "-m", "topomod", "run", str(study), "--fast", "--out", str(work / "rep")],
+                          cwd=work, env=env, capture_output=True, text=True, timeout=900)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    manifest = json.loads((work / "rep" / "manifest.json").read_text())
+    assert manifest["code"]["commit"] is None and manifest["code"]["version"]
+    assert "## Identification of the as-ground modification" in (work / "rep" / "report.md").read_text()

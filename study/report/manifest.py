@@ -9,14 +9,13 @@ from __future__ import annotations
 
 import datetime as _dt
 import hashlib
-import json
-import os
 import platform
 import subprocess
 import sys
-import tempfile
 from importlib import metadata
 from pathlib import Path
+
+from topomod.files import to_json, write_atomic
 
 __all__ = ["git_commit", "package_versions", "build_manifest", "run_id", "write_text_atomic"]
 
@@ -24,16 +23,27 @@ PACKAGES = ("topomod", "numpy", "scipy", "pandas", "matplotlib", "emcee", "nlopt
 
 
 def git_commit() -> dict:
-    """Commit and dirty flag of the checkout this code runs from; None where git is unavailable."""
-    here = Path(__file__).resolve().parent
+    """topomod's version, and the commit and dirty flag of its own checkout: only when the folder that holds
+    the package (topomod/, model/, study/, inference/) is the top of a git work tree, as in an editable
+    install; None for an installed wheel, whatever repository the working directory or the environment
+    happens to sit in."""
+    import topomod
+
+    root = Path(topomod.__file__).resolve().parent.parent
+    record = {"version": topomod.__version__, "commit": None, "dirty": None}
+
+    def git(*args):
+        return subprocess.run(["git", "-C", str(root), *args], capture_output=True, text=True, timeout=10,
+                              check=True).stdout.strip()
+
     try:
-        commit = subprocess.run(["git", "rev-parse", "HEAD"], cwd=here, capture_output=True, text=True,
-                                timeout=10, check=True).stdout.strip()
-        dirty = bool(subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], cwd=here,
-                                    capture_output=True, text=True, timeout=10, check=True).stdout.strip())
+        if Path(git("rev-parse", "--show-toplevel")).resolve() != root:
+            return record
+        record["commit"] = git("rev-parse", "HEAD")
+        record["dirty"] = bool(git("status", "--porcelain", "--untracked-files=no"))
     except (OSError, subprocess.SubprocessError):
-        return {"commit": None, "dirty": None}
-    return {"commit": commit, "dirty": dirty}
+        pass
+    return record
 
 
 def package_versions() -> dict:
@@ -71,22 +81,13 @@ def build_manifest(study, *, seed, command: list[str], run: str, fast: bool) -> 
 
 
 def write_text_atomic(path: Path, text: str) -> None:
-    """Write ``text`` to ``path`` through a temporary file in the same folder and a rename."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8") as fh:
-            fh.write(text)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+    """Write ``text`` to ``path`` atomically (:func:`topomod.files.write_atomic`)."""
+    write_atomic(path, text)
 
 
 def dumps(data) -> str:
-    """JSON text with NaN refused (the records carry None for missing values)."""
-    return json.dumps(data, indent=2, sort_keys=True, allow_nan=False) + "\n"
+    """JSON text of a record; NaN and infinities become null (:func:`topomod.files.to_json`)."""
+    return to_json(data, sort_keys=True)
 
 
 def command_line(argv) -> list[str]:

@@ -15,15 +15,13 @@ from __future__ import annotations
 
 import base64
 import html
-import json
-import math
 import os
 import shutil
 import tempfile
 from pathlib import Path
 
-import numpy as np
 
+from topomod.files import folder_mode, to_json
 from topomod.study.report.figures import figures_for, make_figures
 from topomod.study.report.figures_inference import inference_figures, make_inference_figures
 from topomod.study.report.inference import inference_blocks
@@ -106,19 +104,6 @@ def render_html(records, figures: dict[str, bytes]) -> str:
 
 # -- the report directory -------------------------------------------------------------------
 
-def _plain(value):
-    """JSON-ready copy: NumPy scalars to Python, NaN/inf to None."""
-    if isinstance(value, dict):
-        return {str(k): _plain(v) for k, v in value.items()}
-    if isinstance(value, (list, tuple)):
-        return [_plain(v) for v in value]
-    if isinstance(value, np.generic):
-        value = value.item()
-    if isinstance(value, float) and not math.isfinite(value):
-        return None
-    return value
-
-
 def _refuse_nonempty(out_dir: Path) -> None:
     if out_dir.exists() and (not out_dir.is_dir() or any(out_dir.iterdir())):
         raise FileExistsError(f"report directory {out_dir} exists and is not empty; choose a new run id")
@@ -134,7 +119,7 @@ def write_report(records, out_dir: Path, manifest: dict) -> Path:
     out_dir = Path(out_dir)
     _refuse_nonempty(out_dir)
     figures = make_figures(records) | make_inference_figures(records)
-    dump = lambda obj, **kw: (json.dumps(_plain(obj), indent=2, allow_nan=False, **kw) + "\n").encode("utf-8")
+    dump = lambda obj, **kw: to_json(obj, **kw).encode("utf-8")
     files = {"report.md": render_markdown(records).encode("utf-8"),
              "index.html": render_html(records, figures).encode("utf-8"),
              "summary.json": dump(records.summary, sort_keys=True), "manifest.json": dump(manifest, default=str)}
@@ -147,7 +132,7 @@ def write_report(records, out_dir: Path, manifest: dict) -> Path:
     out_dir.parent.mkdir(parents=True, exist_ok=True)
     tmp = Path(tempfile.mkdtemp(prefix=f".{out_dir.name}.", suffix=".tmp", dir=out_dir.parent))
     try:
-        tmp.chmod(0o755)  # mkdtemp makes it private; a report directory is ordinary output
+        tmp.chmod(folder_mode())  # mkdtemp makes it private; a report directory is ordinary output
         for rel, data in files.items():
             (tmp / rel).parent.mkdir(parents=True, exist_ok=True)
             (tmp / rel).write_bytes(data)

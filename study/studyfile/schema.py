@@ -517,6 +517,10 @@ def _inference(document: dict, values: dict, fname: str, base: Path | None) -> I
             set(raw.get("data", {})) - {"files"}:
         _fail(f"[inference.data] in {fname}: allowed: files = [\"path.csv\", ...] (paths relative to the study)")
     data = tuple(str((base / f) if base is not None and not Path(f).is_absolute() else Path(f)) for f in files)
+    for name, path in zip(files, data):  # refused now, not after the nominal records and the tolerance study
+        if not Path(path).is_file():
+            _fail(f"[inference.data] in {fname}: files entry {name!r} is not a readable file ({path}); paths are "
+                  f"relative to the study file")
     return InferenceOptions(**{k.field: values["inference"][k.name] for k in SCHEMA["inference"].keys},
                             priors=dict(priors), data=data)
 
@@ -596,7 +600,17 @@ def apply_overrides(document: dict, overrides: Iterable) -> dict:
 
 # -- loading ----------------------------------------------------------------------------------
 
-def _load(data: bytes, name: str, path: Path | None, fname: str, overrides: Iterable) -> Study:
+def _check_name(name: str, fname: str) -> None:
+    """The study's name becomes a folder, reports/<name>/: refuse one with a path meaning ('', '.', '..', a hidden
+    name, a separator or a control character)."""
+    if not name or name.startswith(".") or any(c in name for c in "/\\") or not name.isprintable():
+        _fail(f"study name {name!r} (from {fname}) cannot name the folder reports/<study>/: rename the file so that "
+              f"its name does not start with '.' and has no '/', '\\' or control characters")
+
+
+def _load(data: bytes, name: str, path: Path | None, fname: str, overrides: Iterable,
+          base: Path | None = None) -> Study:
+    _check_name(name, fname)
     overrides = tuple(_format_override(o) for o in ([overrides] if isinstance(overrides, str) else overrides))
     try:
         document = tomllib.loads(data.decode("utf-8"))
@@ -609,7 +623,7 @@ def _load(data: bytes, name: str, path: Path | None, fname: str, overrides: Iter
     values = _validate(document, where)
     parts = _build(values, where)
     try:
-        parts |= _build_extensions(document, values, parts, where, None if path is None else path.parent)
+        parts |= _build_extensions(document, values, parts, where, path.parent if path is not None else base)
     except ModelInputError as exc:
         if isinstance(exc, StudyError):
             raise
@@ -628,6 +642,7 @@ def load_study(path, overrides: Iterable[str] = ()) -> Study:
     return _load(data, path.stem, path, path.name, overrides)
 
 
-def load_study_text(text: str, name: str = "study", overrides: Iterable[str] = ()) -> Study:
-    """:func:`load_study` of TOML text (hash of its UTF-8 bytes, path None)."""
-    return _load(text.encode("utf-8"), name, None, f"<{name}>", overrides)
+def load_study_text(text: str, name: str = "study", overrides: Iterable[str] = (), base=None) -> Study:
+    """:func:`load_study` of TOML text (hash of its UTF-8 bytes, path None); relative data paths are resolved
+    against the folder ``base`` (default: the working directory)."""
+    return _load(text.encode("utf-8"), name, None, f"<{name}>", overrides, None if base is None else Path(base))

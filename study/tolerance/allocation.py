@@ -24,21 +24,13 @@ import nlopt
 import numpy as np
 from scipy import special
 
+from .intervals import wilson_upper
 from .montecarlo import CHUNK, ChunkSpec, crank_phases, evaluate_draws, run_chunk
 
-__all__ = ["AllocationResult", "allocate", "wilson_upper", "XTOL_REL"]
+__all__ = ["AllocationResult", "allocate", "XTOL_REL"]
 
 #: COBYLA's relative step tolerance on the log width factors: the optimum is known to about this fraction.
 XTOL_REL = 1e-3
-Z_ONE_SIDED_95 = 1.6448536269514722
-
-
-def wilson_upper(p, n, z=Z_ONE_SIDED_95):
-    """One-sided Wilson upper bound of a proportion p observed on n samples."""
-    p = np.asarray(p, float)
-    centre = (p + z * z / (2 * n)) / (1 + z * z / n)
-    half = z * np.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / (1 + z * z / n)
-    return centre + half
 
 
 @dataclass(frozen=True)

@@ -63,6 +63,10 @@ class ChunkError(RuntimeError):
         return self.message
 
 
+#: Seconds to wait for a Dask scheduler to answer (--scheduler-timeout).
+SCHEDULER_TIMEOUT = 10.0
+
+
 def _chunk_error(index: int, exc: BaseException) -> ChunkError:
     return ChunkError(index, f"chunk {index} failed: {type(exc).__name__}: {exc}")
 
@@ -279,13 +283,17 @@ class DaskCluster(Executor):
     it this raises ImportError naming ``pip install 'topomod[dask]'``.
     """
 
-    def __init__(self, address):
+    def __init__(self, address, timeout: float = SCHEDULER_TIMEOUT):
         try:
             from dask.distributed import Client
         except ImportError as exc:
             raise ImportError(f"DaskCluster (--scheduler) needs dask.distributed: {DASK_INSTALL_HINT}") from exc
         self.address = address
-        self.client = Client(address, set_as_default=False)
+        try:
+            self.client = Client(address, set_as_default=False, timeout=timeout)
+        except (OSError, TimeoutError) as exc:  # no scheduler there, or it did not answer in time
+            raise ModelInputError(f"--scheduler {address}: no Dask scheduler answered within {timeout:g} s "
+                                  f"({type(exc).__name__}); start one (dask scheduler) or check the address") from None
         self._spec = None
         self._spec_future = None
 
@@ -332,7 +340,8 @@ class DaskCluster(Executor):
         return f"DaskCluster({self.address!r})"
 
 
-def make_executor(workers: int | None = None, scheduler: str | None = None) -> Executor:
+def make_executor(workers: int | None = None, scheduler: str | None = None,
+                  scheduler_timeout: float = SCHEDULER_TIMEOUT) -> Executor:
     """The executor of the CLI options ``--workers N`` and ``--scheduler ADDRESS``.
 
     Parameters
@@ -341,11 +350,14 @@ def make_executor(workers: int | None = None, scheduler: str | None = None) -> E
         ``--workers N``, N >= 1: 1 (or None) runs in process, N > 1 on N local processes.
     scheduler : str, optional
         ``--scheduler ADDRESS``: a Dask scheduler address; excludes ``--workers`` > 1.
+    scheduler_timeout : float
+        ``--scheduler-timeout SECONDS``: how long to wait for the scheduler [s].
 
     Raises
     ------
     ModelInputError
-        (a ValueError) for a bad N, an empty address, or both options at once.
+        (a ValueError) for a bad N, an empty address, both options at once, or a scheduler that does not
+        answer within ``scheduler_timeout``.
     ImportError
         For ``--scheduler`` without dask installed.
     """
@@ -360,4 +372,4 @@ def make_executor(workers: int | None = None, scheduler: str | None = None) -> E
         raise ModelInputError(f"--workers {workers} and --scheduler {scheduler} are mutually exclusive: "
                               "--workers N runs N local processes, --scheduler ADDRESS the workers of a "
                               "Dask cluster")
-    return DaskCluster(scheduler)
+    return DaskCluster(scheduler, timeout=scheduler_timeout)

@@ -17,9 +17,9 @@ from collections.abc import Callable, Mapping
 
 import numpy as np
 import pandas as pd
-from scipy import special
 
 from topomod.model.errors import ModelInputError
+from topomod.study.tolerance.intervals import INTERVALS
 
 __all__ = ["OutputAccumulator", "ViolationCounter", "stop_rule", "Reduction"]
 
@@ -157,14 +157,6 @@ class OutputAccumulator:
         return np.rint(counts).astype(np.int64), edges
 
 
-def _wilson(k: int, n: int, confidence: float) -> tuple[float, float]:
-    # Private fallback (Wilson 1927, no continuity correction; (0, 1) for n = 0, exact ends at k = 0
-    # and k = n, as in topomod.study.tolerance.sensitivity, which has the public Wilson and Clopper-Pearson intervals).
-    z2 = float(special.ndtri(0.5 + 0.5 * confidence)) ** 2
-    centre, half = (k + z2 / 2) / (n + z2), math.sqrt(z2 * k * (n - k) / max(n, 1) + z2 * z2 / 4) / (n + z2)
-    return (0.0 if k == 0 else centre - half), (1.0 if k == n else centre + half)
-
-
 class ViolationCounter:
     """Violation counts per requirement and for ``'any'`` (at least one), in chunk order.
 
@@ -174,8 +166,8 @@ class ViolationCounter:
         Requirement names; by default those of the first chunk.
     intervals : mapping of str to callable, optional
         Interval functions by method name (``'wilson'``, ``'clopper-pearson'``), each
-        ``f(k, n, confidence) -> (low, high)``.  Without one, ``'wilson'`` uses a private
-        formula and ``'clopper-pearson'`` ``topomod.study.tolerance.sensitivity.clopper_pearson_interval``.
+        ``f(k, n, confidence) -> (low, high)``; by default those of
+        :data:`topomod.study.tolerance.intervals.INTERVALS`.
     """
 
     def __init__(self, names=None, *, intervals: Mapping[str, Callable] | None = None):
@@ -218,9 +210,7 @@ class ViolationCounter:
     def _interval(self, k: int, n: int, method: str, confidence: float) -> tuple[float, float]:
         if not 0 < confidence < 1:
             raise ModelInputError(f"confidence = {confidence!r} must be in (0, 1)")
-        f = self.intervals.get(method, _wilson if method == "wilson" else None)
-        if f is None and method == "clopper-pearson":
-            from topomod.study.tolerance.sensitivity import clopper_pearson_interval as f   # lazily: may not exist yet
+        f = self.intervals.get(method, INTERVALS.get(method))
         if f is None:
             raise ModelInputError(f"interval method {method!r} is not known; allowed: wilson, clopper-pearson")
         return tuple(float(v) for v in f(k, n, confidence))

@@ -2,8 +2,8 @@
 
 Pure functions of arrays (numpy, scipy, pandas; nothing of ours is imported; the model, inputs
 (N, D) to output (N,), is run elsewhere): pick-freeze designs A_B^g (:func:`ab_matrix`), grouped
-Sobol indices, linear-regression variance shares, and intervals for a probability (interference,
-backlash above its limit) from k events in n trials (Wilson, Clopper-Pearson).
+Sobol indices and linear-regression variance shares (the intervals for a probability are in
+:mod:`topomod.study.tolerance.intervals`).
 
 NaN policy: a NaN output means "no result" (the design interferes).  :func:`sobol_indices` drops a
 row for every group if any output of that row is NaN; :func:`regression_contributions` drops NaN
@@ -16,10 +16,9 @@ import operator
 
 import numpy as np
 import pandas as pd
-from scipy import stats
 
 __all__ = ["ab_matrix", "pick_freeze_matrices", "sobol_indices", "regression_contributions",
-           "wilson_interval", "clopper_pearson_interval"]
+]
 
 #: Largest bootstrap block, in array elements (G * replicates * N), to bound memory (16 MB).
 _BLOCK = 2**21
@@ -198,50 +197,3 @@ def _check_confidence(confidence):
         raise ValueError(f"confidence must be in (0, 1), got {confidence!r}")
 
 
-def _counts(k, n, confidence):
-    """Validated float arrays k, n (broadcast) and the tail probability alpha."""
-    k, n = np.broadcast_arrays(np.asarray(k, dtype=float), np.asarray(n, dtype=float))
-    if not all(np.isfinite(a).all() and np.all(a == np.round(a)) for a in (k, n)):
-        raise ValueError("k and n must be whole numbers")
-    bad = (k < 0) | (k > n)
-    if bad.any():
-        raise ValueError(f"need 0 <= k <= n, got k = {k[bad][:3].tolist()}, n = {n[bad][:3].tolist()}")
-    _check_confidence(confidence)
-    return k, n, 1.0 - confidence
-
-
-def wilson_interval(k, n, confidence=0.95):
-    """Wilson score interval for a binomial probability from k events in n trials.
-
-    Parameters
-    ----------
-    k, n : array_like of int, broadcastable; 0 <= k <= n events in n trials
-    confidence : float in (0, 1), nominal coverage
-
-    Returns
-    -------
-    low, high : ndarray of the broadcast shape of k and n (numpy float for scalars)
-        low = 0 exactly at k = 0 and high = 1 at k = n.  Convention for n = 0: (0, 1), no trials
-        carry no information (the formula's limit with k(n - k)/n read as 0).
-    """
-    k, n, alpha = _counts(k, n, confidence)
-    z = stats.norm.ppf(1.0 - alpha / 2.0)
-    spread = np.divide(k * (n - k), n, out=np.zeros_like(k), where=n > 0)
-    centre = (k + z**2 / 2.0) / (n + z**2)
-    half = z / (n + z**2) * np.sqrt(spread + z**2 / 4.0)
-    low = np.where(k == 0, 0.0, centre - half)
-    high = np.where(k == n, 1.0, centre + half)
-    return low[()], high[()]
-
-
-def clopper_pearson_interval(k, n, confidence=0.95):
-    """Clopper-Pearson interval for a binomial probability: coverage >= ``confidence`` at every p.
-
-    Parameters and returns as :func:`wilson_interval` (k, n broadcastable; low, high of their
-    broadcast shape).  low = Beta quantile alpha/2 of (k, n-k+1), high = quantile 1-alpha/2 of
-    (k+1, n-k); low = 0 at k = 0, high = 1 at k = n.  Convention for n = 0: (0, 1), which both give.
-    """
-    k, n, alpha = _counts(k, n, confidence)
-    low = np.where(k == 0, 0.0, stats.beta.ppf(alpha / 2.0, np.maximum(k, 1), n - k + 1))
-    high = np.where(k == n, 1.0, stats.beta.ppf(1.0 - alpha / 2.0, k + 1, np.maximum(n - k, 1)))
-    return low[()], high[()]

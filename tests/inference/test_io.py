@@ -14,6 +14,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+
+from topomod import files
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
@@ -385,13 +387,13 @@ def test_writer_is_atomic(tmp_path, monkeypatch):
     def fail(src, dst):
         raise OSError("disk full")
 
-    monkeypatch.setattr(io.os, "replace", fail)
+    monkeypatch.setattr(files.os, "replace", fail)  # the one atomic writer, topomod.files
     with pytest.raises(OSError, match="disk full"):
         write_profile_csv(target, data)
     assert target.read_text() == "old" and sorted(p.name for p in tmp_path.iterdir()) == ["p.csv"]
     monkeypatch.undo()
     write_profile_csv(target, data)
-    assert sorted(p.name for p in tmp_path.iterdir()) == ["p.csv"] and target.stat().st_mode & 0o777 == 0o644
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["p.csv"] and target.stat().st_mode & 0o777 == files.file_mode()
 
 
 @pytest.mark.parametrize("meta", [{"a:b": "1"}, {"": "1"}, {" a": "1"}, {"a": "two\nlines"}, {"a\rb": "1"}])

@@ -110,6 +110,10 @@ def test_evaluate_text_output(capsys):
     (["evaluate", str(SEED), "--set", "load.disc_torque_Nm=0"], "disc_torque_Nm"),
     (["run", str(SEED), "--seed", "-1"], "--seed"),
     (["bogus"], "invalid choice"),
+    (["simulate", str(SEED), "--kind", "profile", "--seed", "1", "--noise", "-1", "--out", "never.csv"], "--noise -1"),
+    (["simulate", str(SEED), "--kind", "lost-motion", "--seed", "1", "--noise", "nan", "--out", "never.csv"],
+     "--noise nan"),
+    (["tolerance", str(SEED), "--scheduler-timeout", "0"], "--scheduler-timeout"),
 ])
 def test_bad_input_exits_2_with_one_line(capsys, argv, fragment):
     status, out, err = run_cli(capsys, *argv)
@@ -151,8 +155,69 @@ def test_run_writes_report(capsys, tmp_path):
     assert sorted(p.name for p in out.iterdir()) == before
 
 
-def test_python_dash_m_study_is_the_same_command():
+def test_python_dash_m_topomod_is_the_same_command():
     proc = subprocess.run([sys.executable, "-m", "topomod", "evaluate", str(SEED), "--json"], capture_output=True,
                           text=True, cwd=ROOT, timeout=120)
     assert proc.returncode == 0, proc.stderr
     assert json.loads(proc.stdout)["teeth_in_contact"] == 14
+
+
+def _one_line_error(capsys, *argv, fragment):
+    status, out, err = run_cli(capsys, *argv)
+    assert status == 2, err
+    assert fragment in err and "Traceback" not in err and len(err.strip().splitlines()) == 1, err
+    assert out == ""
+
+
+def test_unreachable_scheduler_exits_2_within_its_timeout(capsys):
+    """Nothing listens on port 1 of the loopback: a refused connection, retried until the timeout, then one line
+    (the default timeout is 10 s; 1 s here keeps the test short)."""
+    pytest.importorskip("distributed")
+    _one_line_error(capsys, "tolerance", str(SEED), "--samples", "16", "--scheduler", "tcp://127.0.0.1:1",
+                    "--scheduler-timeout", "1", fragment="no Dask scheduler answered within 1 s")
+
+
+def test_run_out_an_existing_file_exits_2_and_keeps_it(capsys, tmp_path):
+    target = tmp_path / "a_file"
+    target.write_text("keep me")
+    _one_line_error(capsys, "run", str(SEED), "--fast", "--out", str(target), fragment="is not a folder")
+    assert target.read_text() == "keep me" and sorted(p.name for p in tmp_path.iterdir()) == ["a_file"]
+
+
+@pytest.mark.parametrize("file_name", ["...toml", ".hidden.toml", "..toml"])
+def test_a_study_name_with_a_path_meaning_is_refused(capsys, tmp_path, file_name, monkeypatch):
+    """The stem names reports/<study>/: '..', '.' or a hidden name would write outside reports/ or hide it."""
+    study = tmp_path / file_name
+    study.write_text(SEED.read_text().replace('"../data/', f'"{ROOT / "data"}/'))
+    monkeypatch.chdir(tmp_path)
+    for command in (["evaluate"], ["run", "--fast"], ["fit"]):
+        _one_line_error(capsys, command[0], str(study), *command[1:], fragment="cannot name the folder reports/<study>/")
+    assert sorted(p.name for p in tmp_path.iterdir()) == [file_name]
+
+
+def test_a_missing_data_file_is_refused_when_the_study_is_loaded(capsys, tmp_path):
+    """[inference.data] names a file that is not there: exit 2 at load time, before any computing, for every
+    command (not after the nominal records and the tolerance study, as before)."""
+    study = tmp_path / "nodata.toml"
+    study.write_text(SEED.read_text())  # ../data/profile_seed.csv does not exist beside tmp_path
+    for command in ("evaluate", "run", "tolerance", "fit"):
+        _one_line_error(capsys, command, str(study), fragment="[inference.data]")
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["nodata.toml"]
+
+
+def test_readme_exit_status_table_is_the_cli_s():
+    """The README's exit-status table lists exactly the statuses the CLI returns, in order."""
+    from topomod.study.cli import EXIT_STATUS
+
+    readme = (ROOT / "README.md").read_text(encoding="utf-8")
+    table = readme.split("**Exit status**", 1)[1]
+    statuses = [int(m) for m in __import__("re").findall(r"^\| `(\d+)` \|", table, flags=__import__("re").M)]
+    assert statuses == sorted(EXIT_STATUS), (statuses, EXIT_STATUS)
+
+
+def test_version():
+    import topomod
+
+    proc = subprocess.run([sys.executable, "-m", "topomod", "--version"], capture_output=True, text=True,
+                          timeout=60)
+    assert proc.returncode == 0 and proc.stdout.strip() == f"topomod {topomod.__version__}"

@@ -86,7 +86,8 @@ def hostile(records):
     """The seed with a script as title and an image tag as description, given by an override."""
     text = SEED.read_text(encoding="utf-8")
     text = re.sub(r'^title = ".*"$', f'title = "{HOSTILE_TITLE}"', text, count=1, flags=re.M)
-    study = load_study_text(text, name="hostile", overrides=[f'study.description="{HOSTILE_DESCRIPTION}"'])
+    study = load_study_text(text, name="hostile", overrides=[f'study.description="{HOSTILE_DESCRIPTION}"'],
+                            base=SEED.parent)
     assert study.title == HOSTILE_TITLE
     return dataclasses.replace(records, study=study, notes=["<b>bold</b> & <i>note</i>"])
 
@@ -502,7 +503,7 @@ def test_tolerance_strings_are_escaped(records):
 
 def test_tolerance_study_without_requirements(records):
     text = _without_tables(SEED.read_text(encoding="utf-8"), ("[requirements]", "[allocation]"))
-    study = load_study_text(text, name="free")
+    study = load_study_text(text, name="free", base=SEED.parent)
     assert study.tolerances is not None and not study.requirements
     free = dataclasses.replace(records, study=study, allocation=None)
     md = report.render_markdown(free)

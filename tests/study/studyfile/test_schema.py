@@ -53,7 +53,7 @@ def drop_relief(text: str) -> str:
 def error(text: str, overrides=()) -> str:
     """The message of the StudyError raised by loading ``text`` as seed.toml."""
     with pytest.raises(StudyError) as info:
-        load_study_text(text, name="seed", overrides=overrides)
+        load_study_text(text, name="seed", overrides=overrides, base=SEED.parent)
     message = str(info.value)
     assert "\n" not in message
     return message

@@ -102,7 +102,7 @@ tolerance_um = 3.0
 
 
 def _seed_study(overrides=()):
-    return load_study_text(SEED_TEXT, name="seed", overrides=overrides)
+    return load_study_text(SEED_TEXT, name="seed", overrides=overrides, base=ROOT / "study")
 
 
 @pytest.mark.slow
@@ -173,7 +173,8 @@ def test_allocation_lowers_the_cost_and_the_fresh_run_verifies_it():
 
 def test_infeasible_allocation_exits_3_and_names_the_binding_requirement(tmp_path, capsys):
     path = tmp_path / "hard.toml"
-    path.write_text(SEED_TEXT.replace("teeth_in_contact = { min = 5 }", "teeth_in_contact = { min = 14 }"))
+    text = SEED_TEXT.replace("teeth_in_contact = { min = 5 }", "teeth_in_contact = { min = 14 }")
+    path.write_text(text.replace('"../data/', f'"{ROOT / "data"}/'))  # the study's data files, from tmp_path
     out = tmp_path / "allocation.json"
     status = main(["allocate", str(path), "--set", "allocation.samples=128", "--out", str(out), "--json"])
     captured = capsys.readouterr()

@@ -224,10 +224,9 @@ def test_wilson_fallback_against_scipy(k, n):
     np.testing.assert_allclose(c.interval("r", confidence=0.9), scipy_ci(k, n, 0.9), rtol=1e-12, atol=1e-15)
 
 
-def test_wilson_fallback_agrees_with_study_sensitivity_when_present():
-    wilson = getattr(pytest.importorskip("topomod.study.tolerance.sensitivity"), "wilson_interval", None)
-    if wilson is None:
-        pytest.skip("topomod.study.tolerance.sensitivity.wilson_interval not written yet")
+def test_counter_uses_the_one_wilson_interval():
+    from topomod.study.tolerance.intervals import wilson_interval as wilson
+
     for k, n in [(0, 0), (0, 5), (5, 5), (3, 7), (17, 40_000)]:
         c = ViolationCounter(["r"])
         c.add({"r": np.arange(n) < k})

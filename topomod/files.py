@@ -1,0 +1,74 @@
+"""Writing files: one atomic writer and one JSON encoding for every output of topomod.
+
+:func:`write_atomic` writes through a uniquely named temporary file in the target's folder and renames it
+over the target, so a reader never sees a half-written file and a failure (full disk, Ctrl-C) leaves the old
+file or nothing, and no temporary file.  The file gets the mode an ordinary ``open`` would give it (0666
+less the umask, 0644 by default), not ``mkstemp``'s private 0600.  :func:`to_json` is the one JSON
+encoding: NumPy scalars and arrays as Python numbers and lists, NaN and infinities as null.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import tempfile
+from pathlib import Path
+
+__all__ = ["write_atomic", "to_json", "plain", "file_mode", "folder_mode"]
+
+
+def _umask() -> int:
+    umask = os.umask(0)
+    os.umask(umask)
+    return umask
+
+
+def file_mode() -> int:
+    """The mode ``open(path, 'w')`` gives a new file: 0o666 less the process umask (0o644 by default)."""
+    return 0o666 & ~_umask()
+
+
+def folder_mode() -> int:
+    """The mode ``mkdir`` gives a new folder: 0o777 less the process umask (0o755 by default)."""
+    return 0o777 & ~_umask()
+
+
+def write_atomic(path, data: bytes | str, *, encoding: str = "utf-8", newline: str | None = None) -> Path:
+    """Write ``data`` (text is encoded, with ``newline`` translation as ``open`` does) to ``path`` atomically."""
+    path = Path(path)
+    if isinstance(data, str):
+        if newline not in (None, "", "\n"):
+            data = data.replace("\n", newline)
+        data = data.encode(encoding)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    try:
+        with os.fdopen(fd, "wb") as fh:
+            fh.write(data)
+            fh.flush()
+            os.fsync(fh.fileno())
+        os.chmod(tmp, file_mode())
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+    return path
+
+
+def plain(value):
+    """A JSON-ready copy: NumPy scalars and arrays to Python numbers and lists, NaN and +-inf to None."""
+    if isinstance(value, dict):
+        return {str(k): plain(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [plain(v) for v in value]
+    if hasattr(value, "tolist") and hasattr(value, "dtype"):  # numpy scalar or array
+        return plain(value.tolist())
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    return value
+
+
+def to_json(value, *, sort_keys: bool = False, default=None) -> str:
+    """JSON text of ``plain(value)``, indented, ending with a newline; NaN never reaches the output."""
+    return json.dumps(plain(value), indent=2, sort_keys=sort_keys, allow_nan=False, default=default) + "\n"
