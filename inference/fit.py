@@ -21,8 +21,10 @@ from pathlib import Path
 
 import numpy as np
 
+from topomod import streams
 from topomod.model.errors import ModelInputError
 from topomod.model.evaluate import stage_outputs
+from topomod.model.stage import stage_arguments
 
 from .io import read_data
 from .posterior import PARAMETERS, build_posterior
@@ -67,11 +69,7 @@ def _derived(posterior, flat, rng) -> dict:
     mod = posterior.modification(full)
     if np.ndim(mod.rotation) == 0:
         mod = dataclasses.replace(mod, rotation=np.full(full.shape[0], float(mod.rotation)))
-    load = study.load
-    out = stage_outputs(study.gear, study.material, mod, disc_torque=load.disc_torque,
-                        band_torque=study.options.lost_motion_band * load.rated_output_torque * load.disc_share,
-                        clearance_model=study.options.clearance_model, hertz=study.options.hertz,
-                        approach=study.options.approach)
+    out = stage_outputs(study.gear, study.material, mod, **stage_arguments(study.load, study.options))
     record = {}
     for name, key, factor in (("dead_band_arcmin", "dead_band", ARCMIN_PER_RAD), ("teeth_in_contact", "teeth_in_contact", 1),
                               ("max_contact_force_N", "max_contact_force", 1.0)):
@@ -105,19 +103,20 @@ def fit_study(study, data_paths, *, kind=None, walkers=None, steps=None, seed=No
     if walkers < 2 * len(names):
         raise ModelInputError(f"--walkers {walkers} is too few for {len(names)} parameters; allowed: >= "
                               f"{2 * len(names)}")
-    ss = np.random.SeedSequence(seed)
-    # run_emcee draws its ball and sampler state from children (0,) and (1,) of the seed; the MAP its own
-    rng_map = np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(1000,)))
+    # every draw from a named stream of the seed (topomod.streams): MAP starts, the walker ball and the sampler,
+    # the prior summaries and the derived outputs never share one
+    rng_map = streams.generator(seed, "map_starts")
     theta_map, value, details = map_estimate(posterior, posterior.priors.bounds, starts=map_starts or opts.map_starts,
                                              rng=rng_map, sample=posterior.priors.sample, max_eval=MAP_EVALUATIONS)
     backend = None if out_dir is None else Path(out_dir) / "chain.h5"
     if backend is not None:
         backend.parent.mkdir(parents=True, exist_ok=True)
-    result = run_emcee(posterior, theta_map, walkers=walkers, steps=steps, seed=seed, backend=backend,
+    result = run_emcee(posterior, theta_map, walkers=walkers, steps=steps, seed=streams.stream(seed, "emcee"),
+                       backend=backend,
                        resume=resume, check_every=opts.check_every, progress=progress,
                        bounds=posterior.priors.bounds)
     summary = result.summary(names)
-    rng_prior = np.random.default_rng(ss.spawn(3)[2])
+    rng_prior = streams.generator(seed, "prior_summaries")
     parameters = {}
     for name in posterior.priors.names:
         prior = posterior.priors.priors[name]
@@ -142,7 +141,7 @@ def fit_study(study, data_paths, *, kind=None, walkers=None, steps=None, seed=No
                      "the other stage's backlash add up, so Delta-delta is separated from them only by their "
                      "priors; the relief (root and tip clearances, exponent) does not enter the lost-motion model.")
     flat = result.samples if result.samples.size else result.chain.reshape(-1, len(names))
-    derived = _derived(posterior, flat, np.random.default_rng(ss.spawn(4)[3]))
+    derived = _derived(posterior, flat, streams.generator(seed, "derived_draws"))
     record = {
         "study": study.name, "data": [{"path": str(d.path), "kind": d.kind, "points": int(np.size(
             d.deviation if d.kind == "profile" else d.angle)), "tag": d.tag} for d in posterior.datasets],

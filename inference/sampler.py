@@ -23,6 +23,7 @@ import nlopt
 import numpy as np
 from tqdm import tqdm
 
+from topomod import streams
 from topomod.model.errors import ModelInputError
 
 #: Objective given to nlopt (which minimises -log_post) where log_post is -inf.
@@ -235,7 +236,7 @@ def _open(path, resume: bool, walkers: int, ndim: int, seed_key: str) -> emcee.b
 
 def _initial_state(fn, start, scale, walkers, seq) -> emcee.State:
     """Walkers in a ball around ``start`` (any at -inf redrawn), a RandomState: children of ``seq``."""
-    ball_seq, mcmc_seq = np.random.SeedSequence(seq.entropy, spawn_key=seq.spawn_key, pool_size=seq.pool_size).spawn(2)
+    ball_seq, mcmc_seq = streams.child(seq, 0), streams.child(seq, 1)
     rng = np.random.default_rng(ball_seq)
     _require(np.isfinite(fn(start[None, :])[0]), f"log_post(start) is not finite at start = {start.tolist()}")
     coords = start + scale * rng.standard_normal((walkers, start.size))

@@ -22,25 +22,15 @@ from topomod.model.backlash import torque_angle
 from topomod.model.evaluate import StageResult, evaluate_stage, flank_windup
 from topomod.model.profile import curve, modified_profile, standard_profile
 from topomod.model.relief import fit_relief, relief_offset
+from topomod.model.stage import stage_arguments
 from topomod.model.units import ARCMIN_PER_RAD
 
-__all__ = ["stage_kwargs", "evaluate_study", "summary", "nominal_tables"]
-
-
-def stage_kwargs(study) -> dict:
-    """Keyword arguments of :func:`topomod.model.evaluate.evaluate_stage` for a study."""
-    load = study.load
-    return dict(disc_torque=load.disc_torque,
-                band_torque=study.options.lost_motion_band * load.rated_output_torque * load.disc_share,
-                crank_bearing_clearance=load.crank_bearing_clearance,
-                crank_circle_radius=load.crank_circle_radius,
-                clearance_model=study.options.clearance_model, hertz=study.options.hertz,
-                approach=study.options.approach)
+__all__ = ["evaluate_study", "summary", "nominal_tables"]
 
 
 def evaluate_study(study, phase=0.0, **overrides) -> StageResult:
     """The study's design at crank phase ``phase`` [rad] (``()`` or ``(S,)``)."""
-    kwargs = stage_kwargs(study) | overrides
+    kwargs = stage_arguments(study.load, study.options) | overrides
     return evaluate_stage(study.gear, study.material, study.modification, phase=phase, **kwargs)
 
 

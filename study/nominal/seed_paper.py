@@ -9,9 +9,9 @@ from dataclasses import replace
 import numpy as np
 import pandas as pd
 
-from topomod.model.clearance import clearance
+from topomod.model.clearance import CLEARANCE_MODELS, clearance
 from topomod.model.evaluate import StageResult
-from topomod.model.load import contact_approach, half_width
+from topomod.model.load import APPROACHES, HERTZ_CONSTANTS, contact_approach, half_width
 from topomod.model.params import Modification
 from topomod.model.profile import curvature_radius
 from topomod.model.relief import fit_relief, relief_offset
@@ -39,9 +39,10 @@ SEED_PUBLISHED = {
 def _readings(study) -> pd.DataFrame:
     """F_max and the contact set under every reading of the seed's switches (SPEC V6, E12)."""
     rows = []
-    for model in ("paper", "consistent", "exact"):
-        for approach in ("puttock-thwaite", "johnson"):
-            for hertz in ("corrected", "seed"):
+    # every entry of the model's registries; the clearance models from the seed's reading ('paper') to the exact one
+    for model in reversed(list(CLEARANCE_MODELS)):
+        for approach in APPROACHES:
+            for hertz in HERTZ_CONSTANTS:
                 res = evaluate_study(study, clearance_model=model, approach=approach, hertz=hertz)
                 first, last = res.load.pin_range()
                 rows.append({"clearance_model": model, "approach": approach, "hertz": hertz,

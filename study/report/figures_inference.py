@@ -18,6 +18,7 @@ import numpy as np
 from matplotlib import ticker
 
 from topomod.study.report.figures import _axes, _grid, _png
+from topomod import streams
 from topomod.model.units import ARCMIN_PER_RAD
 
 __all__ = ["INFERENCE_FIGURES", "PREDICTIVE_DRAWS", "plot_trace", "plot_marginal", "plot_pair",
@@ -152,10 +153,16 @@ def plot_prior_posterior(prior, posterior, name, informed=True, ratio=None, ax=N
     return ax
 
 
+def _draws(fit, figure: int) -> np.random.Generator:
+    """The subsampling of figure ``figure`` (0 predictive, 1 traces, 2 corner, 3 priors): child ``figure`` of the
+    fit seed's 'figure_draws' stream, so a figure is the same in every rendering of one fit."""
+    return np.random.default_rng(streams.child(streams.stream(fit.record["seed"], "figure_draws"), figure))
+
+
 def predictive(fit, data, draws: int = PREDICTIVE_DRAWS) -> np.ndarray:
     """Predictions ``(draws, n)`` of one data set at posterior samples (fixed seed), in um or arcmin."""
     s = fit.result.samples if fit.result.samples.size else fit.result.chain.reshape(-1, len(fit.posterior.names))
-    take = s[np.random.default_rng(0).choice(len(s), size=min(draws, len(s)), replace=False)]
+    take = s[_draws(fit, 0).choice(len(s), size=min(draws, len(s)), replace=False)]
     pred = fit.posterior.predict(fit.posterior.priors.full(take), data)
     return pred * (1e3 if data.kind == "profile" else ARCMIN_PER_RAD)
 
@@ -229,7 +236,7 @@ def plot_residuals(data, pred, flank=1, noise=None, ax=None):
 def _traces(records):
     fit = records.fit
     res, names, chosen = fit.result, fit.posterior.names, fit.record["map"]
-    walkers = np.sort(np.random.default_rng(0).choice(res.n_walkers, min(TRACE_WALKERS, res.n_walkers), False))
+    walkers = np.sort(_draws(fit, 1).choice(res.n_walkers, min(TRACE_WALKERS, res.n_walkers), False))
     fig, axes = _grid(len(names) + 1, 3, (4.2, 2.5))
     for k, (name, ax) in enumerate(zip(names, axes)):
         plot_trace(res.chain[:, walkers, k], name, res.burn, chosen.get(name), ax=ax)
@@ -245,7 +252,7 @@ def _traces(records):
 def _corner(records):
     fit = records.fit
     s, names, chosen = fit.result.samples, fit.posterior.names, fit.record["map"]
-    pts = s[np.random.default_rng(0).choice(len(s), min(CORNER_POINTS, len(s)), False)]
+    pts = s[_draws(fit, 2).choice(len(s), min(CORNER_POINTS, len(s)), False)]
     p, bases = len(names), [n.split(":")[0] for n in names]
     labels = bases if len(set(bases)) == p else names  # the file suffix only where a name needs it
     fig, axes = _grid(p * p, p, (1.5, 1.5))
@@ -279,7 +286,7 @@ def _prior_panels(records):
 
     fit, params = records.fit, records.fit.record["parameters"]
     names = [n for n, p in params.items() if not p.get("fixed")]
-    free, rng = list(fit.posterior.names), np.random.default_rng(0)
+    free, rng = list(fit.posterior.names), _draws(fit, 3)
     fig, axes = _grid(len(names), 4, (3.6, 2.7))
     for name, ax in zip(names, axes):
         if name in free:

@@ -15,6 +15,7 @@ import sys
 from importlib import metadata
 from pathlib import Path
 
+from topomod import streams
 from topomod.files import to_json, write_atomic
 
 __all__ = ["git_commit", "package_versions", "build_manifest", "run_id", "write_text_atomic"]
@@ -74,6 +75,8 @@ def build_manifest(study, *, seed, command: list[str], run: str, fast: bool) -> 
         "study": {"name": study.name, "path": None if study.path is None else str(study.path),
                   "sha256": study.source_sha256, "overrides": list(study.overrides), "document": study.document},
         "code": git_commit(),
+        "random_streams": {"seed": seed, "inference_seed": None if study.inference is None else study.inference.seed,
+                           "spawn_keys": streams.spawn_keys(seed)},
         "versions": package_versions(),
         "platform": platform.platform(),
         "command": command,

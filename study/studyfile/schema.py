@@ -32,6 +32,7 @@ from pathlib import Path
 from typing import Any, Iterable, Mapping
 
 from topomod.model.clearance import CLEARANCE_MODELS
+from topomod.model.stage import LoadCase, StageOptions
 from topomod.model.errors import ModelInputError
 from topomod.model.load import APPROACHES, HERTZ_CONSTANTS
 from topomod.model.params import K1_DEFINITIONS, Gear, Material, Modification, Relief
@@ -205,35 +206,11 @@ EXTENSION_TABLES = ("tolerances", "correlations", "requirements", "allocation.co
 
 
 @dataclass(frozen=True, kw_only=True)
-class LoadCase:
-    """Loads of a study (SPEC sections 3-4)."""
+class Options(StageOptions):
+    """The model variants and the lost-motion band of topomod.model.stage.StageOptions, and the K1 reading."""
 
-    disc_torque: float
-    """Torque T_c on one disc for the load distribution [N*mm]."""
-    rated_output_torque: float
-    """Rated output torque T of the reducer, base of the lost-motion band [N*mm]."""
-    disc_share: float
-    """Share of the output torque carried by one disc, T_c = share*T [-]."""
-    crank_circle_radius: float | None
-    """Crank-circle radius R_k, None when there is no crank-bearing clearance [mm]."""
-    crank_bearing_clearance: float
-    """Crank-bearing radial clearance u [mm]."""
-
-
-@dataclass(frozen=True, kw_only=True)
-class Options:
-    """Model variants chosen by name (registries of model/) and report settings."""
-
-    clearance_model: str
-    """Name in topomod.model.clearance.CLEARANCE_MODELS [-]."""
-    hertz: str
-    """Name in topomod.model.load.HERTZ_CONSTANTS [-]."""
-    approach: str
-    """Name in topomod.model.load.APPROACHES [-]."""
     k1: str
     """Name in topomod.model.params.K1_DEFINITIONS [-]."""
-    lost_motion_band: float
-    """Lost-motion band as a fraction of the rated output torque [-]."""
 
 
 @dataclass(frozen=True, kw_only=True)

@@ -98,7 +98,8 @@ def _violation_soft(values, req, smoothing):
 
 
 def _draws(study, samples, seed):
-    spec = ChunkSpec(study=study, method="qmc", seed=seed, phases=np.zeros(1), samples=samples)
+    spec = ChunkSpec(study=study, method="qmc", seed=seed, phases=np.zeros(1), samples=samples,
+                     stream="allocation_draws")
     from .montecarlo import draws
     return np.concatenate([draws(spec, i) for i in range(spec.chunks)])
 
@@ -160,8 +161,8 @@ def allocate(study, *, seed: int = 0, executor=None, progress=None) -> Allocatio
     scales = dict(zip(names, np.exp(x)))
     verify = int(opts.verify_factor * opts.samples)
     verify = CHUNK * math.ceil(verify / CHUNK)
-    spec = ChunkSpec(study=study, method="mc", seed=seed + 1_000_003, phases=verify_phases, samples=verify,
-                     scales=scales)
+    spec = ChunkSpec(study=study, method="mc", seed=seed, phases=verify_phases, samples=verify,
+                     scales=scales, stream="allocation_verification")
     counts = np.zeros(len(reqs))
     seen = 0
     chunks = (run_chunk(spec, i) for i in range(spec.chunks)) if executor is None else \

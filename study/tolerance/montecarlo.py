@@ -2,10 +2,10 @@
 
 A run is a sequence of chunks of :data:`CHUNK` samples (a power of two, never
 dependent on the number of workers).  Chunk ``i`` of a plain Monte Carlo run draws
-from its own stream ``SeedSequence(seed, spawn_key=(i,))`` (the i-th child of
-``SeedSequence(seed).spawn``); chunk ``i`` of a quasi Monte Carlo run is the
-segment ``[i*CHUNK, (i+1)*CHUNK)`` of one scrambled Sobol sequence
-(``fast_forward``).  Each sample is evaluated at K crank phases
+from its own stream, child ``i`` of the run's named stream (``monte_carlo``, or
+``allocation_verification``: :mod:`topomod.streams`); chunk ``i`` of a quasi Monte
+Carlo run is the segment ``[i*CHUNK, (i+1)*CHUNK)`` of one Sobol sequence scrambled
+by its stream (``quasi_monte_carlo`` or ``allocation_draws``; ``fast_forward``).  Each sample is evaluated at K crank phases
 psi_k = (2 pi/z_p)(floor(k N/K) + (k + 1/2)/K), N = z_p over one crank turn or
 z_p*z_c over one output turn when tooth errors are on, and keeps its worst case.
 """
@@ -19,6 +19,8 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.stats import qmc
 
+from topomod import streams
+from topomod.model.stage import stage_arguments
 from topomod.model.evaluate import stage_outputs
 
 from topomod.study.studyfile.tolerances import REQUIREMENT_OUTPUTS
@@ -48,6 +50,7 @@ class ChunkSpec:
     method: str
     """'mc' or 'qmc'."""
     seed: int
+    """The run's seed; the draws come from its named stream (topomod.streams)."""
     phases: np.ndarray
     """Crank phases of every sample [rad]."""
     samples: int
@@ -56,6 +59,12 @@ class ChunkSpec:
     """Width factor per error (allocation), None for the stated widths."""
     keep_inputs: int = 0
     """Samples at the start of the run whose error values are returned (regression)."""
+    stream: str | None = None
+    """Named random stream of the draws (topomod.streams.STREAMS); None: 'monte_carlo' or 'quasi_monte_carlo'."""
+
+    @property
+    def random_stream(self) -> str:
+        return self.stream or ("quasi_monte_carlo" if self.method == "qmc" else "monte_carlo")
     clearance_model: str | None = None
     """Clearance model of the run; None: the study's (paper is replaced by consistent)."""
 
@@ -69,11 +78,11 @@ def draws(spec: ChunkSpec, index: int) -> np.ndarray:
     tol = spec.study.tolerances
     n = min(CHUNK, spec.samples - index * CHUNK)
     if spec.method == "qmc":
-        engine = qmc.Sobol(d=tol.dimension, scramble=True, seed=np.random.default_rng(spec.seed))
+        engine = qmc.Sobol(d=tol.dimension, scramble=True, seed=streams.generator(spec.seed, spec.random_stream))
         if index:  # fast_forward(0) is refused by scipy
             engine.fast_forward(index * CHUNK)
         return engine.random(n)
-    rng = np.random.default_rng(np.random.SeedSequence(spec.seed, spawn_key=(index,)))
+    rng = np.random.default_rng(streams.child(streams.stream(spec.seed, spec.random_stream), index))
     return rng.random((n, tol.dimension))
 
 
@@ -91,15 +100,12 @@ def evaluate_draws(study, u: np.ndarray, phases: np.ndarray, scales=None, cleara
     dev, mod, crank_clearance = tol.errors(u, study, scales)
     n, k = u.shape[0], phases.size
     rows = np.repeat(np.arange(n), k)
-    load = study.load
     out = stage_outputs(
         take_rows(study.gear, rows, n), study.material, take_rows(mod, rows, n),
-        deviations=take_rows(dev, rows, n), disc_torque=load.disc_torque,
-        band_torque=study.options.lost_motion_band * load.rated_output_torque * load.disc_share,
-        crank_bearing_clearance=np.repeat(np.broadcast_to(crank_clearance, (n,)), k),
-        crank_circle_radius=load.crank_circle_radius, phase=np.tile(phases, n),
-        clearance_model=model_for(study, clearance_model), hertz=study.options.hertz,
-        approach=study.options.approach)
+        deviations=take_rows(dev, rows, n), phase=np.tile(phases, n),
+        **stage_arguments(study.load, study.options,
+                          crank_bearing_clearance=np.repeat(np.broadcast_to(crank_clearance, (n,)), k),
+                          clearance_model=model_for(study, clearance_model)))
     result = {}
     interference = out["interference"].reshape(n, k).any(axis=1)
     for name, (worst, key, factor) in REQUIREMENT_OUTPUTS.items():

@@ -23,6 +23,8 @@ import numpy as np
 import pandas as pd
 from scipy.stats import qmc
 
+from topomod import streams
+
 from .executors import InProcess
 from .montecarlo import CHUNK, OUTPUT_NAMES, ChunkSpec, crank_phases, evaluate_draws, model_for, run_chunk
 from .sensitivity import ab_matrix, regression_contributions, sobol_indices
@@ -165,7 +167,7 @@ def sobol_study(study, n: int, phases: np.ndarray, seed: int, clearance_model=No
     """First- and total-order Sobol indices of every output for every tolerance group."""
     tol = study.tolerances
     d = tol.dimension
-    engine = qmc.Sobol(d=2 * d, scramble=True, seed=np.random.default_rng(seed + 7919))
+    engine = qmc.Sobol(d=2 * d, scramble=True, seed=streams.generator(seed, "sobol_design"))
     base = engine.random(n)
     a, b = base[:, :d], base[:, d:]
     groups = _groups_columns(study)
@@ -175,7 +177,8 @@ def sobol_study(study, n: int, phases: np.ndarray, seed: int, clearance_model=No
     rows = []
     for name in OUTPUT_NAMES:
         table = sobol_indices(f_a[name], f_b[name], np.stack([f[name] for f in f_ab]),
-                              groups=[label for label, _ in groups], seed=seed)
+                              groups=[label for label, _ in groups],
+                              seed=streams.stream(seed, "sobol_bootstrap"))
         table.insert(0, "output", name)
         rows.append(table)
     return pd.concat(rows, ignore_index=True)

@@ -1,0 +1,60 @@
+"""The load case and the model variants of a stage evaluation, and the one place that turns them into the keyword
+arguments of :func:`topomod.model.evaluate.evaluate_stage` and :func:`topomod.model.evaluate.stage_outputs`.
+
+The nominal records, the Monte Carlo and the identification all evaluate the stage through
+:func:`stage_arguments`, so the lost-motion band torque B = band x rated output torque x disc share (SPEC
+section 4) and the model switches have one definition.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+__all__ = ["LoadCase", "StageOptions", "stage_arguments"]
+
+
+@dataclass(frozen=True, kw_only=True)
+class LoadCase:
+    """Loads of a stage (SPEC sections 3-4)."""
+
+    disc_torque: float
+    """Torque T_c on one disc for the load distribution [N*mm]."""
+    rated_output_torque: float
+    """Rated output torque T of the reducer, base of the lost-motion band [N*mm]."""
+    disc_share: float
+    """Share of the output torque carried by one disc, T_c = share*T [-]."""
+    crank_circle_radius: float | None
+    """Crank-circle radius R_k, None when there is no crank-bearing clearance [mm]."""
+    crank_bearing_clearance: float
+    """Crank-bearing radial clearance u [mm]."""
+
+    def band_disc_torque(self, band: float) -> float:
+        """Disc torque B at the lost-motion band: band x rated output torque x disc share [N*mm]."""
+        return band * self.rated_output_torque * self.disc_share
+
+
+@dataclass(frozen=True, kw_only=True)
+class StageOptions:
+    """Model variants chosen by name (the registries of topomod.model) and the lost-motion band."""
+
+    clearance_model: str
+    """Name in topomod.model.clearance.CLEARANCE_MODELS [-]."""
+    hertz: str
+    """Name in topomod.model.load.HERTZ_CONSTANTS [-]."""
+    approach: str
+    """Name in topomod.model.load.APPROACHES [-]."""
+    lost_motion_band: float
+    """Lost-motion band as a fraction of the rated output torque [-]."""
+
+
+def stage_arguments(load: LoadCase, options: StageOptions, **overrides) -> dict:
+    """Keyword arguments of ``evaluate_stage`` / ``stage_outputs`` for a load case and its model variants;
+    ``overrides`` replace any of them (e.g. a per-sample crank-bearing clearance, another clearance model)."""
+    arguments = dict(disc_torque=load.disc_torque, band_torque=load.band_disc_torque(options.lost_motion_band),
+                     crank_bearing_clearance=load.crank_bearing_clearance,
+                     crank_circle_radius=load.crank_circle_radius, clearance_model=options.clearance_model,
+                     hertz=options.hertz, approach=options.approach)
+    unknown = set(overrides) - set(arguments)
+    if unknown:
+        raise TypeError(f"stage_arguments: unknown overrides {sorted(unknown)}")
+    return arguments | overrides
