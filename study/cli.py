@@ -20,10 +20,13 @@ from topomod.study.tolerance.executors import SCHEDULER_TIMEOUT
 
 __all__ = ["main", "COMMANDS", "EXIT_STATUS"]
 
-EXIT_OK, EXIT_PIPE, EXIT_BAD_INPUT, EXIT_INFEASIBLE = 0, 1, 2, 3
+EXIT_OK, EXIT_PIPE, EXIT_BAD_INPUT, EXIT_INFEASIBLE, EXIT_INTERNAL, EXIT_INTERRUPTED = 0, 1, 2, 3, 4, 130
 #: Every exit status of every command, as the README's table gives them (tests/study/test_cli.py checks it).
 EXIT_STATUS = {EXIT_OK: "success", EXIT_PIPE: "the reader of the output closed the pipe",
-               EXIT_BAD_INPUT: "bad input", EXIT_INFEASIBLE: "allocate: infeasible, or its fresh verification failed"}
+               EXIT_BAD_INPUT: "bad input, or a file that cannot be read or written",
+               EXIT_INFEASIBLE: "allocate: infeasible, or its fresh verification failed",
+               EXIT_INTERNAL: "internal error (a bug): one line, the traceback in a log file or with --debug",
+               EXIT_INTERRUPTED: "interrupted (Ctrl-C)"}
 
 
 class _Parser(argparse.ArgumentParser):
@@ -368,6 +371,8 @@ def build_parser() -> argparse.ArgumentParser:
 
     parser = _Parser(prog="topomod", description="Topologically modified cycloid-pin stage of RV reducers.")
     parser.add_argument("--version", action="version", version=f"topomod {topomod.__version__}")
+    parser.add_argument("--debug", action="store_true",
+                        help="print the traceback of an internal error (anywhere on the command line)")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
     sub.required = True
     for name, (text, setup, handler) in COMMANDS.items():
@@ -377,10 +382,33 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def _internal_error(exc: BaseException, debug: bool) -> int:
+    """One line for an unexpected exception; its traceback on stderr with --debug, else in a log file the line names."""
+    import tempfile
+    import traceback
+
+    text = "".join(traceback.format_exception(exc))
+    where = "printed above"
+    if debug:
+        print(text, file=sys.stderr, end="")
+    else:
+        try:
+            fd, log = tempfile.mkstemp(prefix="topomod-internal-error-", suffix=".log")
+            with open(fd, "w", encoding="utf-8") as fh:
+                fh.write(text)
+            where = f"in {log}"
+        except OSError:
+            where = "not saved (rerun with --debug)"
+    print(f"topomod: internal error: {type(exc).__name__}: {exc} (a bug; traceback {where})", file=sys.stderr)
+    return EXIT_INTERNAL
+
+
 def main(argv=None) -> int:
-    """Entry point of ``topomod``; returns the exit status."""
+    """Entry point of ``topomod``; returns the exit status (EXIT_STATUS), one line on stderr for each failure."""
+    argv = sys.argv[1:] if argv is None else list(argv)
+    debug = "--debug" in argv  # anywhere on the line, before or after the command
     try:
-        args = build_parser().parse_args(argv)
+        args = build_parser().parse_args([a for a in argv if a != "--debug"])
         args.argv = argv
         return args.handler(args)
     except ModelInputError as exc:
@@ -391,12 +419,19 @@ def main(argv=None) -> int:
 
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
         return EXIT_PIPE
+    except KeyboardInterrupt:
+        print("topomod: interrupted (Ctrl-C); files being written were not left behind", file=sys.stderr)
+        return EXIT_INTERRUPTED
     except ImportError as exc:  # an optional dependency (dask) is missing
         print(f"topomod: error: {exc}", file=sys.stderr)
         return EXIT_BAD_INPUT
-    except (FileExistsError, FileNotFoundError, IsADirectoryError, PermissionError) as exc:
-        print(f"topomod: error: {exc}", file=sys.stderr)
+    except OSError as exc:  # a file that cannot be read or written: the disk is full, no permission, ...
+        name = exc.filename if exc.filename is not None else ""
+        what = exc.strerror or str(exc)
+        print(f"topomod: error: {name}{': ' if name else ''}{what}", file=sys.stderr)
         return EXIT_BAD_INPUT
+    except Exception as exc:  # noqa: BLE001 - the contract: every exception class has its status (MemoryError too)
+        return _internal_error(exc, debug)
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -221,3 +221,57 @@ def test_version():
     proc = subprocess.run([sys.executable, "-m", "topomod", "--version"], capture_output=True, text=True,
                           timeout=60)
     assert proc.returncode == 0 and proc.stdout.strip() == f"topomod {topomod.__version__}"
+
+
+# -- the exit-status contract of every path --------------------------------------------------------
+
+def _raise_in_evaluate(monkeypatch, exc):
+    import topomod.study.nominal.records as records
+
+    def boom(*args, **kwargs):
+        raise exc
+
+    monkeypatch.setattr(records, "evaluate_study", boom)
+
+
+def test_an_unexpected_exception_is_one_line_with_the_traceback_in_a_log(capsys, monkeypatch, tmp_path):
+    monkeypatch.setenv("TMPDIR", str(tmp_path))
+    import tempfile
+
+    monkeypatch.setattr(tempfile, "tempdir", None)  # re-read TMPDIR
+    _raise_in_evaluate(monkeypatch, RuntimeError("a bug"))
+    status, out, err = run_cli(capsys, "evaluate", str(SEED))
+    assert status == 4 and out == "" and len(err.strip().splitlines()) == 1 and "Traceback" not in err
+    assert "internal error: RuntimeError: a bug" in err
+    (log,) = tmp_path.glob("topomod-internal-error-*.log")
+    assert str(log) in err and "Traceback" in log.read_text() and "a bug" in log.read_text()
+
+
+def test_debug_prints_the_traceback(capsys, monkeypatch):
+    _raise_in_evaluate(monkeypatch, RuntimeError("a bug"))
+    status, _, err = run_cli(capsys, "evaluate", str(SEED), "--debug")
+    assert status == 4 and "Traceback" in err and err.strip().splitlines()[-1].startswith("topomod: internal error")
+
+
+def test_ctrl_c_exits_130_with_one_line(capsys, monkeypatch):
+    _raise_in_evaluate(monkeypatch, KeyboardInterrupt())
+    status, out, err = run_cli(capsys, "evaluate", str(SEED))
+    assert status == 130 and out == "" and err.strip().splitlines() == [err.strip()] and "interrupted" in err
+
+
+def test_a_failing_write_exits_2_naming_the_path(capsys, monkeypatch, tmp_path):
+    """A full disk (ENOSPC from the writer) is one line naming the file the user gave, exit 2, nothing left."""
+    import errno
+
+    from topomod import files
+
+    target = tmp_path / "allocation_data.csv"
+
+    def full(*args, **kwargs):
+        raise OSError(errno.ENOSPC, "No space left on device", str(target))
+
+    monkeypatch.setattr(files, "write_atomic", full)
+    monkeypatch.setattr("topomod.inference.io.write_atomic", full)
+    status, out, err = run_cli(capsys, "simulate", str(SEED), "--kind", "profile", "--seed", "1", "--out", str(target))
+    assert status == 2 and out == "" and err.strip() == f"topomod: error: {target}: No space left on device"
+    assert list(tmp_path.iterdir()) == []
