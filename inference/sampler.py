@@ -147,7 +147,8 @@ def _assess(chain: np.ndarray, acceptance: float, check_every: int, cache: dict)
     no length check); ``cache`` maps a length n to the tau of ``chain[:n]``."""
     n = len(chain)
     for m in {n, ((n - 1) // check_every) * check_every} - set(cache) - {0}:
-        cache[m] = emcee.autocorr.integrated_time(chain[:m], tol=0)
+        with np.errstate(invalid="ignore", divide="ignore"):  # a chain of a few steps: tau is NaN, said by the status
+            cache[m] = emcee.autocorr.integrated_time(chain[:m], tol=0)
     previous = cache.get(((n - 1) // check_every) * check_every)
     return convergence_status(n, cache[n], previous, acceptance), cache[n]
 

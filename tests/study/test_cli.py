@@ -275,3 +275,15 @@ def test_a_failing_write_exits_2_naming_the_path(capsys, monkeypatch, tmp_path):
     status, out, err = run_cli(capsys, "simulate", str(SEED), "--kind", "profile", "--seed", "1", "--out", str(target))
     assert status == 2 and out == "" and err.strip() == f"topomod: error: {target}: No space left on device"
     assert list(tmp_path.iterdir()) == []
+
+
+@pytest.mark.slow
+def test_a_short_chain_still_writes_fit_json_with_nulls(capsys, tmp_path):
+    """--steps 2: tau is not defined (NaN); fit.json and --json hold null there and the status unreliable."""
+    out = tmp_path / "fit"
+    status, stdout, err = run_cli(capsys, "fit", str(SEED), "--steps", "2", "--set", "inference.map_starts=1",
+                                  "--out", str(out), "--json")
+    assert status == 0, err
+    for record in (json.loads(stdout), json.loads((out / "fit.json").read_text())):
+        assert record["diagnostics"]["status"] == "unreliable"
+        assert None in record["diagnostics"]["tau"] and record["diagnostics"]["n_steps"] == 2
