@@ -1,8 +1,9 @@
 """Simulated measurements from the forward model, with documented noise and nuisances.
 
 Profile traces (:func:`simulate_profile`): the exact deviation of the study's
-modification (the same routine as the likelihood, :func:`topomod.inference.profile_model.profile_deviation`)
-on both flanks of a few teeth, the disc turned by an alignment angle and moved by a
+modification (the same routine as the likelihood, :func:`topomod.inference.profile_model.profile_deviation`,
+which is :func:`topomod.model.trace.normal_deviation`: the closed profile, exact from root to tip;
+the ``model`` metadata line names it and the package version) on both flanks of a few teeth, the disc turned by an alignment angle and moved by a
 mounting eccentricity on the machine, plus Gaussian noise (default 0.5 um) and a
 small fraction of outliers.  Lost motion (:func:`simulate_lost_motion`): one
 hysteresis loop 0 -> +T -> -T -> 0 of the rated output torque with the observation
@@ -21,9 +22,13 @@ import numpy as np
 from .io import LostMotionData, ProfileData
 from .lost_motion_model import lost_motion_angle, windup_table
 from .profile_model import profile_deviation
+from topomod import __version__
 from topomod.model.units import RAD_PER_ARCMIN, RAD_PER_ARCSEC
 
-__all__ = ["PROFILE_DEFAULTS", "LOST_MOTION_DEFAULTS", "simulate_profile", "simulate_lost_motion"]
+#: Which observation model makes the profile traces (a metadata line of every simulated trace).
+PROFILE_MODEL = "topomod.model.trace.normal_deviation (exact, root to tip)"
+
+__all__ = ["PROFILE_MODEL", "PROFILE_DEFAULTS", "LOST_MOTION_DEFAULTS", "simulate_profile", "simulate_lost_motion"]
 
 #: Defaults of the profile simulation (units in the names).
 PROFILE_DEFAULTS = dict(teeth=(1, 14, 27), points_per_flank=41, phi_min_deg=4.0, phi_max_deg=176.0,
@@ -63,8 +68,8 @@ def simulate_profile(study, *, seed: int, **options):
     outliers = rng.random(phi.size) < o["outlier_fraction"]
     noise = noise + outliers * rng.choice([-1.0, 1.0], phi.size) * o["outlier_um"] * 1e-3
     data = ProfileData(tooth=tooth, flank=flank, phi=phi, deviation=clean + noise)
-    meta = {"kind": "profile", "simulated_by": "topomod simulate", "seed": seed, "study": study.name,
-            **_truth(study), "truth_alignment_rad": alignment, "truth_offset_x_mm": o["offset_x_um"] * 1e-3,
+    meta = {"kind": "profile", "simulated_by": "topomod simulate", "model": f"{PROFILE_MODEL}, topomod {__version__}",
+            "seed": seed, "study": study.name, **_truth(study), "truth_alignment_rad": alignment, "truth_offset_x_mm": o["offset_x_um"] * 1e-3,
             "truth_offset_y_mm": o["offset_y_um"] * 1e-3, "noise_um": o["noise_um"],
             "outlier_fraction": o["outlier_fraction"], "outlier_um": o["outlier_um"],
             "outliers_drawn": int(outliers.sum()), "teeth": teeth.tolist(), "units": "deviation_um: um, phi_rad: rad",
