@@ -136,7 +136,7 @@ def close_profile(gear: Gear, mod: Modification) -> ClosedProfile:
 
     cols = (radius, ecc, k1, ratio, rotation, base, kappa)
 
-    def flank(phi, *args):
+    def flank(phi, *args, derivatives=0):
         """Right flank with the piecewise relief; args = the columns then phi1, phi2 and coefficients."""
         radius_, ecc_, k1_, rot_, base_, kappa_, p1, p2, *cf = args
         inside = (phi >= p1 - SEGMENT_TOL) & (phi <= p2 + SEGMENT_TOL)
@@ -144,7 +144,7 @@ def close_profile(gear: Gear, mod: Modification) -> ClosedProfile:
         c0 = np.where(inside, 0.0, np.where(below, cf[0], cf[3]))
         b1 = np.where(inside, 0.0, np.where(below, cf[1], cf[4]))
         b2 = np.where(inside, 0.0, np.where(below, cf[2], cf[5]))
-        return _piece_point((radius_, ecc_, k1_, ratio, rot_, base_, kappa_), phi, (c0, b1, b2), 0)
+        return _piece_point((radius_, ecc_, k1_, ratio, rot_, base_, kappa_), phi, (c0, b1, b2), derivatives)
 
     args = (radius, ecc, k1, rotation, base, kappa, phi1, phi2,
             coef[:, 0, 0], coef[:, 0, 1], coef[:, 0, 2], coef[:, 2, 0], coef[:, 2, 1], coef[:, 2, 2])
@@ -153,7 +153,10 @@ def close_profile(gear: Gear, mod: Modification) -> ClosedProfile:
         """phi in [0, pi] where the right flank crosses the axis at clockwise angle ``axis``."""
         ca, sa = np.cos(axis), np.sin(axis)
 
-        def side(phi, *a):
+        def side(phi, *a, slope=False):
+            if slope:  # the side and its derivative in phi, for the Newton search
+                x, y, dx, dy = flank(phi, *a, derivatives=1)
+                return keep_sign * (x * ca - y * sa), keep_sign * (dx * ca - dy * sa)
             x, y = flank(phi, *a)
             return keep_sign * (x * ca - y * sa)
 
@@ -172,11 +175,11 @@ def close_profile(gear: Gear, mod: Modification) -> ClosedProfile:
     phi_hi = np.full(size, np.pi)
     need = t1 < 0
     if need.any():
-        phi_hi[need] = _bracketed(tip_side, need, args, size)
+        phi_hi[need] = _bracketed(tip_side, need, args, size, start=np.pi)
     phi_lo = np.zeros(size)
     need = r0 < 0
     if need.any():
-        phi_lo[need] = _bracketed(root_side, need, args, size)
+        phi_lo[need] = _bracketed(root_side, need, args, size, start=0.0)
 
     lo = np.stack([phi_lo, np.maximum(phi1, phi_lo), np.maximum(phi2, phi_lo)], axis=1)
     hi = np.stack([np.minimum(phi1, phi_hi), np.minimum(phi2, phi_hi), phi_hi], axis=1)
@@ -213,12 +216,48 @@ def close_profile(gear: Gear, mod: Modification) -> ClosedProfile:
                          segment_valid=seg_valid, half_tooth=w, cut=np.column_stack([phi_lo, phi_hi]))
 
 
-def _bracketed(func, need, args, size):
+#: Iteration cap of the safeguarded Newton search of a flank's crossing with an axis (bisection of
+#: [0, pi] to 1e-15 rad alone needs 52 steps; Newton from the crossing's own end takes 3-5).
+CROSSING_ITERATIONS = 80
+
+
+def _bracketed(func, need, args, size, start):
+    """Root in [0, pi] of a side function with opposite signs at the ends, for the samples ``need``.
+
+    A Newton iteration from ``start`` (the end next to the crossing), kept inside the bracket by
+    bisection, to the tolerance of ``find_root`` (1e-15 rad + 1e-15 relative); ``find_root`` itself
+    (Chandrupatla) finishes any sample the cap leaves.  Newton needs a few cheap steps where
+    ``find_root`` costs milliseconds of per-call overhead, which the sampler pays per evaluation.
+    """
     sub = tuple(a[need] if isinstance(a, np.ndarray) and a.shape == (size,) else a for a in args)
     n = int(need.sum())
-    res = elementwise.find_root(func, (np.zeros(n), np.full(n, np.pi)), args=sub,
+    lo, hi = np.zeros(n), np.full(n, np.pi)
+    sign_lo = np.sign(func(lo, *sub))
+    x = np.full(n, float(start))
+    active = np.arange(n)
+    for _ in range(CROSSING_ITERATIONS):
+        a_sub = tuple(v[active] if isinstance(v, np.ndarray) and v.shape == (n,) else v for v in sub)
+        xa = x[active]
+        f, df = func(xa, *a_sub, slope=True)
+        below = np.sign(f) == sign_lo[active]
+        la = np.where(below, xa, lo[active])
+        ha = np.where(below, hi[active], xa)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            newton = xa - f / df
+        tol = 1e-15 + 1e-15 * np.abs(xa)
+        tiny = np.abs(newton - xa) <= tol
+        ok = np.isfinite(newton) & (((newton > la) & (newton < ha)) | tiny)
+        x[active] = np.where(ok, np.clip(newton, la, ha), 0.5 * (la + ha))
+        lo[active], hi[active] = la, ha
+        done = (f == 0.0) | tiny | (ha - la <= 2.0 * tol)
+        active = active[~done]
+        if active.size == 0:
+            return x
+    a_sub = tuple(v[active] if isinstance(v, np.ndarray) and v.shape == (n,) else v for v in sub)
+    res = elementwise.find_root(func, (lo[active], hi[active]), args=a_sub,
                                 tolerances=dict(xatol=1e-15, xrtol=1e-15))
-    return res.x
+    x[active] = res.x
+    return x
 
 
 def _fold(cx, cy, half_tooth):

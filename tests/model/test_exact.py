@@ -289,6 +289,43 @@ def test_tip_overlap_is_cut(seed, spec_ref, printed, oracle_for):
     assert close_profile(seed.gear, seed.classical).cut[0, 1] == math.pi
 
 
+def test_tip_cut_newton_equals_find_root(seed):
+    """The tip cut of close_profile (a safeguarded Newton) is the root that scipy's bracketed find_root
+    gives for the crossing of the right flank (model.profile.modified_profile) with the tip axis, on a
+    batch of rotations, reliefs, equidistant and shift modifications; also when the iteration cap leaves
+    every sample to find_root.  Tolerance 1e-14 rad: both stop at 1e-15 rad + 1e-15 relative."""
+    from scipy.optimize import elementwise
+
+    import topomod.model.exact as exact_module
+    from topomod.model.profile import modified_profile
+
+    rng = np.random.default_rng(12)
+    n = 40
+    relief = Relief(working_segment=(math.radians(30.0), math.radians(135.0)), root_clearance=rng.uniform(0, 0.1, n),
+                    tip_clearance=rng.uniform(0, 0.1, n), exponent=rng.uniform(2.0, 20.0, n), fit="lsq")
+    mod = Modification(rotation=rng.uniform(1e-5, 0.01, n), equidistant=rng.uniform(-0.02, 0.02, n),
+                       shift=rng.uniform(-0.02, 0.02, n), relief=relief)
+    w = math.pi / seed.gear.teeth
+
+    def side(t, k):  # > 0 on the right flank's side of the tip axis (clockwise angle -w)
+        one = Modification(rotation=mod.rotation[k], equidistant=mod.equidistant[k], shift=mod.shift[k],
+                           relief=Relief(working_segment=relief.working_segment,
+                                         root_clearance=relief.root_clearance[k],
+                                         tip_clearance=relief.tip_clearance[k], exponent=relief.exponent[k]))
+        x, y = modified_profile(seed.gear, one, t)
+        return x * math.cos(w) + y * math.sin(w)
+
+    expected = np.array([elementwise.find_root(lambda t, k=k: side(t, k), (math.pi / 2, math.pi),
+                                               tolerances=dict(xatol=1e-15, xrtol=1e-15)).x for k in range(n)])
+    assert np.max(np.abs(close_profile(seed.gear, mod).cut[:, 1] - expected)) < 1e-14
+    cap = exact_module.CROSSING_ITERATIONS
+    try:
+        exact_module.CROSSING_ITERATIONS = 1  # every sample goes on to the find_root fallback
+        assert np.max(np.abs(close_profile(seed.gear, mod).cut[:, 1] - expected)) < 1e-14
+    finally:
+        exact_module.CROSSING_ITERATIONS = cap
+
+
 def test_v2_seed_k1_reading_exact_gaps(seed, spec_ref, printed):
     """SPEC V2 through the exact path: with K1 = a*z_c/r_p and no modification the gaps are negative, -2.4 um at worst.
 
