@@ -40,7 +40,7 @@ import warnings
 import numpy as np
 
 from .batch import batch_shape
-from .errors import ConvergenceWarning, ModelInputError
+from .errors import ConvergenceWarning, ModelInputError, describe
 from .exact import ClosedProfile, _piece_point, close_profile
 from .mesh import _col
 from .params import Gear, Modification
@@ -192,8 +192,13 @@ def normal_deviation(gear: Gear, mod: Modification, tooth, flank, phi, *, alignm
     if tooth.ndim != 1 or flank.shape != tooth.shape or phi.shape != tooth.shape:
         raise ModelInputError(f"tooth, flank, phi must be 1-D arrays of one length, got shapes "
                               f"{tooth.shape}, {flank.shape}, {phi.shape}")
-    if np.any((phi < 0.0) | (phi > np.pi)) or not np.all(np.isin(flank, (-1, 1))):
-        raise ModelInputError("phi must lie in [0, pi] rad and flank be +1 (right) or -1 (left)")
+    bad = ~((phi >= 0.0) & (phi <= np.pi))
+    if bad.any():
+        raise ModelInputError(f"phi = {describe(phi[bad])} rad is out of range; allowed: 0 <= phi <= pi "
+                              f"(0 root, pi tip, on both flanks)")
+    if not np.all(np.isin(flank, (-1, 1))):
+        raise ModelInputError(f"flank = {describe(flank[~np.isin(flank, (-1, 1))])} is not allowed; "
+                              f"allowed: +1 (right) or -1 (left)")
     alignment, offset_x, offset_y = (np.asarray(v, float) for v in (alignment, offset_x, offset_y))
     batch = np.broadcast_shapes(batch_shape(gear, mod), alignment.shape, offset_x.shape, offset_y.shape)
     size = int(np.prod(batch)) if batch else 1

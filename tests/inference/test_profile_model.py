@@ -167,3 +167,12 @@ def test_simulate_without_noise_matches_the_oracle():
                               alignment=meta["truth_alignment_rad"], offset_x=meta["truth_offset_x_mm"],
                               offset_y=meta["truth_offset_y_mm"])
     assert np.max(np.abs(data.deviation - ref)) < TOL
+
+
+@pytest.mark.parametrize("flank, phi", [(1, -1e-9), (-1, math.pi + 1e-9), (0, 1.0)])
+def test_points_off_the_flank_are_refused(flank, phi):
+    from topomod.model.errors import ModelInputError
+
+    with pytest.raises(ModelInputError, match="phi|flank"):
+        profile_deviation(GEAR, _modification(SEED_ROTATION, 0.0, 0.0, SEED_RELIEF), np.array([1]), np.array([flank]),
+                          np.array([phi]))
