@@ -20,9 +20,10 @@ from topomod.model import mesh
 from topomod.model.clearance import CLEARANCE_MODELS, clearance
 from topomod.model.backlash import torque_angle
 from topomod.model.evaluate import StageResult, evaluate_stage, flank_windup
-from topomod.model.profile import curve, modified_profile, standard_profile
+from topomod.model.profile import curve, standard_profile
 from topomod.model.relief import fit_relief, relief_offset
 from topomod.model.stage import stage_arguments
+from topomod.model.trace import normal_deviation
 from topomod.model.units import ARCMIN_PER_RAD
 
 __all__ = ["evaluate_study", "summary", "nominal_tables"]
@@ -104,14 +105,18 @@ def _profile_table(study, points: int) -> pd.DataFrame:
     gear, mod = study.gear, study.modification
     t = np.linspace(-np.pi, np.pi, points)
     xs, ys = standard_profile(gear, t)
-    xm, ym = modified_profile(gear, mod, t)
     _, _, dx, dy = curve(t, radius=gear.pin_circle_radius, eccentricity=gear.eccentricity, k1=gear.k1,
                          ratio=gear.ratio, offset=gear.pin_radius, derivatives=1)
     # outward normal of the standard profile: t runs clockwise about O_c, so the tangent turned
     # clockwise by 90 degrees points out of the disc
     nx, ny = dy, -dx
     norm = np.hypot(nx, ny)
-    deviation = ((xm - xs) * nx + (ym - ys) * ny) / norm  # + = excess material (ISO sign)
+    # the deviation a profile trace measures (one definition, topomod.model.trace): along the standard normal to
+    # the closed modified profile; t in [-pi, 0) is the left flank of tooth z_c (phi = -t), [0, pi] the right
+    # flank of tooth 1
+    left = t < 0
+    deviation = normal_deviation(gear, mod, np.where(left, gear.teeth, 1), np.where(left, -1, 1), np.abs(t))
+    xm, ym = xs + deviation * nx / norm, ys + deviation * ny / norm  # the modified surface on that normal
     return pd.DataFrame({"t_rad": t, "phi_deg": np.degrees(np.mod(t, 2 * np.pi)), "x_standard_mm": xs,
                          "y_standard_mm": ys, "x_modified_mm": xm, "y_modified_mm": ym,
                          "normal_x": nx / norm, "normal_y": ny / norm, "deviation_um": deviation * 1e3})
