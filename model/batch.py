@@ -1,4 +1,8 @@
-"""Batch helpers: the sample count of a set of parameters, slicing them, and chunked evaluation.
+"""Batch helpers: the sample count of a set of parameters, columns against a per-pin axis, slicing, chunking.
+
+A parameter is ``()`` or ``(S,)``; against a per-pin or per-point axis it is taken
+as a column (:func:`column`), and the solvers that work on a flat sample axis
+broadcast it once to ``(n,)`` or ``(n, k)`` (:func:`flatten`).
 
 Per-pin arrays of tens of thousands of samples do not fit in cache; the public
 batched entries evaluate cache-sized chunks of samples in turn (a loop over
@@ -12,7 +16,7 @@ import dataclasses
 
 import numpy as np
 
-__all__ = ["CHUNK", "batch_shape", "take", "concat", "chunked"]
+__all__ = ["CHUNK", "batch_shape", "batch_size", "column", "flatten", "take", "concat", "chunked"]
 
 #: Samples per chunk of the batched entries (about 1 MB per per-pin array).
 CHUNK = 2048
@@ -35,6 +39,25 @@ def batch_shape(*objs) -> tuple:
         else:
             shapes.append(np.shape(obj)[:1])  # the sample axis leads; per-pin columns follow it
     return np.broadcast_shapes(*shapes) if shapes else ()
+
+
+def batch_size(batch: tuple) -> int:
+    """Number of samples n of a batch shape ``()`` (one sample) or ``(S,)``."""
+    return int(np.prod(batch)) if batch else 1
+
+
+def column(x) -> np.ndarray:
+    """A sample parameter against a trailing per-pin or per-point axis: ``()`` stays ``()``, ``(S,)`` becomes ``(S, 1)``."""
+    x = np.asarray(x, dtype=float)
+    return x[:, None] if x.ndim == 1 else x
+
+
+def flatten(value, batch: tuple, trailing: tuple = (), dtype=float) -> np.ndarray:
+    """``value`` broadcast to ``batch + trailing`` and reshaped to ``(n,) + trailing``, n = :func:`batch_size`.
+
+    The result may be a read-only view of ``value``; copy it before writing into it.
+    """
+    return np.broadcast_to(np.asarray(value, dtype), batch + trailing).reshape((batch_size(batch),) + trailing)
 
 
 def take(obj, sl: slice):

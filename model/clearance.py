@@ -18,6 +18,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from . import mesh
+from .batch import column
 from .params import Gear, Modification, choose
 from .relief import fit_relief, relief_offset
 
@@ -62,10 +63,6 @@ class Clearance:
         return ~(self.dead_band >= -INTERFERENCE_TOL)
 
 
-def _col(x):
-    return mesh._col(x)
-
-
 def mirrored_phi(phi, flank):
     """Right-flank-equivalent mesh angle: phi for the right flank, 2*pi - phi for the left [rad]."""
     m = np.mod(phi, 2.0 * np.pi)
@@ -86,14 +83,14 @@ def closed_form_gap(gear: Gear, mod: Modification, phi, flank, *, root_s=None, l
     root_s, lever : arrays like ``phi``, optional
         sqrt(S(phi)) and |l(phi)| when the caller has them already.
     """
-    k1 = _col(gear.k1)
+    k1 = column(gear.k1)
     if root_s is None:
         root_s = np.sqrt(mesh.shape_factor(gear.k1, phi))
     if lever is None:
-        lever = _col(gear.pitch_radius) * np.abs(np.sin(phi)) / root_s
-    g0 = _col(mod.equidistant) + _col(mod.rotation) * lever
+        lever = column(gear.pitch_radius) * np.abs(np.sin(phi)) / root_s
+    g0 = column(mod.equidistant) + column(mod.rotation) * lever
     if np.any(mod.shift != 0):
-        g0 = g0 - _col(mod.shift) * (1.0 - k1 * np.cos(phi)) / root_s
+        g0 = g0 - column(mod.shift) * (1.0 - k1 * np.cos(phi)) / root_s
     if mod.relief is not None:
         g0 = g0 + _relief_at(mod, mirrored_phi(phi, flank))
     return g0
@@ -129,7 +126,7 @@ def _consistent(gear: Gear, mod: Modification, phase=0.0, extra_gap=None) -> Cle
     phi = mesh.mesh_angles(gear.pins, phase)
     flank = mesh.flank_of(phi)
     root_s = np.sqrt(mesh.shape_factor(gear.k1, phi))
-    arm = _col(gear.pitch_radius) * np.sin(phi) / root_s  # l_i, SPEC section 2
+    arm = column(gear.pitch_radius) * np.sin(phi) / root_s  # l_i, SPEC section 2
     lever = np.abs(arm)
     gap = closed_form_gap(gear, mod, phi, flank, root_s=root_s, lever=lever)
     if extra_gap is not None:
@@ -147,16 +144,16 @@ def _paper(gear: Gear, mod: Modification, phase=0.0, extra_gap=None) -> Clearanc
     """The textbook forms as printed: take-up at phi0, theta = Delta-c/r'_c; relief times (1 - sin/sqrt S)."""
     if extra_gap is not None:
         raise NotImplementedError("the `paper` clearance model has no manufacturing-error terms; use `consistent`")
-    k1 = _col(gear.k1)
+    k1 = column(gear.k1)
     phi = mesh.mesh_angles(gear.pins, phase)
     flank = mesh.flank_of(phi)
     arm = mesh.force_arm(gear, phi)
     s = mesh.shape_factor(gear.k1, phi)
     lever = np.abs(arm)
-    unit = lever / _col(gear.pitch_radius)  # |sin phi|/sqrt(S)
+    unit = lever / column(gear.pitch_radius)  # |sin phi|/sqrt(S)
     factor = 1.0 - unit
-    clear = (_col(mod.equidistant) * factor
-             - _col(mod.shift) * (1.0 - k1 * np.cos(phi) - np.sqrt(1.0 - k1**2) * unit * np.sqrt(s)) / np.sqrt(s)
+    clear = (column(mod.equidistant) * factor
+             - column(mod.shift) * (1.0 - k1 * np.cos(phi) - np.sqrt(1.0 - k1**2) * unit * np.sqrt(s)) / np.sqrt(s)
              + _relief_at(mod, mirrored_phi(phi, flank)) * factor)
     theta_one = side_clearance(gear, mod) / gear.pitch_radius
     shape = np.broadcast_shapes(clear.shape, arm.shape)

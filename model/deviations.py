@@ -25,6 +25,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from . import mesh
+from .batch import column
 from .errors import ModelInputError
 from .params import Gear, Modification
 
@@ -86,7 +87,7 @@ def tooth_of_pin(gear: Gear, phase) -> np.ndarray:
     Pin i touches the profile at t_i = -2*pi*i*z_c/z_p + psi (SPEC section 0); tooth k spans
     t in [2*pi*(k - 1), 2*pi*k).
     """
-    t = -2.0 * np.pi * np.arange(gear.pins) * gear.teeth / gear.pins + mesh._col(phase)
+    t = -2.0 * np.pi * np.arange(gear.pins) * gear.teeth / gear.pins + column(phase)
     return np.mod(np.floor(t / (2.0 * np.pi) + 1e-12), gear.teeth).astype(int)
 
 
@@ -113,9 +114,8 @@ def first_order_gap(gear: Gear, dev: Deviations, phase=0.0) -> np.ndarray:
 
     Returns ``batch + (z_p,)``; add it to the `consistent` gap before take-up.
     """
-    col = mesh._col
     phi = mesh.mesh_angles(gear.pins, phase)
-    k1 = col(gear.k1)
+    k1 = column(gear.k1)
     root_s = np.sqrt(mesh.shape_factor(gear.k1, phi))
     arm = mesh.force_arm(gear, phi)
     # unit normal at the contact, from the disc into the pin: (C - P)/(r_p sqrt S), P the pitch point
@@ -125,11 +125,11 @@ def first_order_gap(gear: Gear, dev: Deviations, phase=0.0) -> np.ndarray:
     e = (-_per(dev.pin_radius, gear.pins, "pin_radius")
          + _per(dev.pin_radial, gear.pins, "pin_radial") * (1.0 - k1 * np.cos(phi)) / root_s
          + _per(dev.pin_angular, gear.pins, "pin_angular") * gear.pins / gear.teeth * arm
-         + col(hx) * nx + col(hy) * ny
-         + col(dev.eccentricity) * (k1 - np.cos(phi)) / root_s
-         - col(dev.disc_shift) / col(gear.pitch_radius) * arm
-         + col(dev.profile_size)
-         - col(dev.profile_shift) * (1.0 - k1 * np.cos(phi)) / root_s
+         + column(hx) * nx + column(hy) * ny
+         + column(dev.eccentricity) * (k1 - np.cos(phi)) / root_s
+         - column(dev.disc_shift) / column(gear.pitch_radius) * arm
+         + column(dev.profile_size)
+         - column(dev.profile_shift) * (1.0 - k1 * np.cos(phi)) / root_s
          - _tooth_error(gear, dev, phase) * arm)
     return e
 
@@ -145,13 +145,12 @@ def exact_arguments(gear: Gear, mod: Modification, dev: Deviations, phase=0.0):
     different pitch errors it treats the neighbour as turned with the pin's tooth
     (see docs/model.md).
     """
-    col = mesh._col
     phi = mesh.mesh_angles(gear.pins, phase)
     radial = _per(dev.pin_radial, gear.pins, "pin_radial")
-    tangential = _per(dev.pin_angular, gear.pins, "pin_angular") * col(gear.pin_circle_radius)
+    tangential = _per(dev.pin_angular, gear.pins, "pin_angular") * column(gear.pin_circle_radius)
     hx, hy = _housing_vector(dev, phase)
-    pin_dx = radial * np.sin(phi) + tangential * np.cos(phi) + col(hx)
-    pin_dy = radial * np.cos(phi) - tangential * np.sin(phi) + col(hy) - col(dev.eccentricity)
+    pin_dx = radial * np.sin(phi) + tangential * np.cos(phi) + column(hx)
+    pin_dy = radial * np.cos(phi) - tangential * np.sin(phi) + column(hy) - column(dev.eccentricity)
     as_ground = dataclasses.replace(mod, equidistant=mod.equidistant + dev.profile_size,
                                     shift=mod.shift + dev.profile_shift)
     kwargs = dict(pin_dx=pin_dx, pin_dy=pin_dy, pin_radius_delta=_per(dev.pin_radius, gear.pins, "pin_radius"),

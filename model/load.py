@@ -22,9 +22,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .batch import batch_size, flatten
 from .errors import ConvergenceWarning, ModelInputError, describe
 from .params import Gear, Material, choose
-from .profile import curvature_radius
+from .profile import curvature_radius_columns
 
 __all__ = ["HERTZ_CONSTANTS", "APPROACHES", "reduced_radius", "half_width", "contact_approach",
            "contact_stress", "LoadResult", "load_distribution", "elastic_approach"]
@@ -80,7 +81,12 @@ def contact_approach(force, face_width, material: Material, pin_radius, rho, *,
 
 def contact_stress(force, face_width, material: Material, r_star) -> np.ndarray:
     """Hertz stress sigma_H = sqrt(F*E/(2*pi*(1-nu^2)*b*R*)) [MPa]."""
-    return np.sqrt(np.maximum(force, 0.0) / (np.pi * material.compliance * face_width * r_star))
+    return _contact_stress(force, material.compliance, face_width, r_star)
+
+
+def _contact_stress(force, compliance, face_width, r_star) -> np.ndarray:
+    """:func:`contact_stress` with the compliance 2(1-nu^2)/E [1/MPa] as an array (broadcast elementwise) [MPa]."""
+    return np.sqrt(np.maximum(force, 0.0) / (np.pi * compliance * face_width * r_star))
 
 
 @dataclass(frozen=True)
@@ -220,9 +226,9 @@ def _prepare(gear: Gear, material: Material, lever, clearance, torque, phi, hert
     gear_params = (gear.pin_circle_radius, gear.pin_radius, gear.eccentricity, gear.face_width)
     batch = np.broadcast_shapes(lever.shape[:-1], clearance.shape[:-1], phi.shape[:-1], torque.shape,
                                 *(np.shape(v) for v in gear_params), np.shape(material.compliance))
-    size = int(np.prod(batch)) if batch else 1
-    flat = lambda v: np.broadcast_to(np.asarray(v, float), batch).reshape(size)
-    flat2 = lambda v: np.broadcast_to(v, batch + v.shape[-1:]).reshape(size, v.shape[-1])
+    size = batch_size(batch)
+    flat = lambda v: flatten(v, batch)
+    flat2 = lambda v: flatten(v, batch, v.shape[-1:], dtype=None)  # per-pin columns, dtype kept
     usable = np.isfinite(clearance) & np.isfinite(lever) & (lever > 0)
     columns = np.flatnonzero(usable.reshape(-1, zp).any(axis=0))
     if columns.size == 0:
@@ -232,14 +238,16 @@ def _prepare(gear: Gear, material: Material, lever, clearance, torque, phi, hert
     k1 = flat(gear.k1)
     compliance = flat(material.compliance)
     lev = np.where(usable, flat2(lever[..., columns]), 0.0)
-    cgear = _ColumnGear(rp, r_rp, k1, gear.pins, eccentricity=ecc, k1_definition=gear.k1_definition)
-    rho_ref = curvature_radius(cgear, np.arccos(k1)[:, None])[:, 0]  # the simple method: rho(phi0)
+    profile = dict(pins=gear.pins, teeth=gear.teeth, k1_definition=gear.k1_definition)  # curvature_radius_columns
+    rho_ref = curvature_radius_columns(np.arccos(k1)[:, None], pin_circle_radius=rp[:, None],
+                                       pin_radius=r_rp[:, None], eccentricity=ecc[:, None],
+                                       **profile)[:, 0]  # the simple method: rho(phi0)
     c2f = HERTZ_CONSTANTS[hertz](compliance, width, reduced_radius(r_rp, rho_ref))
     return dict(batch=batch, size=size, zp=zp, columns=columns, lev=lev, unit=lev / (ecc * gear.teeth)[:, None],
                 clr=np.where(usable, flat2(clearance[..., columns]), np.inf), phi=flat2(phi[..., columns]),
                 torque=flat(torque), alpha=compliance / (np.pi * width),
-                beta=const + np.log(16.0 * r_rp * np.abs(rho_ref) / c2f), cgear=cgear, compliance=compliance,
-                width=width)
+                beta=const + np.log(16.0 * r_rp * np.abs(rho_ref) / c2f), compliance=compliance, width=width,
+                pin_circle_radius=rp, pin_radius=r_rp, eccentricity=ecc, profile=profile)
 
 
 def _solve_chunks(p, tol, max_iter, per_chunk=None):
@@ -300,12 +308,11 @@ def load_distribution(gear: Gear, material: Material, lever, clearance, torque, 
         force, w = np.exp(x), alpha[sl] * np.exp(x) * (beta[sl] - x)
         excess = unit[sl] * w[:, None] - clr[sl]
         forces_c[sl] = np.where(excess > 0, force[:, None] * excess / w[:, None], 0.0)
-        cg = p["cgear"]
-        rho = curvature_radius(_ColumnGear(cg.pin_circle_radius[sl], cg.pin_radius[sl], cg.k1[sl], cg.pins,
-                                           eccentricity=cg.eccentricity[sl], k1_definition=cg.k1_definition),
-                               p["phi"][sl])
-        r_star = reduced_radius(cg.pin_radius[sl, None], rho)
-        stress_c[sl] = np.sqrt(forces_c[sl] / (np.pi * p["compliance"][sl, None] * p["width"][sl, None] * r_star))
+        r_rp = p["pin_radius"][sl, None]
+        rho = curvature_radius_columns(p["phi"][sl], pin_circle_radius=p["pin_circle_radius"][sl, None],
+                                       pin_radius=r_rp, eccentricity=p["eccentricity"][sl, None], **p["profile"])
+        stress_c[sl] = _contact_stress(forces_c[sl], p["compliance"][sl, None], p["width"][sl, None],
+                                       reduced_radius(r_rp, rho))
 
     x, iterations, done = _solve_chunks(p, tol, max_iter, per_pin)
     force_ref = np.exp(x)
@@ -324,12 +331,3 @@ def load_distribution(gear: Gear, material: Material, lever, clearance, torque, 
                       stress=stress.reshape(shape2), residual=res.reshape(batch),
                       iterations=iterations.reshape(batch), converged=done.reshape(batch))
 
-
-class _ColumnGear:
-    """The Gear fields :func:`topomod.model.profile.curvature_radius` reads, for flattened batches."""
-
-    def __init__(self, rp, r_rp, k1, pins, *, eccentricity=None, k1_definition="a*zp/rp", teeth=None):
-        self.pin_circle_radius, self.pin_radius, self.k1, self.pins = rp, r_rp, k1, pins
-        self.eccentricity, self.k1_definition = eccentricity, k1_definition
-        self.teeth = pins - 1 if teeth is None else teeth
-        self.ratio = pins / self.teeth

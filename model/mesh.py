@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from .batch import column
 from .params import Gear
 
 __all__ = ["FLANK_TOL", "mesh_angles", "shape_factor", "force_arm", "flank_of", "pin_centres", "phase_grid"]
@@ -17,29 +18,23 @@ __all__ = ["FLANK_TOL", "mesh_angles", "shape_factor", "force_arm", "flank_of", 
 FLANK_TOL = 1e-12
 
 
-def _col(x) -> np.ndarray:
-    """A sample parameter as a column: ``()`` stays ``()``, ``(S,)`` becomes ``(S, 1)``."""
-    x = np.asarray(x, dtype=float)
-    return x[:, None] if x.ndim == 1 else x
-
-
 def mesh_angles(pins: int, phase=0.0) -> np.ndarray:
     """Mesh angle phi_i = 2*pi*i/z_p + psi of every pin [rad].
 
     Returns shape ``(z_p,)`` for a scalar phase, ``(S, z_p)`` for phases ``(S,)``.
     """
-    return 2.0 * np.pi * np.arange(pins) / pins + _col(phase)
+    return 2.0 * np.pi * np.arange(pins) / pins + column(phase)
 
 
 def shape_factor(k1, phi) -> np.ndarray:
     """S(phi) = 1 + K1^2 - 2*K1*cos(phi) [-]; ``k1`` ``()`` or ``(S,)``, ``phi`` ``(..., z_p)``."""
-    k1 = _col(k1)
+    k1 = column(k1)
     return 1.0 + k1**2 - 2.0 * k1 * np.cos(phi)
 
 
 def force_arm(gear: Gear, phi) -> np.ndarray:
     """Signed force arm l = r'_c*sin(phi)/sqrt(S) about O_c [mm], shape of ``phi`` broadcast with the batch."""
-    return _col(gear.pitch_radius) * np.sin(phi) / np.sqrt(shape_factor(gear.k1, phi))
+    return column(gear.pitch_radius) * np.sin(phi) / np.sqrt(shape_factor(gear.k1, phi))
 
 
 def flank_of(phi) -> np.ndarray:
@@ -53,7 +48,7 @@ def flank_of(phi) -> np.ndarray:
 def pin_centres(gear: Gear, phase=0.0):
     """Pin centres (x, y) in the crank frame [mm], each ``(z_p,)`` or ``(S, z_p)``."""
     phi = mesh_angles(gear.pins, phase)
-    rp, a = _col(gear.pin_circle_radius), _col(gear.eccentricity)
+    rp, a = column(gear.pin_circle_radius), column(gear.eccentricity)
     return rp * np.sin(phi), rp * np.cos(phi) - a
 
 

@@ -16,12 +16,12 @@ from __future__ import annotations
 
 import numpy as np
 
-from .mesh import _col
+from .batch import column
 from .params import K1_DEFINITIONS, Gear, Modification
 from .relief import fit_relief, relief_offset
 
 __all__ = ["curve", "standard_profile", "theoretical_profile", "modified_profile", "curvature_radius",
-           "curvature_radius_numeric", "flank_offset", "gear_columns"]
+           "curvature_radius_numeric", "curvature_radius_columns", "flank_offset", "gear_columns"]
 
 
 def curve(t, *, radius, eccentricity, k1, ratio, offset, d_offset=0.0, dd_offset=0.0, rotation=0.0,
@@ -71,10 +71,10 @@ def curve(t, *, radius, eccentricity, k1, ratio, offset, d_offset=0.0, dd_offset
 
 def gear_columns(gear: Gear, shift=0.0):
     """Generating-motion parameters of :func:`curve` for a gear (batch fields as columns), shift Delta-r_p [mm]."""
-    radius = _col(gear.pin_circle_radius + shift)
-    k1 = _col(K1_DEFINITIONS[gear.k1_definition](gear.eccentricity, gear.pins, gear.teeth,
+    radius = column(gear.pin_circle_radius + shift)
+    k1 = column(K1_DEFINITIONS[gear.k1_definition](gear.eccentricity, gear.pins, gear.teeth,
                                                    gear.pin_circle_radius + shift))
-    return dict(radius=radius, eccentricity=_col(gear.eccentricity), k1=k1, ratio=gear.ratio)
+    return dict(radius=radius, eccentricity=column(gear.eccentricity), k1=k1, ratio=gear.ratio)
 
 
 def theoretical_profile(gear: Gear, t):
@@ -84,7 +84,7 @@ def theoretical_profile(gear: Gear, t):
 
 def standard_profile(gear: Gear, t):
     """Unmodified actual profile (offset r_rp) at profile parameters ``t`` [mm]."""
-    return curve(np.asarray(t, float), offset=_col(gear.pin_radius), **gear_columns(gear))
+    return curve(np.asarray(t, float), offset=column(gear.pin_radius), **gear_columns(gear))
 
 
 def flank_offset(gear: Gear, mod: Modification, phi_right, *, derivatives: bool = False):
@@ -94,7 +94,7 @@ def flank_offset(gear: Gear, mod: Modification, phi_right, *, derivatives: bool 
     flips d' for the left flank, where phi_right = 2*pi - phi).
     """
     shape = None if mod.relief is None else fit_relief(mod.relief)
-    base = _col(gear.pin_radius + mod.equidistant)
+    base = column(gear.pin_radius + mod.equidistant)
     if derivatives:
         r0, r1, r2 = relief_offset(phi_right, shape, derivatives=True)
         return base + r0, r1, r2
@@ -112,8 +112,8 @@ def modified_profile(gear: Gear, mod: Modification, t):
     left = m > np.pi
     phi_right = np.where(left, 2.0 * np.pi - m, m)
     offset = flank_offset(gear, mod, phi_right)
-    rotation = _col(mod.rotation) * np.sign(np.sin(t))
-    return curve(t, offset=offset, rotation=rotation, **gear_columns(gear, _col(mod.shift)))
+    rotation = column(mod.rotation) * np.sign(np.sin(t))
+    return curve(t, offset=offset, rotation=rotation, **gear_columns(gear, column(mod.shift)))
 
 
 def curvature_radius(gear: Gear, phi) -> np.ndarray:
@@ -125,12 +125,9 @@ def curvature_radius(gear: Gear, phi) -> np.ndarray:
     K1 = a z_p/r_p.  Under the seed's reading K1 = a z_c/r_p (E1) that formula is not the curvature
     of the profile actually drawn (it differs by up to 0.03 1/mm, and changes sign at phi0), so
     the curvature then comes from the parametric derivatives (:func:`curvature_radius_numeric`).
+    The arithmetic is :func:`curvature_radius_columns` on the gear's fields.
     """
-    if getattr(gear, "k1_definition", "a*zp/rp") != "a*zp/rp":
-        return curvature_radius_numeric(gear, phi)
-    k1, rp = _col(gear.k1), _col(gear.pin_circle_radius)
-    s = 1.0 + k1**2 - 2.0 * k1 * np.cos(phi)
-    return rp * s * np.sqrt(s) / (k1 * (1 + gear.pins) * np.cos(phi) - (1 + gear.pins * k1**2)) + _col(gear.pin_radius)
+    return curvature_radius_columns(phi, **_standard_columns(gear))
 
 
 def curvature_radius_numeric(gear: Gear, t) -> np.ndarray:
@@ -139,7 +136,37 @@ def curvature_radius_numeric(gear: Gear, t) -> np.ndarray:
     Concave (seen from outside the disc) is positive; used as the independent
     oracle of :func:`curvature_radius` (SPEC V4), compared as 1/rho.
     """
-    x, y, dx, dy, ddx, ddy = curve(np.asarray(t, float), offset=_col(gear.pin_radius), derivatives=2,
-                                   **gear_columns(gear))
+    return _curvature_radius_parametric(np.asarray(t, float), **_standard_columns(gear))
+
+
+def _standard_columns(gear: Gear) -> dict:
+    """The fields of ``gear`` the standard profile needs, batch fields as columns ``()`` or ``(S, 1)``."""
+    return dict(pins=gear.pins, teeth=gear.teeth, pin_circle_radius=column(gear.pin_circle_radius),
+                pin_radius=column(gear.pin_radius), eccentricity=column(gear.eccentricity),
+                k1_definition=gear.k1_definition)
+
+
+def curvature_radius_columns(phi, *, pins: int, teeth: int, pin_circle_radius, pin_radius, eccentricity,
+                             k1_definition: str = "a*zp/rp") -> np.ndarray:
+    """:func:`curvature_radius` on plain arrays: the batch-native core, for callers with flattened batches [mm].
+
+    ``phi`` ``(..., P)`` [rad]; ``pin_circle_radius``, ``pin_radius``, ``eccentricity`` [mm] broadcast
+    against it (``()``, or columns ``(n, 1)``); ``k1_definition`` a key of ``K1_DEFINITIONS``.
+    Returns the shape of ``phi`` broadcast with the parameters.
+    """
+    if k1_definition != "a*zp/rp":
+        return _curvature_radius_parametric(phi, pins=pins, teeth=teeth, pin_circle_radius=pin_circle_radius,
+                                            pin_radius=pin_radius, eccentricity=eccentricity,
+                                            k1_definition=k1_definition)
+    k1 = K1_DEFINITIONS[k1_definition](eccentricity, pins, teeth, pin_circle_radius)
+    s = 1.0 + k1**2 - 2.0 * k1 * np.cos(phi)
+    return pin_circle_radius * s * np.sqrt(s) / (k1 * (1 + pins) * np.cos(phi) - (1 + pins * k1**2)) + pin_radius
+
+
+def _curvature_radius_parametric(t, *, pins, teeth, pin_circle_radius, pin_radius, eccentricity, k1_definition):
+    """Signed curvature radius -|P'|^3/(P' x P'') of the standard profile at ``t`` ``(..., P)`` [mm]."""
+    k1 = K1_DEFINITIONS[k1_definition](eccentricity, pins, teeth, pin_circle_radius)
+    x, y, dx, dy, ddx, ddy = curve(t, radius=pin_circle_radius, eccentricity=eccentricity, k1=k1, ratio=pins / teeth,
+                                   offset=pin_radius, derivatives=2)
     # t runs clockwise about O_c, so a concave flank (seen from outside) turns negatively in t.
     return -((dx**2 + dy**2) ** 1.5) / (dx * ddy - dy * ddx)

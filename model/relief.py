@@ -23,6 +23,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .batch import column
 from .params import Relief, choose
 
 __all__ = ["ReliefShape", "RELIEF_FITS", "fit_relief", "relief_offset", "SEGMENT_TOL"]
@@ -140,11 +141,7 @@ def relief_offset(phi, shape: ReliefShape | None, *, derivatives: bool = False):
         zero = np.zeros_like(phi)
         return (zero, zero, zero) if derivatives else zero
 
-    def pad(x):
-        x = np.asarray(x, dtype=float)
-        return x[:, None] if x.ndim == 1 else x  # a batch parameter (S,) against points (..., P)
-
-    kappa, phi1, phi2 = pad(shape.kappa), pad(shape.phi1), pad(shape.phi2)
+    kappa, phi1, phi2 = column(shape.kappa), column(shape.phi1), column(shape.phi2)
     up, down = _basis(phi, kappa)
     inside = (phi >= phi1 - SEGMENT_TOL) & (phi <= phi2 + SEGMENT_TOL)
     below = phi < phi1 - SEGMENT_TOL
@@ -152,9 +149,9 @@ def relief_offset(phi, shape: ReliefShape | None, *, derivatives: bool = False):
     for order in (0, 1, 2) if derivatives else (0,):
         parts = []
         for c0, big1, big2 in (shape.root, shape.tip):
-            value = pad(big1) * kappa**order * up + pad(big2) * (-kappa) ** order * down
+            value = column(big1) * kappa**order * up + column(big2) * (-kappa) ** order * down
             if order == 0:
-                value = value + pad(c0)
+                value = value + column(c0)
             parts.append(value)
         out.append(np.where(inside, 0.0, np.where(below, parts[0], parts[1])))
     return tuple(out) if derivatives else out[0]
