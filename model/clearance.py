@@ -1,6 +1,7 @@
 """Initial meshing clearance per pin: closed forms `paper` and `consistent` (SPEC section 2).
 
-The exact geometric path (the oracle of both) lives in :mod:`topomod.model.exact`; all
+The exact geometric path (the oracle of both) lives in :mod:`topomod.model.exact`, the
+:class:`Clearance` result all three return in :mod:`topomod.model.takeup`; all
 three are reached through :func:`clearance` with ``model=`` one of
 ``CLEARANCE_MODELS``.  Every model returns a :class:`Clearance` whose per-pin
 fields have shape ``batch + (z_p,)``, ``batch`` being ``()`` or ``(S,)``.
@@ -13,54 +14,16 @@ closing angle and clearance refer to its own flank's closing sense.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import numpy as np
 
 from . import mesh
 from .batch import column
+from .exact import exact_clearance
 from .params import Gear, Modification, choose
 from .relief import fit_relief, relief_offset
+from .takeup import INTERFERENCE_TOL, Clearance, flank_minimum  # noqa: F401 (INTERFERENCE_TOL re-exported)
 
 __all__ = ["Clearance", "CLEARANCE_MODELS", "clearance", "closed_form_gap", "side_clearance", "radial_clearance"]
-
-
-#: A dead band above -1e-10 rad (2e-5 arcsec) is round-off of a zero-clearance design, not interference.
-INTERFERENCE_TOL = 1e-10
-
-
-@dataclass(frozen=True)
-class Clearance:
-    """Clearance of every pin before and after take-up; per-pin arrays ``batch + (z_p,)``."""
-
-    phi: np.ndarray
-    """Mesh angle of each pin [rad]."""
-    arm: np.ndarray
-    """Signed force arm l_i = r'_c sin(phi)/sqrt(S) [mm]."""
-    flank: np.ndarray
-    """+1 right flank, -1 left flank, 0 root/tip (meshes with neither) [-]."""
-    gap: np.ndarray
-    """Gap before take-up g0_i, NaN for flank 0 [mm]."""
-    closing_angle: np.ndarray
-    """Rotation beta_i of the disc, in the pin's closing sense, that closes its gap [rad]."""
-    free_angle: np.ndarray
-    """Free angle of each sense, ``batch + (2,)``: [theta+ (right flank), theta- (left flank)] [rad]."""
-    clearance: np.ndarray
-    """Clearance left at each pin after take-up of its flank, Delta_i; NaN for flank 0 [mm]."""
-    converged: np.ndarray
-    """Per-sample flag of the iterative solve (always True for closed forms), shape ``batch``."""
-    model: str
-    """Name of the clearance model."""
-
-    @property
-    def dead_band(self) -> np.ndarray:
-        """theta+ + theta-, mesh only [rad]; negative means interference."""
-        return self.free_angle[..., 0] + self.free_angle[..., 1]
-
-    @property
-    def interference(self) -> np.ndarray:
-        """True where the disc does not fit: dead band below -INTERFERENCE_TOL, or a flank no rotation frees."""
-        return ~(self.dead_band >= -INTERFERENCE_TOL)
 
 
 def mirrored_phi(phi, flank):
@@ -111,11 +74,6 @@ def _take_up(gap, lever, flank):
     with np.errstate(divide="ignore", invalid="ignore"):
         beta = np.where(flank != 0, gap / lever, np.nan)
     return beta, flank_minimum(beta, flank)
-
-
-def flank_minimum(values, flank) -> np.ndarray:
-    """Minimum over the pins of each flank, ``batch + (2,)``: [right, left]; inf where a flank has none."""
-    return np.stack([np.min(np.where(flank == s, values, np.inf), axis=-1) for s in (1, -1)], axis=-1)
 
 
 def _per_pin_theta(theta, flank):
@@ -169,8 +127,6 @@ def _paper(gear: Gear, mod: Modification, phase=0.0, extra_gap=None) -> Clearanc
 
 
 def _exact(gear: Gear, mod: Modification, phase=0.0, extra_gap=None, **kwargs) -> Clearance:
-    from .exact import exact_clearance
-
     if extra_gap is not None:
         raise NotImplementedError("the exact path takes errors as geometry, not as extra gaps")
     return exact_clearance(gear, mod, phase, **kwargs)

@@ -37,12 +37,12 @@ import numpy as np
 from scipy.optimize import elementwise
 
 from . import mesh
-from .batch import batch_shape
-from .clearance import Clearance, flank_minimum
+from .batch import batch_shape, batch_size, flatten
 from .errors import ConvergenceWarning, GeometryError, describe
 from .params import K1_DEFINITIONS, Gear, Modification
 from .profile import curve
 from .relief import SEGMENT_TOL, fit_relief
+from .takeup import Clearance, flank_minimum
 
 __all__ = ["ClosedProfile", "close_profile", "pin_gaps", "exact_clearance"]
 
@@ -109,35 +109,68 @@ def _piece_point(prof_cols, phi, coef, derivatives):
 
 
 def close_profile(gear: Gear, mod: Modification) -> ClosedProfile:
-    """Build the closed right flank of tooth 1 for the whole batch (SPEC section 2, exact definition)."""
+    """Build the closed right flank of tooth 1 for the whole batch (SPEC section 2, exact definition).
+
+    Steps: the generating motion and offset of every sample (:func:`_generating_motion`), the
+    relief coefficients of the three pieces (:func:`_relief_pieces`), the root and tip cuts of the
+    flank (:func:`_flank_cuts`), the parameter range of each piece (:func:`_piece_limits`), the
+    end points of the pieces (:func:`_piece_ends`) and the closing segments (:func:`_closing_segments`).
+    """
     batch = batch_shape(gear, mod)
-    size = int(np.prod(batch)) if batch else 1
-    flat = lambda v: np.broadcast_to(np.asarray(v, float), batch).reshape(size).copy()
-    radius = flat(gear.pin_circle_radius + mod.shift)
-    ecc = flat(gear.eccentricity)
-    k1 = flat(K1_DEFINITIONS[gear.k1_definition](gear.eccentricity, gear.pins, gear.teeth, radius.reshape(batch)))
-    rotation = flat(mod.rotation)
-    base = flat(gear.pin_radius + mod.equidistant)
-    ratio = gear.ratio
+    motion = _generating_motion(gear, mod, batch)
+    size = motion["radius"].size
+    kappa, coef, phi1, phi2 = _relief_pieces(mod, batch)
     w = np.pi / gear.teeth
-    zero = np.zeros(size)
+    phi_lo, phi_hi = _flank_cuts(motion, kappa, coef, phi1, phi2, w)
+    lo, hi = _piece_limits(phi_lo, phi_hi, phi1, phi2, has_relief=mod.relief is not None)
+    ends = _piece_ends(motion, kappa, coef, lo, hi)
+    valid = hi > lo
+    segments, seg_valid = _closing_segments(ends, valid, w)
+    return ClosedProfile(radius=motion["radius"], eccentricity=motion["ecc"], k1=motion["k1"], ratio=motion["ratio"],
+                         rotation=motion["rotation"], base=motion["base"], kappa=kappa, coef=coef, lo=lo, hi=hi,
+                         ends=ends, segments=segments, segment_valid=seg_valid, half_tooth=w,
+                         cut=np.column_stack([phi_lo, phi_hi]))
+
+
+def _generating_motion(gear: Gear, mod: Modification, batch: tuple) -> dict:
+    """The generating motion and constant offset of each sample, ``(S,)`` each (S = 1 for ``batch = ()``).
+
+    radius r_p + Delta-r_p and eccentricity a [mm], K1' of the shifted motion [-], per-flank rotation
+    Delta-delta [rad], base offset r_rp + Delta-r_rp [mm]; and the ratio i_H (a float).
+    """
+    flat = lambda v: flatten(v, batch).copy()
+    radius = flat(gear.pin_circle_radius + mod.shift)
+    k1 = flat(K1_DEFINITIONS[gear.k1_definition](gear.eccentricity, gear.pins, gear.teeth, radius.reshape(batch)))
+    return dict(radius=radius, ecc=flat(gear.eccentricity), k1=k1, ratio=gear.ratio, rotation=flat(mod.rotation),
+                base=flat(gear.pin_radius + mod.equidistant))
+
+
+def _relief_pieces(mod: Modification, batch: tuple):
+    """Relief of the three pieces (root relief, working segment, tip relief) of each sample.
+
+    Returns kappa ``(S,)`` [1/rad] (1 without relief), the coefficients (c0, M1, M2) of each piece
+    ``(S, 3, 3)`` [mm] (zero for the working segment) and the working-segment limits phi1, phi2
+    ``(S,)`` [rad] (0 and pi without relief).
+    """
+    size = batch_size(batch)
+    flat = lambda v: flatten(v, batch).copy()
+    coef = np.zeros((size, 3, 3))
     if mod.relief is None:
-        kappa = np.ones(size)
-        coef = np.zeros((size, 3, 3))
-        phi1, phi2 = zero.copy(), np.full(size, np.pi)
-    else:
-        shape = fit_relief(mod.relief)
-        kappa = flat(shape.kappa)
-        coef = np.zeros((size, 3, 3))
-        for j, side in ((0, shape.root), (2, shape.tip)):
-            for c in range(3):
-                coef[:, j, c] = flat(side[c])
-        phi1, phi2 = flat(shape.phi1), flat(shape.phi2)
+        return np.ones(size), coef, np.zeros(size), np.full(size, np.pi)
+    shape = fit_relief(mod.relief)
+    for j, side in ((0, shape.root), (2, shape.tip)):
+        for c in range(3):
+            coef[:, j, c] = flat(side[c])
+    return flat(shape.kappa), coef, flat(shape.phi1), flat(shape.phi2)
 
-    cols = (radius, ecc, k1, ratio, rotation, base, kappa)
 
+def _flank_point(ratio):
+    """The right flank with the piecewise relief as ``f(phi, *args) -> (x, y)`` for the root finder.
+
+    args = radius, eccentricity, K1', rotation, base, kappa, phi1, phi2, then the root and the tip
+    coefficients (c0, M1, M2), each ``(n,)``; ``phi`` ``(n,)`` [rad].
+    """
     def flank(phi, *args):
-        """Right flank with the piecewise relief; args = the columns then phi1, phi2 and coefficients."""
         radius_, ecc_, k1_, rot_, base_, kappa_, p1, p2, *cf = args
         inside = (phi >= p1 - SEGMENT_TOL) & (phi <= p2 + SEGMENT_TOL)
         below = phi < p1 - SEGMENT_TOL
@@ -146,7 +179,19 @@ def close_profile(gear: Gear, mod: Modification) -> ClosedProfile:
         b2 = np.where(inside, 0.0, np.where(below, cf[2], cf[5]))
         return _piece_point((radius_, ecc_, k1_, ratio, rot_, base_, kappa_), phi, (c0, b1, b2), 0)
 
-    args = (radius, ecc, k1, rotation, base, kappa, phi1, phi2,
+    return flank
+
+
+def _flank_cuts(motion: dict, kappa, coef, phi1, phi2, w: float):
+    """Root cut phi_lo and tip cut phi_hi of the right flank, ``(S,)`` each [rad].
+
+    The flank is cut where it crosses the root axis (clockwise angle 0) or the tip axis (-pi/z_c),
+    found by a bracketed root in [0, pi] for the samples whose flank crosses; 0 and pi otherwise.
+    Refuses a rotation that turns a flank past the neighbouring axis (GeometryError).
+    """
+    size = motion["radius"].size
+    flank = _flank_point(motion["ratio"])
+    args = (motion["radius"], motion["ecc"], motion["k1"], motion["rotation"], motion["base"], kappa, phi1, phi2,
             coef[:, 0, 0], coef[:, 0, 1], coef[:, 0, 2], coef[:, 2, 0], coef[:, 2, 1], coef[:, 2, 2])
 
     def crossing(axis, keep_sign):
@@ -166,7 +211,7 @@ def close_profile(gear: Gear, mod: Modification) -> ClosedProfile:
     # root: keep angle < 0, i.e. x < 0
     r0, r1, root_side = crossing(0.0, -1.0)
     if np.any(t0 <= 0) or np.any(r1 <= 0):
-        bad = rotation[(t0 <= 0) | (r1 <= 0)]
+        bad = motion["rotation"][(t0 <= 0) | (r1 <= 0)]
         raise GeometryError(f"rotation = {describe(bad)} rad turns a flank past the neighbouring axis; "
                             f"allowed: |rotation| < pi/z_c = {w:.4g} rad")
     phi_hi = np.full(size, np.pi)
@@ -177,20 +222,41 @@ def close_profile(gear: Gear, mod: Modification) -> ClosedProfile:
     need = r0 < 0
     if need.any():
         phi_lo[need] = _bracketed(root_side, need, args, size)
+    return phi_lo, phi_hi
 
+
+def _piece_limits(phi_lo, phi_hi, phi1, phi2, *, has_relief: bool):
+    """Start lo and end hi in phi of the three pieces, ``(S, 3)`` each [rad], clipped to the cuts.
+
+    A piece with hi <= lo is absent; without relief only the working piece [phi_lo, phi_hi] exists.
+    """
     lo = np.stack([phi_lo, np.maximum(phi1, phi_lo), np.maximum(phi2, phi_lo)], axis=1)
     hi = np.stack([np.minimum(phi1, phi_hi), np.minimum(phi2, phi_hi), phi_hi], axis=1)
-    if mod.relief is None:  # one working piece
+    if not has_relief:  # one working piece
         lo[:, 0], hi[:, 0], lo[:, 2], hi[:, 2] = phi_lo, phi_lo, phi_hi, phi_hi
+    return lo, hi
+
+
+def _piece_ends(motion: dict, kappa, coef, lo, hi) -> np.ndarray:
+    """Point and tangent (x, y, x', y') at both ends of each piece, ``(S, 3, 2, 4)`` [mm, mm/rad]."""
     col3 = lambda v: v[:, None]
+    cols = (motion["radius"], motion["ecc"], motion["k1"], motion["ratio"], motion["rotation"], motion["base"], kappa)
     pc = tuple(col3(c) if isinstance(c, np.ndarray) else c for c in cols)
     coef_t = (coef[..., 0], coef[..., 1], coef[..., 2])
-    ends = np.empty((size, 3, 2, 4))
+    ends = np.empty(lo.shape[:1] + (3, 2, 4))
     for e, at in enumerate((lo, hi)):
         ends[:, :, e, :] = np.stack(_piece_point(pc, at, coef_t, 1), axis=-1)
-    valid = hi > lo
+    return ends
 
-    # closing segments
+
+def _closing_segments(ends, valid, w: float):
+    """Closing segments (root half, tip half, step phi1, step phi2) as (ax, ay, bx, by) ``(S, 4, 4)`` [mm].
+
+    The root half runs from the first piece's start to the root axis x = 0, the tip half from the
+    last piece's end to its projection on the tip axis; a relief step joins the end of one piece to
+    the start of the next where both exist.  Returns the segments and which exist, ``(S, 4)``.
+    """
+    size = ends.shape[0]
     segments = np.zeros((size, 4, 4))
     seg_valid = np.zeros((size, 4), bool)
     first = np.argmax(valid, axis=1)
@@ -198,7 +264,7 @@ def close_profile(gear: Gear, mod: Modification) -> ClosedProfile:
     rows = np.arange(size)
     start = ends[rows, first, 0, :2]
     stop = ends[rows, last, 1, :2]
-    segments[:, 0] = np.column_stack([start[:, 0], start[:, 1], zero, start[:, 1]])  # root half: to x = 0
+    segments[:, 0] = np.column_stack([start[:, 0], start[:, 1], np.zeros(size), start[:, 1]])  # root half: to x = 0
     u = np.array([-np.sin(w), np.cos(w)])
     proj = (stop @ u)[:, None] * u
     segments[:, 1] = np.column_stack([stop, proj])  # tip half: to the tip axis
@@ -208,12 +274,11 @@ def close_profile(gear: Gear, mod: Modification) -> ClosedProfile:
         ok = valid[:, left] & valid[:, right]
         segments[:, k] = np.column_stack([ends[:, left, 1, :2], ends[:, right, 0, :2]])
         seg_valid[:, k] = ok
-    return ClosedProfile(radius=radius, eccentricity=ecc, k1=k1, ratio=ratio, rotation=rotation, base=base,
-                         kappa=kappa, coef=coef, lo=lo, hi=hi, ends=ends, segments=segments,
-                         segment_valid=seg_valid, half_tooth=w, cut=np.column_stack([phi_lo, phi_hi]))
+    return segments, seg_valid
 
 
 def _bracketed(func, need, args, size):
+    """Root of ``func(phi, *args)`` in [0, pi] for the samples ``need`` (``(size,)`` mask), ``(need.sum(),)`` [rad]."""
     sub = tuple(a[need] if isinstance(a, np.ndarray) and a.shape == (size,) else a for a in args)
     n = int(need.sum())
     res = elementwise.find_root(func, (np.zeros(n), np.full(n, np.pi)), args=sub,
@@ -354,52 +419,120 @@ def exact_clearance(gear: Gear, mod: Modification, phase=0.0, *, tol: float = 1e
     own closing angle beta_i (gap_i(beta_i) = 0); without it only the pins that set
     the free angle have one (beta_i = theta) and the others are NaN (the Monte Carlo
     path needs only theta and the clearances).
+
+    Steps: the closed profile (:func:`close_profile`), the pins in the crank frame
+    (:func:`_place_pins`), the gaps before take-up, the take-up of each flank
+    (:func:`_take_up`) and each pin's closing angle (:func:`_closing_angles`).
     """
     prof = close_profile(gear, mod)
-    phase = np.asarray(phase, float)
-    batch = np.broadcast_shapes(batch_shape(gear, mod), phase.shape,
-                                np.shape(pin_dx)[:-1] if np.ndim(pin_dx) > 1 else (),
-                                np.shape(pin_dy)[:-1] if np.ndim(pin_dy) > 1 else (),
-                                np.shape(pin_radius_delta)[:-1] if np.ndim(pin_radius_delta) > 1 else (),
-                                np.shape(pin_rotation)[:-1] if np.ndim(pin_rotation) > 1 else (),
-                                np.shape(disc_dx), np.shape(disc_dy))
-    size = int(np.prod(batch)) if batch else 1
-    zp = gear.pins
-    to2 = lambda v: np.broadcast_to(np.asarray(v, float), batch + (zp,)).reshape(size, zp)
-    to1 = lambda v: np.broadcast_to(np.asarray(v, float), batch).reshape(size, 1)
+    pins = _place_pins(gear, mod, phase, pin_dx=pin_dx, pin_dy=pin_dy, pin_radius_delta=pin_radius_delta,
+                       disc_dx=disc_dx, disc_dy=disc_dy, pin_rotation=pin_rotation)
+    size, zp = pins.phi.shape
     if prof.radius.size != size:
         prof = _expand(prof, size)
+
+    def gaps(theta_pin, guess):
+        """Gap of every pin ``(n, z_p)`` with the disc turned by ``theta_pin`` in each pin's closing sense."""
+        x, y = _disc_frame(pins.cx, pins.cy, pins.base_angle + pins.sense * theta_pin)
+        return pin_gaps(prof, x, y, pins.r_pin, guess)
+
+    gap0, guess = gaps(np.zeros((size, zp)), None)
+    # A flank whose pins still overlap the disc after turning it back by a quarter of a tooth pitch is
+    # jammed: no rotation frees it (the tooth space is narrower than the pin); its free angle is -inf.
+    theta, clear, converged, guess = _take_up(gaps, pins, gap0, guess, jam_limit=-0.5 * np.pi / gear.teeth,
+                                              tol=tol, max_iter=max_iter)
+    if not converged.all():
+        warnings.warn(f"exact take-up did not converge in {max_iter} iterations for "
+                      f"{int((~converged).sum())} of {size} samples", ConvergenceWarning, stacklevel=2)
+    on = pins.flank != 0
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+        beta = np.where(on, _per_pin(theta, pins.flank) + clear / pins.lever, np.nan)
+    if refine_closing:
+        beta = _closing_angles(gaps, pins, theta, clear, beta, guess, tol=tol)
+    else:  # not computed: only the pins that set the free angle are known (beta_i = theta)
+        beta = np.where(on & (np.abs(clear) < tol), _per_pin(theta, pins.flank), np.nan)
+    gap0 = np.where(on, gap0, np.nan)
+    clear = np.where(on, clear, np.nan)
+    batch, shape = pins.batch, pins.batch + (zp,)
+    return Clearance(phi=pins.phi.reshape(shape), arm=pins.arm.reshape(shape), flank=pins.flank.reshape(shape),
+                     gap=gap0.reshape(shape), closing_angle=beta.reshape(shape),
+                     free_angle=theta.reshape(batch + (2,)), clearance=clear.reshape(shape),
+                     converged=converged.reshape(batch), model="exact")
+
+
+@dataclass(frozen=True)
+class _Pins:
+    """The pins of a flattened batch in the crank frame; per-pin arrays ``(n, z_p)``, n samples."""
+
+    batch: tuple
+    """Batch shape ``()`` or ``(S,)`` of the call (n = its size)."""
+    phi: np.ndarray
+    """Mesh angles phi_i [rad]."""
+    cx: np.ndarray
+    """Pin centre x in the crank frame, moved by the pin and disc errors [mm]."""
+    cy: np.ndarray
+    """Pin centre y [mm]."""
+    r_pin: np.ndarray
+    """Pin radius with its error [mm]."""
+    flank: np.ndarray
+    """+1 right, -1 left, 0 root/tip [-]."""
+    arm: np.ndarray
+    """Signed force arm l_i [mm] (:func:`topomod.model.mesh.force_arm`)."""
+    lever: np.ndarray
+    """|l_i| [mm]."""
+    sense: np.ndarray
+    """Closing sense of each pin: +1 clockwise, -1 counter-clockwise, 0 none [-]."""
+    base_angle: np.ndarray
+    """Disc rotation before take-up, i_H*psi plus the pin's tooth pitch error [rad]."""
+
+
+def _place_pins(gear: Gear, mod: Modification, phase, *, pin_dx, pin_dy, pin_radius_delta, disc_dx, disc_dy,
+                pin_rotation) -> _Pins:
+    """Broadcast the call to one flat batch of n samples and place the pins in the crank frame."""
+    phase = np.asarray(phase, float)
+    per_pin_batch = lambda v: np.shape(v)[:-1] if np.ndim(v) > 1 else ()
+    batch = np.broadcast_shapes(batch_shape(gear, mod), phase.shape, per_pin_batch(pin_dx), per_pin_batch(pin_dy),
+                                per_pin_batch(pin_radius_delta), per_pin_batch(pin_rotation),
+                                np.shape(disc_dx), np.shape(disc_dy))
+    zp = gear.pins
+    to2 = lambda v: flatten(v, batch, (zp,))
+    to1 = lambda v: flatten(v, batch)[:, None]
     psi = to1(phase)
     phi = mesh.mesh_angles(zp, psi[:, 0])
     rp, a = to1(gear.pin_circle_radius), to1(gear.eccentricity)
-    cx = rp * np.sin(phi) + to2(pin_dx) - to1(disc_dx)
-    cy = rp * np.cos(phi) - a + to2(pin_dy) - to1(disc_dy)
-    r_pin = to1(gear.pin_radius) + to2(pin_radius_delta)
     flank = mesh.flank_of(phi)
-    k1, rc = to1(gear.k1), to1(gear.pitch_radius)
-    arm = rc * np.sin(phi) / np.sqrt(1.0 + k1**2 - 2.0 * k1 * np.cos(phi))
-    lever = np.abs(arm)
-    sense = flank.astype(float)  # +1: clockwise closes, -1: counter-clockwise closes
-    base_angle = gear.ratio * psi + to2(pin_rotation)
+    arm = mesh.force_arm(gear, phi)
+    return _Pins(batch=batch, phi=phi, cx=rp * np.sin(phi) + to2(pin_dx) - to1(disc_dx),
+                 cy=rp * np.cos(phi) - a + to2(pin_dy) - to1(disc_dy),
+                 r_pin=to1(gear.pin_radius) + to2(pin_radius_delta), flank=flank, arm=arm, lever=np.abs(arm),
+                 sense=flank.astype(float), base_angle=gear.ratio * psi + to2(pin_rotation))
 
-    def gaps(theta_pin, guess):
-        x, y = _disc_frame(cx, cy, base_angle + sense * theta_pin)
-        return pin_gaps(prof, x, y, r_pin, guess)
 
-    gap0, guess = gaps(np.zeros((size, zp)), None)
+def _per_pin(theta, flank):
+    """The free angle ``(n, 2)`` of each pin's flank, ``(n, z_p)``; 0 for pins of neither flank."""
+    return np.where(flank > 0, theta[:, :1], np.where(flank < 0, theta[:, 1:], 0.0))
+
+
+def _take_up(gaps, pins: _Pins, gap0, guess, *, jam_limit: float, tol: float, max_iter: int):
+    """Free angle of each sense by Newton on theta with secant slopes per pin, until a flank's smallest
+    clearance is below ``tol``.
+
+    ``gaps(theta_pin, guess)`` gives the gaps ``(n, z_p)`` at per-pin rotations.  A flank still
+    overlapping after turning back past ``jam_limit`` [rad] is jammed (theta = -inf).  Returns the
+    free angles ``(n, 2)`` [rad], the clearances at each sample's settled take-up ``(n, z_p)`` [mm],
+    the per-sample convergence flag ``(n,)`` and the last nearest-point parameters (warm start).
+    """
+    flank, lever = pins.flank, pins.lever
+    size, zp = gap0.shape
     on = flank != 0
     with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
         beta = np.where(on, gap0 / lever, np.nan)
     theta = flank_minimum(beta, flank)
-    per_pin = lambda th: np.where(flank > 0, th[:, :1], np.where(flank < 0, th[:, 1:], 0.0))
-    # A flank whose pins still overlap the disc after turning it back by a quarter of a tooth pitch is
-    # jammed: no rotation frees it (the tooth space is narrower than the pin); its free angle is -inf.
-    jam_limit = -0.5 * np.pi / gear.teeth
     settled = np.zeros((size, 2), bool)
     final = np.full((size, zp), np.nan)  # each sample's clearances when its flanks settle
     prev_at, prev_gap = np.zeros((size, zp)), gap0  # the last evaluation, for secant slopes per pin
     for _ in range(max_iter):
-        at = per_pin(np.where(np.isfinite(theta), theta, 0.0))
+        at = _per_pin(np.where(np.isfinite(theta), theta, 0.0), flank)
         clear, guess = gaps(at, guess)
         worst = flank_minimum(clear, flank)
         settled_now = settled | (np.abs(worst) < tol)
@@ -420,34 +553,31 @@ def exact_clearance(gear: Gear, mod: Modification, phase=0.0, *, tol: float = 1e
         theta = np.where(settled, theta, theta + flank_minimum(step, flank))
     converged = settled.all(axis=-1)
     clear = np.where(np.isnan(final), clear, final)
-    if not converged.all():
-        warnings.warn(f"exact take-up did not converge in {max_iter} iterations for "
-                      f"{int((~converged).sum())} of {size} samples", ConvergenceWarning, stacklevel=2)
-    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
-        beta = np.where(on, per_pin(theta) + clear / lever, np.nan)
-    if refine_closing:  # each pin's own root of gap_i(beta) = 0 by the secant method
-        b0, g_prev = per_pin(np.where(np.isfinite(theta), theta, 0.0)), clear
-        beta = np.where(on & np.isfinite(beta), beta, 0.0)
-        for _ in range(CLOSING_ITERATIONS):
-            g_beta, _ = gaps(beta, guess)
-            done = ~on | (np.abs(g_beta) < tol)
-            if done.all():
-                break
-            with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
-                slope = (g_prev - g_beta) / (beta - b0)
-                slope = np.where(np.isfinite(slope) & (slope > 0), slope, lever)
-                b0, g_prev = beta, g_beta
-                beta = np.where(done, beta, beta + g_beta / slope)
-        beta = np.where(on & np.isfinite(per_pin(theta)) & (np.abs(g_beta) < 1e3 * tol), beta, np.nan)
-    else:  # not computed: only the pins that set the free angle are known (beta_i = theta)
-        beta = np.where(on & (np.abs(clear) < tol), per_pin(theta), np.nan)
-    gap0 = np.where(on, gap0, np.nan)
-    clear = np.where(on, clear, np.nan)
-    shape = batch + (zp,)
-    return Clearance(phi=phi.reshape(shape), arm=arm.reshape(shape), flank=flank.reshape(shape),
-                     gap=gap0.reshape(shape), closing_angle=beta.reshape(shape),
-                     free_angle=theta.reshape(batch + (2,)), clearance=clear.reshape(shape),
-                     converged=converged.reshape(batch), model="exact")
+    return theta, clear, converged, guess
+
+
+def _closing_angles(gaps, pins: _Pins, theta, clear, beta, guess, *, tol: float):
+    """Each pin's own closing angle beta_i, gap_i(beta_i) = 0, by the secant method, ``(n, z_p)`` [rad].
+
+    Starts from the first-order estimate ``beta`` = theta + Delta_i/|l_i| (theta and the clearances
+    ``clear`` from :func:`_take_up`); NaN for pins of neither flank, of a jammed flank, or still
+    further than 1e3*tol from closing after CLOSING_ITERATIONS steps.
+    """
+    flank, lever = pins.flank, pins.lever
+    on = flank != 0
+    b0, g_prev = _per_pin(np.where(np.isfinite(theta), theta, 0.0), flank), clear
+    beta = np.where(on & np.isfinite(beta), beta, 0.0)
+    for _ in range(CLOSING_ITERATIONS):
+        g_beta, _ = gaps(beta, guess)
+        done = ~on | (np.abs(g_beta) < tol)
+        if done.all():
+            break
+        with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+            slope = (g_prev - g_beta) / (beta - b0)
+            slope = np.where(np.isfinite(slope) & (slope > 0), slope, lever)
+            b0, g_prev = beta, g_beta
+            beta = np.where(done, beta, beta + g_beta / slope)
+    return np.where(on & np.isfinite(_per_pin(theta, flank)) & (np.abs(g_beta) < 1e3 * tol), beta, np.nan)
 
 
 def _expand(prof: ClosedProfile, size: int) -> ClosedProfile:
