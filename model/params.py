@@ -17,9 +17,10 @@ from typing import Callable
 import numpy as np
 from numpy.typing import ArrayLike
 
-from .errors import GeometryError, ModelInputError, describe
+from .errors import GeometryError, ModelInputError, choose, describe
+from .relief import RELIEF_FITS
 
-__all__ = ["Gear", "Material", "Relief", "Modification", "K1_DEFINITIONS", "choose"]
+__all__ = ["Gear", "Material", "Relief", "Modification", "K1_DEFINITIONS", "choose"]  # choose: from model.errors
 
 #: How the curtate coefficient K1 is computed; SPEC E1.  ``a*zp/rp`` is the
 #: correct one, ``a*zc/rp`` the seed's reading (the pins stay where they are).
@@ -27,14 +28,6 @@ K1_DEFINITIONS: dict[str, Callable[[np.ndarray, int, int, np.ndarray], np.ndarra
     "a*zp/rp": lambda a, zp, zc, rp: a * zp / rp,
     "a*zc/rp": lambda a, zp, zc, rp: a * zc / rp,
 }
-
-def choose(name: str, registry, what: str):
-    """Look ``name`` up in a registry dict; the error lists the allowed names."""
-    try:
-        return registry[name]
-    except (KeyError, TypeError):
-        allowed = ", ".join(repr(k) for k in registry)
-        raise ModelInputError(f"{what} = {name!r} is not known; allowed: {allowed}") from None
 
 
 def _array(name: str, value) -> np.ndarray:
@@ -181,8 +174,6 @@ class Relief:
     """How (m1, m2) follow from mu1, mu2, kappa: 'lsq' (seed), 'endpoints' or 'continuous'."""
 
     def __post_init__(self):
-        from .relief import RELIEF_FITS  # the registry lives beside the fits (it imports this module)
-
         choose(self.fit, RELIEF_FITS, "fit")
         try:
             phi1, phi2 = self.working_segment

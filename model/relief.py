@@ -24,7 +24,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .batch import column
-from .params import Relief, choose
+from .errors import choose
 
 __all__ = ["ReliefShape", "RELIEF_FITS", "fit_relief", "relief_offset", "SEGMENT_TOL"]
 
@@ -67,9 +67,8 @@ def _basis(phi, kappa):
     return np.exp(kappa * (phi - np.pi)), np.exp(-kappa * phi)
 
 
-def _two_term(relief: Relief, points, values):
+def _two_term(kappa, points, values):
     """Least squares of (M1, M2) to values at the given points; 2x2 normal equations on the batch."""
-    kappa = relief.exponent
     cols = [_basis(p, kappa) for p in points]
     a11 = sum(u * u for u, _ in cols)
     a12 = sum(u * v for u, v in cols)
@@ -83,19 +82,19 @@ def _two_term(relief: Relief, points, values):
     return (zero, big1, big2), (zero, big1, big2)
 
 
-def _fit_lsq(relief: Relief):
-    phi1, phi2 = relief.working_segment
-    zero = np.zeros_like(relief.root_clearance)
-    return _two_term(relief, (0.0, phi1, phi2, np.pi), (relief.root_clearance, zero, zero, relief.tip_clearance))
+# Every fit takes the plain arrays phi1, phi2 [rad], mu1, mu2 [mm], kappa [1/rad] (each ``()`` or ``(S,)``)
+# and returns the (c0, M1, M2) of the root side and of the tip side.
+
+def _fit_lsq(phi1, phi2, mu1, mu2, kappa):
+    zero = np.zeros_like(mu1)
+    return _two_term(kappa, (0.0, phi1, phi2, np.pi), (mu1, zero, zero, mu2))
 
 
-def _fit_endpoints(relief: Relief):
-    return _two_term(relief, (0.0, np.pi), (relief.root_clearance, relief.tip_clearance))
+def _fit_endpoints(phi1, phi2, mu1, mu2, kappa):
+    return _two_term(kappa, (0.0, np.pi), (mu1, mu2))
 
 
-def _fit_continuous(relief: Relief):
-    phi1, phi2 = relief.working_segment
-    kappa, mu1, mu2 = relief.exponent, relief.root_clearance, relief.tip_clearance
+def _fit_continuous(phi1, phi2, mu1, mu2, kappa):
     e1 = np.exp(-kappa * phi1)
     e2 = np.exp(-kappa * (np.pi - phi2))
     zero = np.zeros_like(e1 * mu1)
@@ -108,16 +107,18 @@ def _fit_continuous(relief: Relief):
 RELIEF_FITS = {"lsq": _fit_lsq, "endpoints": _fit_endpoints, "continuous": _fit_continuous}
 
 
-def fit_relief(relief: Relief) -> ReliefShape:
+def fit_relief(relief) -> ReliefShape:
     """Coefficients of the relief of SPEC section 2 for the whole batch.
 
     Parameters
     ----------
-    relief : Relief
-        mu1, mu2, kappa, phi1, phi2, each ``()`` or ``(S,)``.
+    relief : topomod.model.params.Relief
+        mu1, mu2, kappa, phi1, phi2, each ``()`` or ``(S,)``; its ``fit`` names the entry of
+        ``RELIEF_FITS`` (this module is below params.py, which validates the name against it).
     """
-    root, tip = choose(relief.fit, RELIEF_FITS, "fit")(relief)
     phi1, phi2 = relief.working_segment
+    root, tip = choose(relief.fit, RELIEF_FITS, "fit")(phi1, phi2, relief.root_clearance, relief.tip_clearance,
+                                                      relief.exponent)
     return ReliefShape(phi1=np.asarray(phi1), phi2=np.asarray(phi2), kappa=np.asarray(relief.exponent),
                        root=root, tip=tip, single_form=relief.fit != "continuous")
 
