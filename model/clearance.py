@@ -50,7 +50,7 @@ def closed_form_gap(gear: Gear, mod: Modification, phi, flank, *, root_s=None, l
     if root_s is None:
         root_s = np.sqrt(mesh.shape_factor(gear.k1, phi))
     if lever is None:
-        lever = column(gear.pitch_radius) * np.abs(np.sin(phi)) / root_s
+        lever = np.abs(mesh.force_arm(gear, phi, root_s=root_s))
     g0 = column(mod.equidistant) + column(mod.rotation) * lever
     if np.any(mod.shift != 0):
         g0 = g0 - column(mod.shift) * (1.0 - k1 * np.cos(phi)) / root_s
@@ -84,7 +84,7 @@ def _consistent(gear: Gear, mod: Modification, phase=0.0, extra_gap=None) -> Cle
     phi = mesh.mesh_angles(gear.pins, phase)
     flank = mesh.flank_of(phi)
     root_s = np.sqrt(mesh.shape_factor(gear.k1, phi))
-    arm = column(gear.pitch_radius) * np.sin(phi) / root_s  # l_i, SPEC section 2
+    arm = mesh.force_arm(gear, phi, root_s=root_s)  # l_i, SPEC section 2
     lever = np.abs(arm)
     gap = closed_form_gap(gear, mod, phi, flank, root_s=root_s, lever=lever)
     if extra_gap is not None:

@@ -117,7 +117,7 @@ def first_order_gap(gear: Gear, dev: Deviations, phase=0.0) -> np.ndarray:
     phi = mesh.mesh_angles(gear.pins, phase)
     k1 = column(gear.k1)
     root_s = np.sqrt(mesh.shape_factor(gear.k1, phi))
-    arm = mesh.force_arm(gear, phi)
+    arm = mesh.force_arm(gear, phi, root_s=root_s)
     # unit normal at the contact, from the disc into the pin: (C - P)/(r_p sqrt S), P the pitch point
     nx = np.sin(phi) / root_s
     ny = (np.cos(phi) - k1) / root_s

@@ -32,9 +32,14 @@ def shape_factor(k1, phi) -> np.ndarray:
     return 1.0 + k1**2 - 2.0 * k1 * np.cos(phi)
 
 
-def force_arm(gear: Gear, phi) -> np.ndarray:
-    """Signed force arm l = r'_c*sin(phi)/sqrt(S) about O_c [mm], shape of ``phi`` broadcast with the batch."""
-    return column(gear.pitch_radius) * np.sin(phi) / np.sqrt(shape_factor(gear.k1, phi))
+def force_arm(gear: Gear, phi, *, root_s=None) -> np.ndarray:
+    """Signed force arm l = r'_c*sin(phi)/sqrt(S) about O_c [mm], shape of ``phi`` broadcast with the batch.
+
+    ``root_s`` is sqrt(S(phi)) when the caller has it already (the same numbers, computed once).
+    """
+    if root_s is None:
+        root_s = np.sqrt(shape_factor(gear.k1, phi))
+    return column(gear.pitch_radius) * np.sin(phi) / root_s
 
 
 def flank_of(phi) -> np.ndarray:
