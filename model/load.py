@@ -243,7 +243,7 @@ def _prepare(gear: Gear, material: Material, lever, clearance, torque, phi, hert
                                        pin_radius=r_rp[:, None], eccentricity=ecc[:, None],
                                        **profile)[:, 0]  # the simple method: rho(phi0)
     c2f = HERTZ_CONSTANTS[hertz](compliance, width, reduced_radius(r_rp, rho_ref))
-    return dict(batch=batch, size=size, zp=zp, columns=columns, lev=lev, unit=lev / (ecc * gear.teeth)[:, None],
+    return dict(batch=batch, size=size, zp=zp, columns=columns, lev=lev, unit=lev / flat(gear.pitch_radius)[:, None],
                 clr=np.where(usable, flat2(clearance[..., columns]), np.inf), phi=flat2(phi[..., columns]),
                 torque=flat(torque), alpha=compliance / (np.pi * width),
                 beta=const + np.log(16.0 * r_rp * np.abs(rho_ref) / c2f), compliance=compliance, width=width,
