@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from topomod.model.batch import column
 from topomod.model.mesh import force_arm
 from topomod.model.params import Gear, Modification
 from topomod.model.relief import fit_relief, relief_offset
@@ -48,10 +49,6 @@ def profile_deviation(gear: Gear, mod: Modification, tooth, flank, phi, *, align
                             offset_y=offset_y)
 
 
-def _c(x):
-    """A sample parameter ``()`` or ``(S,)`` as a column against points ``(n,)``."""
-    x = np.asarray(x, float)
-    return x[:, None] if x.ndim == 1 else x
 
 
 def first_order_deviation(gear: Gear, mod: Modification, tooth, flank, phi, *, alignment=0.0, offset_x=0.0,
@@ -63,7 +60,7 @@ def first_order_deviation(gear: Gear, mod: Modification, tooth, flank, phi, *, a
     lever = np.abs(force_arm(gear, phi))
     shape = None if mod.relief is None else fit_relief(mod.relief)
     relief = 0.0 if shape is None else relief_offset(np.broadcast_to(phi, np.shape(lever)), shape)
-    shift_term = _c(mod.shift) * (1.0 - _c(gear.k1) * np.cos(phi)) / np.sqrt(
-        1.0 + _c(gear.k1) ** 2 - 2.0 * _c(gear.k1) * np.cos(phi))
-    return (-_c(mod.rotation) * lever - relief - _c(mod.equidistant) + shift_term
-            + flank * _c(alignment) * lever + _c(offset_x) * nx + _c(offset_y) * ny)
+    shift_term = column(mod.shift) * (1.0 - column(gear.k1) * np.cos(phi)) / np.sqrt(
+        1.0 + column(gear.k1) ** 2 - 2.0 * column(gear.k1) * np.cos(phi))
+    return (-column(mod.rotation) * lever - relief - column(mod.equidistant) + shift_term
+            + flank * column(alignment) * lever + column(offset_x) * nx + column(offset_y) * ny)

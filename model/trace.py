@@ -39,10 +39,9 @@ import warnings
 
 import numpy as np
 
-from .batch import batch_shape
+from .batch import batch_shape, column
 from .errors import ConvergenceWarning, ModelInputError, describe
 from .exact import ClosedProfile, _piece_point, close_profile
-from .mesh import _col
 from .params import Gear, Modification
 from .profile import curve, gear_columns
 
@@ -66,7 +65,7 @@ def profile_parameter(tooth, flank, phi) -> np.ndarray:
 
 def standard_point(gear: Gear, t):
     """Point and outward unit normal of the standard profile at ``t``: (x, y, n_x, n_y) [mm, mm, -, -]."""
-    x, y, dx, dy = curve(t, offset=_col(gear.pin_radius), derivatives=1, **gear_columns(gear))
+    x, y, dx, dy = curve(t, offset=column(gear.pin_radius), derivatives=1, **gear_columns(gear))
     norm = np.hypot(dx, dy)
     return x, y, dy / norm, -dx / norm  # the tangent turned clockwise points out of the disc
 
@@ -226,7 +225,7 @@ def normal_deviation(gear: Gear, mod: Modification, tooth, flank, phi, *, alignm
     qx, qy = np.where(left, mirror_tip(qx, qy), (qx, qy))
     mx, my = np.where(left, mirror_tip(mx, my), (mx, my))
     # start of Newton: the standard right flank of tooth 1 turned by the rotation, to first order
-    sx, sy, dsx, dsy = curve(phi, offset=_col(gear.pin_radius), derivatives=1, **gear_columns(gear))
+    sx, sy, dsx, dsy = curve(phi, offset=column(gear.pin_radius), derivatives=1, **gear_columns(gear))
     turn = col(mod.rotation)  # the right flank turns counterclockwise: displacement rotation * (-y, x)
     with np.errstate(divide="ignore", invalid="ignore"):
         guess = phi - _cross(sx - turn * sy - qx, sy + turn * sx - qy, mx, my) / _cross(dsx, dsy, mx, my)
