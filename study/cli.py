@@ -73,7 +73,10 @@ def cmd_evaluate(args) -> int:
 
     study = load_study(args.study, args.overrides)
     record = summary(study, evaluate_study(study))
-    print(to_json(record), end="") if args.json else print(_format_text(record))
+    if args.json:
+        print(to_json(record), end="")
+    else:
+        print(_format_text(record))
     return EXIT_OK
 
 
@@ -277,24 +280,21 @@ def _setup_run(p):
     _add_executor(p)
 
 
-def _halfwidth(text: str) -> float:
-    try:
-        value = float(text)
-    except ValueError:
-        value = float("nan")
-    if not 0 < value < 0.5:
-        raise argparse.ArgumentTypeError(f"--stop-halfwidth {text!r} must be a number in (0, 0.5)")
-    return value
+def _open_interval(option: str, high: float, what: str):
+    """argparse type: a number in (0, ``high``); the error names ``option`` and says ``what`` is allowed."""
+    def parse(text: str) -> float:
+        try:
+            value = float(text)
+        except ValueError:
+            value = float("nan")
+        if not 0 < value < high:
+            raise argparse.ArgumentTypeError(f"{option} {text!r} must be {what}")
+        return value
+    return parse
 
 
-def _seconds(text: str) -> float:
-    try:
-        value = float(text)
-    except ValueError:
-        value = float("nan")
-    if not 0 < value < math.inf:
-        raise argparse.ArgumentTypeError(f"--scheduler-timeout {text!r} must be a number of seconds > 0")
-    return value
+_halfwidth = _open_interval("--stop-halfwidth", 0.5, "a number in (0, 0.5)")
+_seconds = _open_interval("--scheduler-timeout", math.inf, "a number of seconds > 0")
 
 
 def _add_executor(p):
@@ -420,7 +420,7 @@ def main(argv=None) -> int:
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
         return EXIT_PIPE
     except KeyboardInterrupt:
-        print("topomod: interrupted (Ctrl-C); files being written were not left behind", file=sys.stderr)
+        print("topomod: interrupted (Ctrl-C)", file=sys.stderr)
         return EXIT_INTERRUPTED
     except ImportError as exc:  # an optional dependency (dask) is missing
         print(f"topomod: error: {exc}", file=sys.stderr)

@@ -145,7 +145,7 @@ def _torque_angle(study, result: StageResult, points: int) -> tuple[pd.DataFrame
                           "disc_torque_Nm": np.sign(frac) * disc / 1e3, "angle_arcmin": angle * ARCMIN_PER_RAD})
     band = opts.lost_motion_band * load.rated_output_torque
     marks = {"band": opts.lost_motion_band, "band_output_torque_Nm": band / 1e3,
-             "band_disc_torque_Nm": band * load.disc_share / 1e3,
+             "band_disc_torque_Nm": load.band_disc_torque(opts.lost_motion_band) / 1e3,
              "angle_plus_arcmin": _float((clr.free_angle[0] + result.windup_band[0] + result.play) * ARCMIN_PER_RAD),
              "angle_minus_arcmin": _float(-(clr.free_angle[1] + result.windup_band[1] + result.play) * ARCMIN_PER_RAD),
              "lost_motion_arcmin": _float(result.lost_motion * ARCMIN_PER_RAD),
