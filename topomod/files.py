@@ -34,13 +34,11 @@ def folder_mode() -> int:
     return 0o777 & ~_umask()
 
 
-def write_atomic(path, data: bytes | str, *, encoding: str = "utf-8", newline: str | None = None) -> Path:
-    """Write ``data`` (text is encoded, with ``newline`` translation as ``open`` does) to ``path`` atomically."""
+def write_atomic(path, data: bytes | str) -> Path:
+    """Write ``data`` (text as UTF-8, line ends as given) to ``path`` atomically."""
     path = Path(path)
     if isinstance(data, str):
-        if newline not in (None, "", "\n"):
-            data = data.replace("\n", newline)
-        data = data.encode(encoding)
+        data = data.encode("utf-8")
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
     try:
