@@ -17,6 +17,7 @@ dependencies:
   - nlopt>=2.8
   - h5py>=3.11
   - tqdm>=4.66
+  - numba>=0.60
   # test
   - pytest>=8.0
   - hypothesis>=6.100

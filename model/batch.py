@@ -13,6 +13,7 @@ constant, independent of the number of workers, so results never depend on it.
 from __future__ import annotations
 
 import dataclasses
+import math
 
 import numpy as np
 
@@ -43,7 +44,7 @@ def batch_shape(*objs) -> tuple:
 
 def batch_size(batch: tuple) -> int:
     """Number of samples n of a batch shape ``()`` (one sample) or ``(S,)``."""
-    return int(np.prod(batch)) if batch else 1
+    return math.prod(batch)  # math.prod(()) = 1
 
 
 def column(x) -> np.ndarray:

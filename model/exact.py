@@ -214,9 +214,7 @@ def _flank_cuts(motion: dict, kappa, coef, phi1, phi2, w: float):
     # root: keep angle < 0, i.e. x < 0
     r0, r1, root_side = crossing(0.0, -1.0)
     if np.any(t0 <= 0) or np.any(r1 <= 0):
-        bad = motion["rotation"][(t0 <= 0) | (r1 <= 0)]
-        raise GeometryError(f"rotation = {describe(bad)} rad turns a flank past the neighbouring axis; "
-                            f"allowed: |rotation| < pi/z_c = {w:.4g} rad")
+        refuse_rotation(motion["rotation"][(t0 <= 0) | (r1 <= 0)], w)
     phi_hi = np.full(size, np.pi)
     need = t1 < 0
     if need.any():
@@ -226,6 +224,12 @@ def _flank_cuts(motion: dict, kappa, coef, phi1, phi2, w: float):
     if need.any():
         phi_lo[need] = _bracketed(root_side, need, args, size, start=0.0)
     return phi_lo, phi_hi
+
+
+def refuse_rotation(rotation, w: float):
+    """Raise the GeometryError of a rotation that turns a flank past the neighbouring axis (``w`` = pi/z_c)."""
+    raise GeometryError(f"rotation = {describe(rotation)} rad turns a flank past the neighbouring axis; "
+                        f"allowed: |rotation| < pi/z_c = {w:.4g} rad")
 
 
 def _piece_limits(phi_lo, phi_hi, phi1, phi2, *, has_relief: bool):

@@ -40,12 +40,13 @@ import warnings
 import numpy as np
 
 from .batch import batch_shape, column
-from .errors import ConvergenceWarning, ModelInputError, describe
+from .errors import ConvergenceWarning, ModelInputError, choose, describe
 from .exact import ClosedProfile, _piece_point, close_profile
 from .params import Gear, Modification
 from .profile import curve, gear_columns
+from .trace_kernel import deviation_kernel
 
-__all__ = ["profile_parameter", "standard_point", "normal_deviation", "PARAM_TOL", "MAX_ITERATIONS"]
+__all__ = ["profile_parameter", "standard_point", "normal_deviation", "ENGINES", "PARAM_TOL", "MAX_ITERATIONS"]
 
 #: Newton on the flank parameter stops after a step below this [rad]: quadratic convergence leaves an
 #: error of order |f''/2f'| step^2 (~1e-11 rad), and s is taken at the stepped parameter to first order
@@ -165,8 +166,12 @@ def _piece_hits(qx, qy, mx, my, guess, prof: ClosedProfile, rows):
     return s_out, converged
 
 
+#: Implementations of :func:`normal_deviation`: the compiled kernel (the default) and the numpy reference.
+ENGINES = ("compiled", "numpy")
+
+
 def normal_deviation(gear: Gear, mod: Modification, tooth, flank, phi, *, alignment=0.0, offset_x=0.0,
-                     offset_y=0.0) -> np.ndarray:
+                     offset_y=0.0, engine: str = "compiled") -> np.ndarray:
     """Exact normal deviation [mm] of a modified, aligned, offset disc from the standard profile, ISO sign.
 
     Parameters
@@ -179,6 +184,10 @@ def normal_deviation(gear: Gear, mod: Modification, tooth, flank, phi, *, alignm
         Clockwise turn alpha of the disc on the measuring machine [rad].
     offset_x, offset_y : ``()`` or ``(S,)``
         Mounting eccentricity (e_x, e_y) of the disc centre [mm].
+    engine : ``"compiled"`` or ``"numpy"``
+        The numba kernel of :mod:`topomod.model.trace_kernel` (the same steps per sample and point,
+        about 100x faster on the sampler's small batches) or the numpy implementation of this module,
+        the reference it is tested against.
 
     Returns
     -------
@@ -198,8 +207,25 @@ def normal_deviation(gear: Gear, mod: Modification, tooth, flank, phi, *, alignm
     if not np.all(np.isin(flank, (-1, 1))):
         raise ModelInputError(f"flank = {describe(flank[~np.isin(flank, (-1, 1))])} is not allowed; "
                               f"allowed: +1 (right) or -1 (left)")
+    choose(engine, dict.fromkeys(ENGINES), "engine")
     alignment, offset_x, offset_y = (np.asarray(v, float) for v in (alignment, offset_x, offset_y))
     batch = np.broadcast_shapes(batch_shape(gear, mod), alignment.shape, offset_x.shape, offset_y.shape)
+    if engine == "compiled":
+        best, ok = deviation_kernel(gear, mod, tooth, flank, phi, alignment, offset_x, offset_y, batch,
+                                    param_tol=PARAM_TOL, bracket_tol=BRACKET_TOL, max_iter=MAX_ITERATIONS)
+    else:
+        best, ok = _numpy_deviation(gear, mod, tooth, flank, phi, alignment, offset_x, offset_y, batch)
+    missing = np.isnan(best) | ~ok
+    if missing.any():
+        warnings.warn(f"the normal line of {int(missing.sum())} of {missing.size} (sample, point) pairs met "
+                      f"no part of the closed profile (or its Newton did not converge): NaN",
+                      ConvergenceWarning, stacklevel=2)
+        best = np.where(ok, best, np.nan)
+    return best.reshape(batch + (phi.size,))
+
+
+def _numpy_deviation(gear, mod, tooth, flank, phi, alignment, offset_x, offset_y, batch):
+    """The deviations and Newton flags ``(n, points)`` of :func:`normal_deviation` in numpy (the reference)."""
     size = int(np.prod(batch)) if batch else 1
     prof = close_profile(gear, mod)
     rows = np.arange(size) if prof.radius.size == size else np.zeros(size, int)
@@ -256,10 +282,4 @@ def normal_deviation(gear: Gear, mod: Modification, tooth, flank, phi, *, alignm
         s_img, ok_img, old = s_img[:, 0], ok_img[:, 0], best[need]
         best[need] = np.where(np.isnan(old) | (np.abs(s_img) < np.abs(old)), s_img, old)
         ok[need] &= ok_img
-    missing = np.isnan(best) | ~ok
-    if missing.any():
-        warnings.warn(f"the normal line of {int(missing.sum())} of {missing.size} (sample, point) pairs met "
-                      f"no part of the closed profile (or its Newton did not converge): NaN",
-                      ConvergenceWarning, stacklevel=2)
-        best = np.where(ok, best, np.nan)
-    return best.reshape(batch + (phi.size,))
+    return best, ok
