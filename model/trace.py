@@ -210,11 +210,15 @@ def normal_deviation(gear: Gear, mod: Modification, tooth, flank, phi, *, alignm
     choose(engine, dict.fromkeys(ENGINES), "engine")
     alignment, offset_x, offset_y = (np.asarray(v, float) for v in (alignment, offset_x, offset_y))
     batch = np.broadcast_shapes(batch_shape(gear, mod), alignment.shape, offset_x.shape, offset_y.shape)
+    # the nominal point and normal of every trace point, and the standard right flank of tooth 1 at its phi
+    # (where Newton starts), ``(n,)`` or ``(S, n)`` each
+    standard = (*standard_point(gear, profile_parameter(tooth, flank, phi)),
+                *curve(phi, offset=column(gear.pin_radius), derivatives=1, **gear_columns(gear)))
     if engine == "compiled":
-        best, ok = deviation_kernel(gear, mod, tooth, flank, phi, alignment, offset_x, offset_y, batch,
+        best, ok = deviation_kernel(gear, mod, tooth, flank, phi, standard, alignment, offset_x, offset_y, batch,
                                     param_tol=PARAM_TOL, bracket_tol=BRACKET_TOL, max_iter=MAX_ITERATIONS)
     else:
-        best, ok = _numpy_deviation(gear, mod, tooth, flank, phi, alignment, offset_x, offset_y, batch)
+        best, ok = _numpy_deviation(gear, mod, tooth, flank, phi, standard, alignment, offset_x, offset_y, batch)
     missing = np.isnan(best) | ~ok
     if missing.any():
         warnings.warn(f"the normal line of {int(missing.sum())} of {missing.size} (sample, point) pairs met "
@@ -224,14 +228,14 @@ def normal_deviation(gear: Gear, mod: Modification, tooth, flank, phi, *, alignm
     return best.reshape(batch + (phi.size,))
 
 
-def _numpy_deviation(gear, mod, tooth, flank, phi, alignment, offset_x, offset_y, batch):
+def _numpy_deviation(gear, mod, tooth, flank, phi, standard, alignment, offset_x, offset_y, batch):
     """The deviations and Newton flags ``(n, points)`` of :func:`normal_deviation` in numpy (the reference)."""
     size = int(np.prod(batch)) if batch else 1
     prof = close_profile(gear, mod)
     rows = np.arange(size) if prof.radius.size == size else np.zeros(size, int)
 
     # nominal point and normal (standard profile of the whole batch), in the measuring frame
-    px, py, nx, ny = standard_point(gear, profile_parameter(tooth, flank, phi))
+    px, py, nx, ny, sx, sy, dsx, dsy = standard
     col = lambda v: np.broadcast_to(np.asarray(v, float), batch).reshape(size, 1)
     full = lambda v: np.broadcast_to(v, (size, phi.size))
     px, py, nx, ny = (full(v.reshape(-1, phi.size) if np.ndim(v) > 1 else v) for v in (px, py, nx, ny))
@@ -251,7 +255,6 @@ def _numpy_deviation(gear, mod, tooth, flank, phi, alignment, offset_x, offset_y
     qx, qy = np.where(left, mirror_tip(qx, qy), (qx, qy))
     mx, my = np.where(left, mirror_tip(mx, my), (mx, my))
     # start of Newton: the standard right flank of tooth 1 turned by the rotation, to first order
-    sx, sy, dsx, dsy = curve(phi, offset=column(gear.pin_radius), derivatives=1, **gear_columns(gear))
     turn = col(mod.rotation)  # the right flank turns counterclockwise: displacement rotation * (-y, x)
     with np.errstate(divide="ignore", invalid="ignore"):
         guess = phi - _cross(sx - turn * sy - qx, sy + turn * sx - qy, mx, my) / _cross(dsx, dsy, mx, my)

@@ -25,7 +25,6 @@ import numpy as np
 
 from .batch import batch_shape, batch_size, flatten
 from .exact import CROSSING_ITERATIONS, _generating_motion, _relief_pieces, refuse_rotation
-from .params import K1_DEFINITIONS
 from .relief import SEGMENT_TOL
 
 __all__ = ["deviation_kernel"]
@@ -216,9 +215,10 @@ def _kernel(motion, kappa, coef, phi1, phi2, has_relief, standard, rows, alignme
     """Deviations ``out`` (S, n) and Newton flags ``ok`` (S, n) of S samples at n points.
 
     ``motion`` (D, 6): radius, eccentricity, K1', i_H, rotation, base of the generating motion;
-    ``kappa``, ``phi1``, ``phi2`` (D,) and ``coef`` (D, 3, 3): the relief; ``standard`` (D, 4): radius,
-    eccentricity, K1 and pin radius of the standard profile, for the D designs; sample s has design
-    ``rows[s]`` and its own alignment and offsets (S,).  ``geometry_ok`` (S,) is False where the
+    ``kappa``, ``phi1``, ``phi2`` (D,) and ``coef`` (D, 3, 3): the relief, for the D designs; sample s
+    has design ``rows[s]`` and its own alignment and offsets (S,).  ``standard`` (G, n, 8), G = 1 or S:
+    the standard point and outward normal of each trace point and the standard right flank of tooth 1
+    (point, tangent) at its phi, the start of Newton.  ``geometry_ok`` (S,) is False where the
     rotation turns a flank past the neighbouring axis (that sample's row is NaN)."""
     size, n = out.shape
     w = math.pi / teeth
@@ -235,13 +235,10 @@ def _kernel(motion, kappa, coef, phi1, phi2, has_relief, standard, rows, alignme
             for i in range(n):
                 out[s_, i], ok[s_, i] = math.nan, False
             continue
-        std_radius, std_ecc, std_k1, pin_radius = standard[r, 0], standard[r, 1], standard[r, 2], standard[r, 3]
+        g = 0 if standard.shape[0] == 1 else s_
         for i in range(n):
             right = flank[i] > 0
-            t = 2.0 * math.pi * (tooth[i] - 1) + (phi[i] if right else 2.0 * math.pi - phi[i])
-            px, py, dx, dy = _curve(t, std_radius, std_ecc, std_k1, ratio, pin_radius, 0.0, 0.0)
-            norm = math.hypot(dx, dy)
-            nx, ny = dy / norm, -dx / norm
+            px, py, nx, ny, sx, sy, dsx, dsy = standard[g, i]
             # into the disc frame (offset off, alignment turned back), onto tooth 1 (clockwise turn by back)
             back = -alignment[s_] + 2.0 * math.pi * (tooth[i] - 1) / teeth
             c, s = math.cos(back), math.sin(back)
@@ -253,7 +250,6 @@ def _kernel(motion, kappa, coef, phi1, phi2, has_relief, standard, rows, alignme
                 qx, qy = 2.0 * d * ux - qx, 2.0 * d * uy - qy
                 d = mx * ux + my * uy
                 mx, my = 2.0 * d * ux - mx, 2.0 * d * uy - my
-            sx, sy, dsx, dsy = _curve(phi[i], std_radius, std_ecc, std_k1, ratio, pin_radius, 0.0, 0.0)
             turn = mot[4]
             num = (sx - turn * sy - qx) * my - (sy + turn * sx - qy) * mx
             den = dsx * my - dsy * mx
@@ -286,27 +282,29 @@ def _kernel(motion, kappa, coef, phi1, phi2, has_relief, standard, rows, alignme
             out[s_, i], ok[s_, i] = best, good
 
 
-def deviation_kernel(gear, mod, tooth, flank, phi, alignment, offset_x, offset_y, batch: tuple, *, param_tol: float,
-                     bracket_tol: float, max_iter: int):
+def deviation_kernel(gear, mod, tooth, flank, phi, standard, alignment, offset_x, offset_y, batch: tuple, *,
+                     param_tol: float, bracket_tol: float, max_iter: int):
     """:func:`topomod.model.trace.normal_deviation` by the compiled kernel, on validated inputs.
 
-    ``batch`` is the broadcast batch shape of the call (of size n).  Returns the deviations and the
-    Newton flags, ``(n, points)`` each; raises GeometryError as :func:`topomod.model.exact.close_profile`.
+    ``standard`` holds the standard point and normal of every trace point and the standard right flank
+    of tooth 1 (point, tangent) at its phi, 8 arrays ``(points,)`` or ``(S, points)`` (computed by the
+    caller with model.trace.standard_point and model.profile.curve); ``batch`` is the broadcast batch
+    shape of the call (of size n).  Returns the deviations and the Newton flags, ``(n, points)`` each;
+    raises GeometryError as :func:`topomod.model.exact.close_profile`.
     """
     size = batch_size(batch)
     design = batch_shape(gear, mod)
     motion = _generating_motion(gear, mod, design)
     kappa, coef, phi1, phi2 = _relief_pieces(mod, design)
-    k1 = K1_DEFINITIONS[gear.k1_definition](gear.eccentricity, gear.pins, gear.teeth, gear.pin_circle_radius)
-    standard = np.column_stack([flatten(v, design) for v in (gear.pin_circle_radius, gear.eccentricity, k1,
-                                                              gear.pin_radius)])
+    standard = np.stack(np.broadcast_arrays(*standard), axis=-1).reshape(-1, phi.size, 8)  # G = 1 unless batched
     columns = np.column_stack([motion["radius"], motion["ecc"], motion["k1"], np.full(motion["k1"].size, motion["ratio"]),
                                motion["rotation"], motion["base"]])
     rows = np.arange(size) if motion["radius"].size == size else np.zeros(size, np.int64)
     per_call = [np.ascontiguousarray(flatten(v, batch)) for v in (alignment, offset_x, offset_y)]
     out, ok = np.empty((size, phi.size)), np.empty((size, phi.size), bool)
     geometry_ok = np.empty(size, bool)
-    _kernel(columns, kappa, np.ascontiguousarray(coef), phi1, phi2, mod.relief is not None, standard, rows, *per_call,
+    _kernel(columns, kappa, np.ascontiguousarray(coef), phi1, phi2, mod.relief is not None,
+            np.ascontiguousarray(standard), rows, *per_call,
             np.asarray(tooth, np.int64), np.asarray(flank, np.int64), np.ascontiguousarray(phi, float),
             int(gear.teeth), float(param_tol), float(bracket_tol), int(max_iter), out, ok, geometry_ok)
     if not geometry_ok.all():
