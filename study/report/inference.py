@@ -37,6 +37,11 @@ MAP_GAP = 1.0
 #: Standard error taken for the best log posterior of a chain: posterior draws lie about chi^2_d / 2 below the
 #: mode, and the best of a few thousand effective draws comes within a few tenths of it, varying by about this.
 BEST_LOG_POSTERIOR_SE = 0.5
+#: The MAP point is where a local optimiser stopped, and its last digits follow the floating-point path: the
+#: compiled and the numpy observation model, agreeing to 1e-14 mm, gave MAP points up to 0.005 posterior sd
+#: apart (and log posteriors 1e-5 apart).  It is printed, and compared by the golden test, as an estimate with
+#: this error: a fraction of each parameter's posterior sd, and an absolute error of its log posterior.
+MAP_SE_SD, MAP_LOG_POSTERIOR_SE = 0.01, 0.01
 #: Estimates this many standard errors from a threshold may fall on its other side in a rerun (the alternatives
 #: of a word decided by an estimate, :func:`topomod.study.report.render._choice`).
 BORDERLINE_SE = 5.0
@@ -187,7 +192,7 @@ def _sampler_blocks(rec) -> list:
                         f"({choice(names[k], near_max) if names else '-'})"],
             ["chain length / tau_max", text_ratio],
             ["status", choice(d["status"], statuses)],
-            ["log posterior at the MAP point", num(r["map_log_posterior"], ".2f")],
+            ["log posterior at the MAP point", estimate(r["map_log_posterior"], MAP_LOG_POSTERIOR_SE, ".2f")],
             ["best log posterior in the chain", estimate(best, BEST_LOG_POSTERIOR_SE, ".2f")]]
     blocks = [
         ("h", 3, "Sampler and diagnostics"),
@@ -251,7 +256,8 @@ def _parameter_blocks(rec) -> list:
         row = [name, prior["describe"], estimate(p.get("mean"), se_mean(sd, n_eff), spec),
                estimate(p.get("sd"), se_sd(sd, n_eff), spec), *(estimate(p.get(k), quantile_se[name][k], spec)
                                                               for k in ("q05", "q50", "q95")),
-               num(map_.get(name), spec), estimate(ratio, ratio_se[name], ".3f"), _informed_cell(p, ratio, ratio_se[name])]
+               estimate(map_.get(name), MAP_SE_SD * p["sd"] if p.get("sd") else None, spec),
+               estimate(ratio, ratio_se[name], ".3f"), _informed_cell(p, ratio, ratio_se[name])]
         rows.append(row + ([num(truths[name], spec)] if shown else []))
     head = ["parameter", "prior", "mean", "sd", "5 %", "50 %", "95 %", "MAP", "sd / prior sd", "informed"]
     blocks = [
