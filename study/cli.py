@@ -9,12 +9,14 @@ allocation found is still written, marked), 1 a closed output pipe.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import math
 import sys
 from pathlib import Path
 
 from topomod.files import to_json
+from topomod.locks import output_lock
 from topomod.model.errors import ModelInputError
 from topomod.study.tolerance.executors import SCHEDULER_TIMEOUT
 
@@ -90,15 +92,16 @@ def cmd_run(args) -> int:
     seed = study.monte_carlo.seed if args.seed is None else args.seed
     run = mf.run_id(study, seed)
     out = args.out if args.out is not None else Path("reports") / study.name / run
-    if out.exists() and (not out.is_dir() or any(out.iterdir())):
-        raise ModelInputError(f"--out {out} exists and is {'not a folder' if not out.is_dir() else 'not empty'}; "
-                              f"choose a new folder")
-    from topomod.study.tolerance.executors import make_executor
+    with output_lock(out, command="topomod run"):  # one writer per report folder
+        if out.exists() and (not out.is_dir() or any(out.iterdir())):
+            raise ModelInputError(f"--out {out} exists and is {'not a folder' if not out.is_dir() else 'not empty'}; "
+                                  f"choose a new folder")
+        from topomod.study.tolerance.executors import make_executor
 
-    with make_executor(args.workers, args.scheduler, args.scheduler_timeout) as executor:
-        records = build_records(study, fast=args.fast, seed=seed, executor=executor)
-    manifest = mf.build_manifest(study, seed=seed, command=mf.command_line(args.argv), run=run, fast=args.fast)
-    path = write_report(records, out, manifest)
+        with make_executor(args.workers, args.scheduler, args.scheduler_timeout) as executor:
+            records = build_records(study, fast=args.fast, seed=seed, executor=executor)
+        manifest = mf.build_manifest(study, seed=seed, command=mf.command_line(args.argv), run=run, fast=args.fast)
+        path = write_report(records, out, manifest)
     print(f"report: {path / 'index.html'}")
     print(f"        {path / 'report.md'}")
     return EXIT_OK
@@ -156,12 +159,14 @@ def cmd_allocate(args) -> int:
     if not study.requirements:
         raise ModelInputError(f"{args.study} has no [requirements]; the allocation needs at least one")
     seed = study.monte_carlo.seed if args.seed is None else args.seed
-    with make_executor(args.workers, args.scheduler, args.scheduler_timeout) as executor:
-        result = allocate(study, seed=seed, executor=executor)
-    record = result.to_dict()
-    text = mf.dumps(record)
-    if args.out is not None:
-        mf.write_text_atomic(args.out, text)
+    lock = contextlib.nullcontext() if args.out is None else output_lock(args.out, command="topomod allocate")
+    with lock:  # one writer per --out file, from the start of the computing to the write
+        with make_executor(args.workers, args.scheduler, args.scheduler_timeout) as executor:
+            result = allocate(study, seed=seed, executor=executor)
+        record = result.to_dict()
+        text = mf.dumps(record)
+        if args.out is not None:
+            mf.write_text_atomic(args.out, text)
     if args.json:
         print(text, end="")
     else:
@@ -209,7 +214,8 @@ def cmd_simulate(args) -> int:
     meta = {k: (v if isinstance(v, str) else json.dumps(v)) for k, v in meta.items()}
     meta["command"] = " ".join(mf.command_line(args.argv))
     meta["code"] = json.dumps(mf.git_commit())
-    (write_profile_csv if args.kind == "profile" else write_lost_motion_csv)(args.out, data, meta)
+    with output_lock(args.out, command="topomod simulate"):
+        (write_profile_csv if args.kind == "profile" else write_lost_motion_csv)(args.out, data, meta)
     print(f"wrote {args.out}")
     return EXIT_OK
 
@@ -225,11 +231,12 @@ def cmd_fit(args) -> int:
         raise ModelInputError("fit needs --data FILE.csv (or [inference.data] files = [...] in the study)")
     out = args.out if args.out is not None else Path("reports") / study.name / "fit"
     chain = out / "chain.h5"
-    if chain.exists() and not args.resume:
-        raise ModelInputError(f"{chain} holds a previous chain; use --resume to continue it or choose --out")
-    outcome = fit_study(study, paths, kind=args.kind, walkers=args.walkers, steps=args.steps, seed=args.seed,
-                        out_dir=out, resume=args.resume, progress=sys.stderr.isatty())
-    mf.write_text_atomic(out / "fit.json", mf.dumps(outcome.record))
+    with output_lock(out, command="topomod fit"):  # one writer per chain: checked, sampled and recorded under it
+        if chain.exists() and not args.resume:
+            raise ModelInputError(f"{chain} holds a previous chain; use --resume to continue it or choose --out")
+        outcome = fit_study(study, paths, kind=args.kind, walkers=args.walkers, steps=args.steps, seed=args.seed,
+                            out_dir=out, resume=args.resume, progress=sys.stderr.isatty())
+        mf.write_text_atomic(out / "fit.json", mf.dumps(outcome.record))
     if args.json:
         print(to_json(outcome.record), end="")
         return EXIT_OK

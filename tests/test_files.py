@@ -43,3 +43,35 @@ def test_json_encodes_numpy_and_non_finite_values_as_null():
               "nested": [{"x": -math.inf}]}
     assert json.loads(to_json(record)) == {"tau": [1.5, None], "n": 3, "p": None, "ok": True, "nested": [{"x": None}]}
     assert plain((1, np.float64(2.0))) == [1, 2.0]
+
+
+def test_replacing_gives_unique_temporary_names_beside_the_target_and_renames_on_success(tmp_path):
+    from topomod.files import replacing
+
+    target = tmp_path / "chain.h5"
+    with replacing(target) as first, replacing(target) as second:  # two writers at once never share a name
+        assert first != second and first.parent == second.parent == tmp_path
+        assert first.name.startswith(".chain.h5.") and first.name.endswith(".tmp") and first.exists()
+        first.write_bytes(b"one")
+        second.write_bytes(b"two")
+    assert target.read_bytes() == b"one" and [p.name for p in tmp_path.iterdir()] == ["chain.h5"]
+    assert stat.S_IMODE(target.stat().st_mode) == 0o666 & ~_umask()
+
+
+@pytest.mark.parametrize("exc", [OSError(28, "No space left on device"), KeyboardInterrupt()])
+def test_replacing_removes_its_temporary_file_on_any_failure(tmp_path, exc):
+    from topomod.files import replacing
+
+    target = tmp_path / "chain.h5"
+    target.write_bytes(b"old")
+    with pytest.raises(type(exc)):
+        with replacing(target) as tmp:
+            tmp.write_bytes(b"half")
+            raise exc
+    assert target.read_bytes() == b"old" and [p.name for p in tmp_path.iterdir()] == ["chain.h5"]
+
+
+def _umask() -> int:
+    umask = os.umask(0)
+    os.umask(umask)
+    return umask

@@ -5,17 +5,19 @@ over the target, so a reader never sees a half-written file and a failure (full 
 file or nothing, and no temporary file.  The file gets the mode an ordinary ``open`` would give it (0666
 less the umask, 0644 by default), not ``mkstemp``'s private 0600.  :func:`to_json` is the one JSON
 encoding: NumPy scalars and arrays as Python numbers and lists, NaN and infinities as null.
+:func:`replacing` is the same write for a library that needs a file name (h5py): it yields the temporary path.
 """
 
 from __future__ import annotations
 
+import contextlib
 import json
 import math
 import os
 import tempfile
 from pathlib import Path
 
-__all__ = ["write_atomic", "to_json", "plain", "file_mode", "folder_mode"]
+__all__ = ["write_atomic", "replacing", "to_json", "plain", "file_mode", "folder_mode"]
 
 
 def _umask() -> int:
@@ -34,23 +36,34 @@ def folder_mode() -> int:
     return 0o777 & ~_umask()
 
 
-def write_atomic(path, data: bytes | str) -> Path:
-    """Write ``data`` (text as UTF-8, line ends as given) to ``path`` atomically."""
+@contextlib.contextmanager
+def replacing(path):
+    """Yield a uniquely named temporary path beside ``path`` (an empty file: ``.<name>.<random>.tmp``); when the
+    block ends cleanly the file is fsync'ed, given the mode of an ordinary file and renamed over ``path``; on any
+    exception (also Ctrl-C) it is removed and ``path`` is left as it was."""
     path = Path(path)
-    if isinstance(data, str):
-        data = data.encode("utf-8")
     path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    fd, name = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    os.close(fd)
+    tmp = Path(name)
     try:
-        with os.fdopen(fd, "wb") as fh:
-            fh.write(data)
-            fh.flush()
+        yield tmp
+        with open(tmp, "rb") as fh:
             os.fsync(fh.fileno())
         os.chmod(tmp, file_mode())
         os.replace(tmp, path)
     except BaseException:
-        Path(tmp).unlink(missing_ok=True)
+        tmp.unlink(missing_ok=True)
         raise
+
+
+def write_atomic(path, data: bytes | str) -> Path:
+    """Write ``data`` (text as UTF-8, line ends as given) to ``path`` atomically (:func:`replacing`)."""
+    path = Path(path)
+    if isinstance(data, str):
+        data = data.encode("utf-8")
+    with replacing(path) as tmp, open(tmp, "wb") as fh:
+        fh.write(data)
     return path
 
 
