@@ -8,7 +8,10 @@ section 0.  NaN policy: NaN and infinite values are refused, never dropped.  Eve
 
 from __future__ import annotations
 
+import codecs
 import csv
+import hashlib
+import math
 import re
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -21,8 +24,9 @@ from topomod.model.params import Gear, choose
 from topomod.model.profile import curve
 from topomod.model.units import RAD_PER_ARCSEC
 
-__all__ = ["DataError", "ProfileData", "LostMotionData", "LAYOUTS", "OPTIONAL", "KINDS", "MIN_ROWS",
-           "MAX_POINT_DEVIATION", "read_data", "project_points", "write_profile_csv", "write_lost_motion_csv"]
+__all__ = ["DataError", "ProfileData", "LostMotionData", "LAYOUTS", "OPTIONAL", "KINDS", "MIN_ROWS", "MAX_ROWS",
+           "MAX_FILE_BYTES", "MAX_LINE_BYTES", "MAX_METADATA", "MAX_POINT_DEVIATION", "MAX_LOST_MOTION_ANGLE",
+           "read_data", "project_points", "write_profile_csv", "write_lost_motion_csv"]
 
 #: Columns of each layout with their unit or values; data/schema.md describes them (a test checks it agrees).
 LAYOUTS: dict[str, dict[str, str]] = {
@@ -34,8 +38,23 @@ OPTIONAL = {"branch"}  # columns that may be left out
 #: The kind of data each layout gives: ``read_data(kind=...)`` confirms one of these.
 KINDS = {"profile": ("trace", "points"), "lost-motion": ("lost-motion",)}
 MIN_ROWS = 10  # fewest data rows of a file
-#: A measured point farther than this from the standard profile is refused (wrong gear or frame) [mm].
+#: Most data rows of a file: a million (a trace of 39 teeth x 2 flanks x 12 800 points; the arrays kept take 33 MB
+#: for a trace, and the fit evaluates every walker on every point); more are refused at the first row too many.
+MAX_ROWS = 1_000_000
+#: Largest file [bytes], 200 MB (a million trace rows take ~37 MB): a larger one is refused before it is read.
+MAX_FILE_BYTES = 200_000_000
+#: Longest line [bytes], so that one line cannot fill the memory (a file with no line break).
+MAX_LINE_BYTES = 65_536
+#: Most ``# key: value`` metadata lines of a file.
+MAX_METADATA = 1000
+#: Rows read before they are converted: the text of at most this many rows is held at a time.
+CHUNK_ROWS = 8192
+#: A measured point farther than this from the standard profile is physically impossible (wrong gear, frame or
+#: unit) and refused: a trace's |deviation_um| above 1000 um, a point cloud's point farther than 1 mm [mm].
 MAX_POINT_DEVIATION = 1.0
+#: Largest |angle_arcsec| of a lost-motion reading: 1 degree (lost motion and wind-up of a reducer at its rated
+#: torque are a few arcmin) [arcsec].
+MAX_LOST_MOTION_ANGLE = 3600.0
 
 _FLANKS = {"right": 1, "left": -1}
 _BRANCHES = {"loading": 1, "unloading": -1}
@@ -69,6 +88,8 @@ class ProfileData:
     """File the data were read from, or None."""
     source: str = "trace"
     """'trace' (deviations given) or 'points' (projected from a point cloud)."""
+    sha256: str | None = None
+    """sha256 (hex) of the bytes of the file read, None when not read from a file."""
 
     def __post_init__(self):
         _arrays(self, lambda d: d.source in ("trace", "points") and np.isin(d.flank, (-1, 1)).all()
@@ -91,6 +112,8 @@ class LostMotionData:
     """``# key: value`` lines of the file (strings)."""
     path: Path | None = None
     """File the data were read from, or None."""
+    sha256: str | None = None
+    """sha256 (hex) of the bytes of the file read, None when not read from a file."""
 
     def __post_init__(self):
         _arrays(self, lambda d: np.isfinite(d.torque).all() and np.isfinite(d.angle).all()
@@ -109,77 +132,291 @@ def _arrays(obj, ok, needs, **dtypes):
 
 
 # -- reading --------------------------------------------------------------------------------------------
+class _Bad(Exception):
+    """A field that cannot be read: the message says why (the reader adds file, line and column)."""
+
+
+def _number(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise _Bad(f"{text!r} is not a number") from None
+    if not math.isfinite(value):
+        raise _Bad(f"{text!r} is not finite (NaN policy: NaN and infinite values are refused, never dropped)")
+    return value
+
+
+def _phi(text: str) -> float:
+    value = _number(text)
+    if not 0.0 <= value <= math.pi:
+        raise _Bad(f"{text!r} is outside [0, pi] (root 0, tip pi on both flanks)")
+    return value
+
+
+def _deviation_um(text: str) -> float:
+    value = _number(text)
+    if abs(value) > MAX_POINT_DEVIATION / _UM:
+        raise _Bad(f"{text!r} is beyond the physical bound |deviation| <= {MAX_POINT_DEVIATION / _UM:g} um "
+                   f"(MAX_POINT_DEVIATION = {MAX_POINT_DEVIATION:g} mm from the standard profile); check the unit "
+                   f"(um), the gear and the reference")
+    return value
+
+
+def _angle_arcsec(text: str) -> float:
+    value = _number(text)
+    if abs(value) > MAX_LOST_MOTION_ANGLE:
+        raise _Bad(f"{text!r} is beyond the physical bound |angle| <= {MAX_LOST_MOTION_ANGLE:g} arcsec (1 degree, "
+                   f"MAX_LOST_MOTION_ANGLE) of a lost-motion reading; check the unit (arcsec) and the zero")
+    return value
+
+
+def _tooth(top: int):
+    def parse(text: str) -> int:
+        # at most 20 characters: int() of a longer digit string is slow, and refused beyond 4300 digits
+        if len(text) <= 20 and re.fullmatch(r"[+-]?[0-9]+", text) and 1 <= int(text) <= top:
+            return int(text)
+        raise _Bad(f"{text!r} is not a tooth number; allowed: integers 1 ... z_c = {top}")
+    return parse
+
+
+def _choice(allowed: dict):
+    def parse(text: str) -> int:
+        code = allowed.get(text.lower())
+        if code is None:
+            raise _Bad(f"{text!r} is not known; allowed: {', '.join(map(repr, allowed))}")
+        return code
+    return parse
+
+
+def _floats(check=None):
+    """Vectorised reader of a number column: ``texts -> (values, bad)``; ``check(values)`` is the range."""
+    def convert(texts):
+        try:
+            values = np.array(texts, dtype=float)  # float() of each text, in C
+        except ValueError:
+            values = np.array([_float_or_nan(t) for t in texts], dtype=float)
+        bad = ~np.isfinite(values)
+        if check is not None:
+            bad |= ~check(values)
+        return values, bad
+    return convert
+
+
+def _float_or_nan(text: str) -> float:
+    try:
+        return float(text)
+    except ValueError:
+        return math.nan
+
+
+def _codes(parse, dtype):
+    """Vectorised reader of a column of few distinct values (tooth numbers, flank and branch names): ``parse`` of
+    each distinct text, remembered (at most 4096 of them); 0 marks a bad value."""
+    memo = {}
+
+    def code(text):
+        try:
+            value = parse(text.strip())
+        except _Bad:
+            value = 0
+        if len(memo) < 4096:
+            memo[text] = value
+        return value
+
+    def convert(texts):
+        values = np.array([memo[t] if t in memo else code(t) for t in texts], dtype=dtype)
+        return values, values == 0
+    return convert
+
+
+def _columns(layout: str, gear) -> dict:
+    """Column name -> (vectorised reader ``texts -> (values, bad)``, scalar reader raising :class:`_Bad` with
+    the message) of a layout, in the order a row's fields are checked."""
+    if layout == "trace":
+        tooth = _tooth(gear.teeth)
+        return {"tooth": (_codes(tooth, np.int64), tooth), "flank": (_codes(_choice(_FLANKS), np.int8),
+                                                                     _choice(_FLANKS)),
+                "phi_rad": (_floats(lambda v: (v >= 0.0) & (v <= math.pi)), _phi),
+                "deviation_um": (_floats(lambda v: np.abs(v) <= MAX_POINT_DEVIATION / _UM), _deviation_um)}
+    if layout == "points":
+        return {"x_mm": (_floats(), _number), "y_mm": (_floats(), _number)}
+    return {"torque_Nm": (_floats(), _number),
+            "angle_arcsec": (_floats(lambda v: np.abs(v) <= MAX_LOST_MOTION_ANGLE), _angle_arcsec),
+            "branch": (_codes(_choice(_BRANCHES), np.int8), _choice(_BRANCHES))}
+
+
+class _Lines:
+    """The lines of a measurement file, read one at a time (at most :data:`MAX_LINE_BYTES` each, the whole at
+    most :data:`MAX_FILE_BYTES`): iterating gives ``(line number, fields)`` of the header and the data rows;
+    ``# key: value`` lines go to :attr:`metadata`; comments and blank lines are skipped; :attr:`digest` is the
+    sha256 of every byte read and :attr:`number` the last line number."""
+
+    def __init__(self, path: Path, fh):
+        self.path, self.fh, self.metadata, self.number, self.offset = path, fh, {}, 0, 0
+        self.digest = hashlib.sha256()
+
+    def __iter__(self):
+        path = self.path
+        while raw := self.fh.readline(MAX_LINE_BYTES + 1):
+            self.number += 1
+            start, self.offset = self.offset, self.offset + len(raw)
+            self.digest.update(raw)
+            if self.offset > MAX_FILE_BYTES:  # the file grew after its size was checked, or is not a plain file
+                _too_large(path, f"more than {MAX_FILE_BYTES} bytes")
+            if len(raw) > MAX_LINE_BYTES:
+                _fail(path, self.number, None, f"the line is longer than {MAX_LINE_BYTES} bytes (MAX_LINE_BYTES); "
+                                               f"a measurement file has one row per line")
+            if self.number == 1 and raw.startswith(codecs.BOM_UTF8):
+                raw, start = raw[len(codecs.BOM_UTF8):], start + len(codecs.BOM_UTF8)
+            try:
+                text = raw.decode("utf-8")
+            except UnicodeDecodeError as exc:
+                raise DataError(f"{path}: not UTF-8 text ({exc.reason} at byte {start + exc.start}, "
+                                f"line {self.number})") from None
+            line = (text[:-1] if text.endswith("\n") else text).rstrip("\r")
+            stripped = line.strip()
+            if stripped.startswith("#"):
+                key, sep, value = (part.strip() for part in stripped[1:].partition(":"))
+                if sep and key:  # a '#' line without ':' is a comment
+                    if key in self.metadata:
+                        _fail(path, self.number, None, f"metadata key {key!r} is given twice")
+                    if len(self.metadata) >= MAX_METADATA:
+                        _fail(path, self.number, None, f"more than {MAX_METADATA} metadata lines (MAX_METADATA)")
+                    self.metadata[key] = value
+                continue
+            if not stripped:
+                continue
+            if '"' in line or "\r" in line:
+                try:
+                    fields = next(csv.reader([line]))
+                except csv.Error as exc:
+                    _fail(path, self.number, None, f"not a CSV row ({exc})")
+            else:  # no quotes: the csv module's split, faster
+                fields = line.split(",")
+            yield self.number, fields  # spaces around a field are stripped where it is read
+
+
+def _too_large(path, what):
+    raise DataError(f"{path}: {what}; a measurement file may hold at most {MAX_FILE_BYTES} bytes (MAX_FILE_BYTES, "
+                    f"{MAX_FILE_BYTES / 1e6:g} MB) and {MAX_ROWS} data rows (MAX_ROWS): split it or thin it")
+
+
 def read_data(path, *, gear: Gear | None = None, kind: str | None = None):
     """Read a measurement file into :class:`ProfileData` or :class:`LostMotionData` (internal units).
 
     The layout follows from the header; ``kind`` ('profile' or 'lost-motion') only confirms it.  Profile files
-    (traces, point clouds) need ``gear`` (one design).  Raises :class:`DataError` naming file, line and column.
+    (traces, point clouds) need ``gear`` (one design).  Rows are read one at a time into typed arrays: memory
+    grows with the rows kept (33 bytes a trace row), not with the file's text; a file over
+    :data:`MAX_FILE_BYTES` or :data:`MAX_ROWS` is refused.  Raises :class:`DataError` naming file, line and
+    column.
     """
     path = Path(path)
     if kind is not None:
         choose(kind, KINDS, "kind")
-    try:
-        text = path.read_text(encoding="utf-8-sig")
-    except UnicodeDecodeError as exc:
-        raise DataError(f"{path}: not UTF-8 text ({exc.reason} at byte {exc.start})") from None
-    metadata, header_line, header, lines, rows = _split(path, text)
-    layout = _layout(path, header_line, header)
-    found = next(k for k, layouts in KINDS.items() if layout in layouts)
-    if kind is not None and kind != found:
-        _fail(path, header_line, None, f"the columns {', '.join(header)} make a {found} file ({layout} layout), "
-                                       f"but kind={kind!r} was asked")
-    if len(rows) < MIN_ROWS:
-        _fail(path, lines[-1] if lines else header_line, None, f"{len(rows)} data rows; at least {MIN_ROWS} needed")
-    cols = {name: [row[j] for row in rows] for j, name in enumerate(header)}
-    lines = np.asarray(lines)
-    if found == "lost-motion":
-        return _lost_motion(path, cols, lines, metadata)
-    if gear is None or any(np.size(getattr(gear, n)) != 1 for n in ("pin_circle_radius", "pin_radius", "eccentricity")):
-        _fail(path, header_line, None, "a profile file needs gear=Gear(...) of one design (scalar parameters) "
-                                       "for the tooth numbers 1 ... z_c and the projection of points")
-    if layout == "points":
-        return _points(path, cols, lines, metadata, gear)
-    tooth = _integers(path, "tooth", cols["tooth"], lines, gear.teeth)
-    flank = _choices(path, "flank", cols["flank"], lines, _FLANKS)
-    phi = _numbers(path, "phi_rad", cols["phi_rad"], lines)
-    _first_bad(path, "phi_rad", (phi < 0) | (phi > np.pi), lines,
-               lambda j: f"{cols['phi_rad'][j]!r} is outside [0, pi] (root 0, tip pi on both flanks)")
-    deviation = _numbers(path, "deviation_um", cols["deviation_um"], lines) * _UM
-    return ProfileData(tooth=tooth, flank=flank, phi=phi, deviation=deviation, metadata=metadata, path=path)
-
-
-def _split(path, text):
-    """Metadata, header (line number, names) and data rows (line numbers, fields) of a file's text."""
-    metadata, header, header_line, lines, rows = {}, None, 0, [], []
-    physical = text.split("\n")
-    for number, raw in enumerate(physical, start=1):
-        line = raw.rstrip("\r")
-        if line.strip().startswith("#"):
-            key, sep, value = (part.strip() for part in line.strip()[1:].partition(":"))
-            if sep and key:  # a '#' line without ':' is a comment
-                if key in metadata:
-                    _fail(path, number, None, f"metadata key {key!r} is given twice")
-                metadata[key] = value
-            continue
-        if not line.strip():
-            continue
-        fields = [f.strip() for f in next(csv.reader([line]))]
+    if (size := path.stat().st_size) > MAX_FILE_BYTES:
+        _too_large(path, f"{size} bytes")
+    with open(path, "rb") as fh:
+        lines = _Lines(path, fh)
+        rows = iter(lines)
+        header_line, header = next(rows, (None, None))
         if header is None:
-            header, header_line = fields, number
-            dup = next((n for i, n in enumerate(fields) if n in fields[:i]), None)
-            if dup is not None:
-                _fail(path, number, dup, "the header names this column twice")
-        elif len(fields) != len(header):
-            short = len(fields) < len(header)
+            _fail(path, max(lines.number, 1), None, "empty file: no header line")
+        header = [name.strip() for name in header]
+        dup = next((n for i, n in enumerate(header) if n in header[:i]), None)
+        if dup is not None:
+            _fail(path, header_line, dup, "the header names this column twice")
+        layout = _layout(path, header_line, header)
+        found = next(k for k, layouts in KINDS.items() if layout in layouts)
+        if kind is not None and kind != found:
+            _fail(path, header_line, None, f"the columns {', '.join(header)} make a {found} file ({layout} "
+                                           f"layout), but kind={kind!r} was asked")
+        if found == "profile" and (gear is None or any(np.size(getattr(gear, n)) != 1 for n in
+                                                       ("pin_circle_radius", "pin_radius", "eccentricity"))):
+            _fail(path, header_line, None, "a profile file needs gear=Gear(...) of one design (scalar parameters) "
+                                           "for the tooth numbers 1 ... z_c and the projection of points")
+        columns = {name: spec for name, spec in _columns(layout, gear).items() if name in header}
+        cols, numbers = _read_rows(path, rows, header, header_line, columns)
+        metadata, digest = lines.metadata, lines.digest.hexdigest()
+    n = len(numbers)
+    if n < MIN_ROWS:
+        _fail(path, numbers[-1] if n else header_line, None, f"{n} data rows; at least {MIN_ROWS} needed")
+    common = dict(metadata=metadata, path=path, sha256=digest)
+    if found == "lost-motion":
+        return _lost_motion(path, cols, numbers, common)
+    if layout == "points":
+        return _points(path, cols, numbers, common, gear)
+    _unique(path, numbers, (cols["tooth"], cols["flank"], cols["phi_rad"]),
+            lambda j: f"tooth {cols['tooth'][j]}, flank {'right' if cols['flank'][j] > 0 else 'left'}, "
+                      f"phi_rad {float(cols['phi_rad'][j])!r}")
+    return ProfileData(tooth=cols["tooth"], flank=cols["flank"], phi=cols["phi_rad"],
+                       deviation=cols["deviation_um"] * _UM, **common)
+
+
+def _read_rows(path, rows, header, header_line, columns):
+    """The data rows into one array per column and their line numbers.  The text of at most
+    :data:`CHUNK_ROWS` rows is held at a time: each chunk is converted and checked column by column (vectorised),
+    and the first bad field in file order (row, then the order of ``columns``) is reported, as a ragged row is
+    (after the rows before it)."""
+    where = [header.index(name) for name in columns]
+    kept = {name: [] for name in columns}
+    lines, pending, numbers, count, width = [], [], [], 0, len(header)
+
+    def flush():
+        texts = list(zip(*pending))
+        first = None
+        for name, j in zip(columns, where):
+            values, bad = columns[name][0](texts[j])
+            kept[name].append(values)
+            if bad.any() and (first is None or int(np.argmax(bad)) < first[0]):
+                first = (int(np.argmax(bad)), name, texts[j][int(np.argmax(bad))])
+        if first is not None:
+            row, name, text = first
+            try:
+                columns[name][1](text.strip())
+            except _Bad as exc:
+                _fail(path, numbers[row], name, str(exc))
+            raise AssertionError(f"{name} {text!r}: the vectorised and the scalar check disagree")  # pragma: no cover
+        lines.append(np.array(numbers, dtype=np.int64))
+        pending.clear()
+        numbers.clear()
+
+    for number, fields in rows:
+        if len(fields) != width or count >= MAX_ROWS:
+            if pending:
+                flush()  # a bad value on an earlier row comes first
+            if count >= MAX_ROWS:
+                _fail(path, number, None, f"more than {MAX_ROWS} data rows; a measurement file may hold at most "
+                                          f"{MAX_ROWS} (MAX_ROWS): split it or thin it")
+            short = len(fields) < width
             _fail(path, number, header[len(fields)] if short else header[-1],
                   f"{'missing value' if short else 'extra field(s) after the last column'}: the row has "
-                  f"{len(fields)} fields, the header (line {header_line}) {len(header)}")
-        else:
-            lines.append(number)
-            rows.append(fields)
-    if header is None:
-        _fail(path, max(len(physical) - (physical[-1] == ""), 1), None, "empty file: no header line")
-    return metadata, header_line, header, lines, rows
+                  f"{len(fields)} fields, the header (line {header_line}) {width}")
+        pending.append(fields)
+        numbers.append(number)
+        count += 1
+        if len(pending) == CHUNK_ROWS:
+            flush()
+    if pending:
+        flush()
+    cols = {name: np.concatenate(parts) if parts else np.empty(0) for name, parts in kept.items()}
+    return cols, np.concatenate(lines) if lines else np.empty(0, np.int64)
+
+
+def _unique(path, numbers, keys, describe):
+    """Fail at the first row (in file order) that repeats an earlier row's ``keys`` (arrays ``(n,)``);
+    ``describe(j)`` names row j's key."""
+    order = np.lexsort(keys[::-1])  # stable: within equal keys, file order
+    same = np.ones(order.size - 1, bool)
+    for key in keys:
+        k = key[order]
+        same &= k[1:] == k[:-1]
+    if not same.any():
+        return
+    first = np.maximum.accumulate(np.where(np.r_[False, same], 0, np.arange(order.size)))  # group start
+    repeats = np.flatnonzero(np.r_[False, same])
+    p = repeats[np.argmin(order[repeats])]
+    j, i = order[p], order[first[p]]
+    _fail(path, numbers[j], None, f"duplicate of line {numbers[i]}: {describe(j)} is given twice")
 
 
 def _layout(path, line, header):
@@ -200,21 +437,6 @@ def _layout(path, line, header):
     return layout
 
 
-def _numbers(path, column, values, lines):
-    """Finite floats of a column; the first bad value is reported with its line."""
-    try:
-        arr = np.array(values, dtype=float)
-    except ValueError:
-        for v, ln in zip(values, lines):
-            try:
-                float(v)
-            except ValueError:
-                _fail(path, ln, column, f"{v!r} is not a number")
-    _first_bad(path, column, ~np.isfinite(arr), lines, lambda j: f"{values[j]!r} is not finite "
-               "(NaN policy: NaN and infinite values are refused, never dropped)")
-    return arr
-
-
 def _first_bad(path, column, bad, lines, message):
     """Fail at the first row where ``bad`` is true; ``message(j)`` says what is wrong with row j."""
     if np.any(bad):
@@ -222,42 +444,26 @@ def _first_bad(path, column, bad, lines, message):
         _fail(path, lines[j], column, message(j))
 
 
-def _integers(path, column, values, lines, top):
-    """Integers 1 ... ``top`` of a column (tooth numbers)."""
-    ok = [bool(re.fullmatch(r"[+-]?[0-9]+", v)) and 1 <= int(v) <= top for v in values]
-    _first_bad(path, column, np.logical_not(ok), lines,
-               lambda j: f"{values[j]!r} is not a tooth number; allowed: integers 1 ... z_c = {top}")
-    return np.array([int(v) for v in values], np.int64)
-
-
-def _choices(path, column, values, lines, allowed):
-    codes = [allowed.get(v.lower(), 0) for v in values]
-    _first_bad(path, column, np.equal(codes, 0), lines,
-               lambda j: f"{values[j]!r} is not known; allowed: {', '.join(map(repr, allowed))}")
-    return np.array(codes, np.int8)
-
-
-def _lost_motion(path, cols, lines, metadata):
-    torque = _numbers(path, "torque_Nm", cols["torque_Nm"], lines) * 1e3
-    angle = _numbers(path, "angle_arcsec", cols["angle_arcsec"], lines) * RAD_PER_ARCSEC
+def _lost_motion(path, cols, lines, common):
+    torque = cols["torque_Nm"] * 1e3
+    angle = cols["angle_arcsec"] * RAD_PER_ARCSEC
     for sign, name in ((1, "positive"), (-1, "negative")):
         if not np.any(sign * torque > 0):
             _fail(path, lines[-1], "torque_Nm", f"no {name} torque; a lost-motion test needs both signs")
-    branch = (_choices(path, "branch", cols["branch"], lines, _BRANCHES) if "branch" in cols
-              else np.zeros(torque.size, np.int8))
-    return LostMotionData(torque=torque, angle=angle, branch=branch, metadata=metadata, path=path)
+    branch = cols["branch"] if "branch" in cols else np.zeros(torque.size, np.int8)
+    return LostMotionData(torque=torque, angle=angle, branch=branch, **common)
 
 
-def _points(path, cols, lines, metadata, gear):
-    x, y = (_numbers(path, name, cols[name], lines) for name in ("x_mm", "y_mm"))
+def _points(path, cols, lines, common, gear):
+    x, y = cols["x_mm"], cols["y_mm"]
+    _unique(path, lines, (x, y), lambda j: f"point ({float(x[j])!r}, {float(y[j])!r})")
     tooth, flank, phi, deviation, converged = project_points(gear, x, y)
     far = ~converged | (np.abs(deviation) > MAX_POINT_DEVIATION)
-    _first_bad(path, "x_mm, y_mm", far, lines, lambda j: f"point ({cols['x_mm'][j]}, {cols['y_mm'][j]}) "
+    _first_bad(path, "x_mm, y_mm", far, lines, lambda j: f"point ({float(x[j])!r}, {float(y[j])!r}) "
                + (f"is {abs(deviation[j]):.4g} mm from the standard profile (limit {MAX_POINT_DEVIATION} mm)"
                   if converged[j] else "does not project onto the standard profile")
                + "; check the gear and the frame (SPEC section 0: disc centre at the origin, eccentric direction +y)")
-    return ProfileData(tooth=tooth, flank=flank, phi=phi, deviation=deviation, metadata=metadata, path=path,
-                       source="points")
+    return ProfileData(tooth=tooth, flank=flank, phi=phi, deviation=deviation, source="points", **common)
 
 
 # -- projection onto the standard profile ---------------------------------------------------------------

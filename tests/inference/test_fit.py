@@ -239,6 +239,9 @@ def test_lost_motion_only_keeps_the_relief_at_its_prior_and_says_so(tmp_path):
     ("tooth,flank,phi_rad,deviation_um\n" + "99,right,0.5,1.0\n" * 12, "tooth"),
     ("tooth,flank,phi_rad\n" + "1,right,0.5\n" * 12, "deviation_um"),
     ("tooth,flank,phi_rad,deviation_um\n1,right,0.5,1.0\n", "at least 10"),
+    ("tooth,flank,phi_rad,deviation_um\n" + "".join(f"1,right,0.{k}1,2000\n" for k in range(12)), "physical bound"),
+    ("tooth,flank,phi_rad,deviation_um\n" + "".join(f"1,right,0.{k}1,1.0\n" for k in range(11)) + "1,left,0.5,1\n"
+     + "1,right,0.01,1.0\n", "bad.csv:14: duplicate of line 2"),
 ])
 def test_bad_data_file_exits_2(tmp_path, capsys, content, fragment):
     path = tmp_path / "bad.csv"

@@ -229,10 +229,11 @@ def test_duplicated_metadata_key(tmp_path):
 
 
 def test_not_utf8(tmp_path):
+    """Read line by line, the first line that is not UTF-8 is named with its absolute byte offset."""
     path = tmp_path / "bin.csv"
-    path.write_bytes(b"tooth,flank\n\xff\xfe\n")
-    with pytest.raises(DataError, match=re.escape(f"{path}: not UTF-8")):
-        read_data(path)
+    path.write_bytes(b"tooth,flank,phi_rad,deviation_um\n1,right,0.5,1.0\n1,left,0.5,\xff\xfe\n")
+    with pytest.raises(DataError, match=re.escape(f"{path}: not UTF-8 text (invalid start byte at byte 60, line 3)")):
+        read_data(path, gear=SEED)
 
 
 def test_point_far_from_profile_is_refused(tmp_path):
@@ -322,10 +323,11 @@ metadata = st.dictionaries(keys, values, max_size=4)
 @st.composite
 def profiles(draw):
     n = draw(st.integers(10, 40))
-    tooth = draw(st.lists(st.integers(1, 39), min_size=n, max_size=n))
-    flank = draw(st.lists(st.sampled_from([-1, 1]), min_size=n, max_size=n))
-    phi = draw(st.lists(st.floats(0.0, math.pi), min_size=n, max_size=n))
-    dev = draw(st.lists(st.floats(-1.0, 1.0), min_size=n, max_size=n))
+    # a point is measured once: (tooth, flank, phi) unique (the reader refuses a duplicated row)
+    keys = draw(st.lists(st.tuples(st.integers(1, 39), st.sampled_from([-1, 1]), st.floats(0.0, math.pi)),
+                         min_size=n, max_size=n, unique=True))
+    tooth, flank, phi = (list(column) for column in zip(*keys))
+    dev = draw(st.lists(st.floats(-1.0, 1.0), min_size=n, max_size=n))  # up to the bound, 1 mm
     return ProfileData(tooth=tooth, flank=flank, phi=phi, deviation=dev, metadata=draw(metadata))
 
 
@@ -335,7 +337,7 @@ def lost_motions(draw):
     size = st.floats(1e-3, 1e7)
     torque = [draw(size), -draw(size)] + draw(st.lists(st.just(0.0) | size | size.map(lambda v: -v),
                                                        min_size=n - 2, max_size=n - 2))
-    angle = draw(st.lists(st.floats(-0.02, 0.02), min_size=n, max_size=n))
+    angle = draw(st.lists(st.floats(-0.0174, 0.0174), min_size=n, max_size=n))  # within 1 degree
     branch = draw(st.one_of(st.just([0] * n), st.lists(st.sampled_from([-1, 1]), min_size=n, max_size=n)))
     return LostMotionData(torque=torque, angle=angle, branch=branch, metadata=draw(metadata))
 
@@ -446,3 +448,146 @@ def test_schema_lists_every_column():
     expected = {(layout, col): (unit, "optional" if col in io.OPTIONAL else "required")
                 for layout, cols in io.LAYOUTS.items() for col, unit in cols.items()}
     assert documented == expected
+
+
+# -- limits, physical bounds, duplicates, streaming ---------------------------------------------------------
+def test_a_file_over_the_size_limit_is_refused_before_it_is_read(tmp_path, monkeypatch):
+    path = write(tmp_path, TRACE, trace_rows())
+    size = path.stat().st_size
+    monkeypatch.setattr(io, "MAX_FILE_BYTES", size - 1)
+    with pytest.raises(DataError) as info:
+        read_data(path, gear=SEED)
+    assert str(info.value).startswith(f"{path}: {size} bytes; a measurement file may hold at most {size - 1} bytes")
+    monkeypatch.setattr(io, "MAX_FILE_BYTES", size)
+    assert read_data(path, gear=SEED).tooth.size == 12
+
+
+def test_the_shipped_limits_are_the_documented_ones():
+    """data/README.md states the limits; a change of a constant must change the documentation too."""
+    text = (DATA_DIR / "README.md").read_text(encoding="utf-8")
+    assert (io.MAX_ROWS, io.MAX_FILE_BYTES, io.MAX_POINT_DEVIATION, io.MAX_LOST_MOTION_ANGLE) == \
+        (1_000_000, 200_000_000, 1.0, 3600.0)
+    for fragment in ("1 000 000 data rows", "200 MB", "1000 µm", "3600 arcsec", "65 536 bytes", "1000 metadata"):
+        assert fragment in text, fragment
+
+
+def test_a_file_over_the_row_limit_is_refused_at_the_first_row_too_many(tmp_path, monkeypatch):
+    monkeypatch.setattr(io, "MAX_ROWS", 11)
+    expect_error(write(tmp_path, TRACE, trace_rows(12)), HEADER_LINE + 12, None, "more than 11 data rows", gear=SEED)
+    assert read_data(write(tmp_path, TRACE, trace_rows(11)), gear=SEED).tooth.size == 11
+
+
+def test_a_line_over_the_length_limit_is_refused(tmp_path, monkeypatch):
+    monkeypatch.setattr(io, "MAX_LINE_BYTES", 200)
+    path = write(tmp_path, TRACE, trace_rows(), meta=[*META, "# note: " + "x" * 300])
+    expect_error(path, len(META) + 1, None, "longer than 200 bytes", gear=SEED)
+
+
+@pytest.mark.parametrize("value, ok", [("1000", True), ("-1000", True), ("1000.001", False), ("-2.5e3", False)])
+def test_a_deviation_beyond_1_mm_is_physically_impossible(tmp_path, value, ok):
+    rows = trace_rows()
+    rows[6][3] = value
+    path = write(tmp_path, TRACE, rows)
+    if ok:
+        assert read_data(path, gear=SEED).deviation[6] == pytest.approx(float(value) * 1e-3)
+    else:
+        expect_error(path, HEADER_LINE + 7, "deviation_um", f"'{value}' is beyond the physical bound "
+                     r"\|deviation\| <= 1000 um", gear=SEED)
+
+
+@pytest.mark.parametrize("value, ok", [("3600", True), ("-3600", True), ("3600.5", False), ("1e5", False)])
+def test_a_lost_motion_angle_beyond_1_degree_is_physically_impossible(tmp_path, value, ok):
+    rows = lost_rows()
+    rows[3][1] = value
+    path = write(tmp_path, LOST, rows)
+    if ok:
+        assert read_data(path).angle[3] == pytest.approx(float(value) * ARCSEC)
+    else:
+        expect_error(path, HEADER_LINE + 4, "angle_arcsec", r"beyond the physical bound \|angle\| <= 3600 arcsec")
+
+
+def test_a_duplicated_trace_row_names_both_lines(tmp_path):
+    rows = trace_rows(14)
+    rows[11] = [rows[4][0], rows[4][1], rows[4][2], "0.25"]  # same tooth, flank and phi, another deviation
+    rows[12] = list(rows[2])  # a second, later repeat: the first in file order is named
+    rows[12][1] = rows[12][1].upper()  # 'RIGHT' is 'right'
+    message = expect_error(write(tmp_path, TRACE, rows), HEADER_LINE + 12, None, "duplicate of line", gear=SEED)
+    assert f"duplicate of line {HEADER_LINE + 5}: tooth {rows[4][0]}, flank {rows[4][1]}, phi_rad {rows[4][2]}" \
+        in message
+
+
+def test_a_duplicated_point_is_refused_and_a_repeated_lost_motion_reading_is_not(tmp_path):
+    x, y = standard_profile(SEED, np.linspace(0.1, 3.0, 12))
+    rows = [[repr(float(a)), repr(float(b))] for a, b in zip(x, y)]
+    rows[9] = rows[3]
+    expect_error(write(tmp_path, ["x_mm", "y_mm"], rows), HEADER_LINE + 10, None, f"duplicate of line "
+                 f"{HEADER_LINE + 4}: point", gear=SEED)
+    rows = lost_rows()
+    rows[7] = rows[6]  # a test may read the same torque and angle twice in a row
+    assert read_data(write(tmp_path, LOST, rows)).torque.size == 12
+
+
+def test_chunks_do_not_change_what_is_read_or_which_error_comes_first(tmp_path, monkeypatch):
+    """Rows are converted CHUNK_ROWS at a time: with chunks of 4 rows the data are the same, and of two bad
+    fields the first in file order is named, also across chunks and before a later ragged row."""
+    path = write(tmp_path, TRACE, trace_rows(23))
+    whole = read_data(path, gear=SEED)
+    monkeypatch.setattr(io, "CHUNK_ROWS", 4)
+    chunked = read_data(path, gear=SEED)
+    for name in ("tooth", "flank", "phi", "deviation"):
+        np.testing.assert_array_equal(getattr(chunked, name), getattr(whole, name))
+    rows = trace_rows(23)
+    rows[9][3], rows[9][0] = "abc", "99"  # one row, two bad fields: the first column checked (tooth) is named
+    rows[17][2] = "7"
+    expect_error(write(tmp_path, TRACE, rows), HEADER_LINE + 10, "tooth", "'99' is not a tooth number", gear=SEED)
+    rows = trace_rows(23)
+    rows[10][2] = "-1"
+    rows[11] = rows[11][:2]  # ragged, in the same chunk as the bad phi above it
+    expect_error(write(tmp_path, TRACE, rows), HEADER_LINE + 11, "phi_rad", "outside", gear=SEED)
+    rows[10][2] = "0.5"
+    expect_error(write(tmp_path, TRACE, rows), HEADER_LINE + 12, "phi_rad", "missing value", gear=SEED)
+
+
+def test_the_record_holds_the_sha256_of_the_bytes_read(tmp_path):
+    import hashlib
+
+    path = write(tmp_path, TRACE, trace_rows())
+    path.write_bytes(b"\xef\xbb\xbf" + path.read_bytes().replace(b"\n", b"\r\n"))
+    assert read_data(path, gear=SEED).sha256 == hashlib.sha256(path.read_bytes()).hexdigest()
+
+
+def _peak_bytes(path, n) -> int:
+    import gc
+    import tracemalloc
+
+    gc.collect()
+    tracemalloc.start()
+    try:
+        data = read_data(path, gear=SEED)
+        peak = tracemalloc.get_traced_memory()[1]
+    finally:
+        tracemalloc.stop()
+    assert data.tooth.size == n
+    return peak
+
+
+def _trace_file(path, n, comment=None):
+    rows = [f"{1 + j % 39},{'right' if (j // 39) % 2 else 'left'},{(j // 78 + 0.5) * math.pi / 1000!r},"
+            f"{math.sin(j) * 20:.6f}" for j in range(n)]
+    path.write_text("\n".join([",".join(TRACE), *(rows if comment is None else (f"{r}\n{comment}" for r in rows))])
+                    + "\n")
+    return path
+
+
+def test_memory_grows_with_the_rows_kept_not_with_the_file(tmp_path):
+    """Peak memory of reading trace rows (tracemalloc): each further row costs below 100 bytes (the arrays kept
+    take 25, plus its line number and one copy; the former reader of the whole text took ~480 a row), above a
+    fixed cost of one chunk of text (CHUNK_ROWS rows); the same rows with a 200-byte comment after each (5 times
+    the bytes) need no more than 10 % extra."""
+    n = 10000
+    one = _peak_bytes(_trace_file(tmp_path / "one.csv", n), n)
+    two = _peak_bytes(_trace_file(tmp_path / "two.csv", 2 * n), 2 * n)
+    padded = _trace_file(tmp_path / "padded.csv", n, comment="# " + "c" * 198)
+    assert padded.stat().st_size > 5 * (tmp_path / "one.csv").stat().st_size
+    assert (two - one) / n < 100, (one, two)
+    assert _peak_bytes(padded, n) < 1.1 * one, one
