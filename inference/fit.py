@@ -6,7 +6,9 @@ posterior (:mod:`topomod.inference.posterior`), finds a multi-start MAP point
 it and samples with ``emcee.EnsembleSampler(vectorize=True)`` until converged (chain
 >= 50 tau_max, tau stable to 1 % between checks, acceptance in [0.15, 0.7]) or at
 the step cap, checkpointing to an HDF5 file so that ``resume`` continues a killed
-run to the requested length.  The result holds, for each parameter, the posterior
+run to the requested length.  The checkpoint holds the posterior's fingerprint
+(:func:`posterior_fingerprint`): a resume under other data, noise model, priors,
+study or observation model is refused before any computing, naming what differs.  The result holds, for each parameter, the posterior
 mean, sd and 5/50/95 % quantiles next to the prior's, a flag where the data taught
 (almost) nothing, the diagnostics, and the posterior of the derived outputs (dead
 band, teeth in contact, F_max at the study's torque) over thinned draws.
@@ -15,24 +17,27 @@ band, teeth in contact, F_max at the study's torque) over thinned draws.
 from __future__ import annotations
 
 import dataclasses
+import hashlib
+import json
 import math
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
-from topomod import streams
+from topomod import __version__, streams
 from topomod.model.errors import ModelInputError
 from topomod.model.evaluate import stage_outputs
 from topomod.model.stage import stage_arguments
 
 from .io import read_data
-from .posterior import PARAMETERS, build_posterior
+from .posterior import OBSERVATION_MODEL_REVISION, PARAMETERS, build_posterior
 from .priors import prior_from_spec
-from .sampler import map_estimate, run_emcee
+from .sampler import check_resume, map_estimate, run_emcee
 from topomod.model.units import ARCMIN_PER_RAD
 
-__all__ = ["FitOutcome", "fit_study", "DERIVED_DRAWS", "PRIOR_ONLY_RATIO", "PRIOR_SUMMARY_DRAWS"]
+__all__ = ["FitOutcome", "fit_study", "posterior_fingerprint", "DERIVED_DRAWS", "PRIOR_ONLY_RATIO",
+           "PRIOR_SUMMARY_DRAWS", "RUN_KEYS", "TEXT_TABLES"]
 
 #: Posterior draws used for the derived outputs.
 DERIVED_DRAWS = 256
@@ -82,6 +87,45 @@ def _derived(posterior, flat, rng) -> dict:
     return record
 
 
+#: [inference] keys that steer a run without defining its posterior: walkers and seed (the checkpoint checks them
+#: on their own), steps (what --resume extends), map_starts (only the start point) and data (fingerprinted by
+#: content, not by path).
+RUN_KEYS = ("walkers", "steps", "seed", "map_starts", "data")
+#: Study tables that are text only (title, description): no number of the fit depends on them.
+TEXT_TABLES = ("study",)
+
+
+def _sha256(data: bytes) -> str:
+    return "sha256 " + hashlib.sha256(data).hexdigest()
+
+
+def posterior_fingerprint(study, posterior) -> dict:
+    """Everything that defines the posterior of a fit, ``{what: value}`` (strings, in the order a mismatch is
+    reported): each data file's sha256 (by file name), the noise model, every prior as resolved (the fixed ones
+    too, full precision), the free parameters in order, each study table after the overrides (sha256 of its
+    canonical JSON; [inference] without :data:`RUN_KEYS`, the tables :data:`TEXT_TABLES` left out) and the
+    observation model (topomod's version and :data:`OBSERVATION_MODEL_REVISION`).  The checkpoint stores it; a
+    resume compares it key by key (:func:`topomod.inference.sampler.check_resume`)."""
+    fp = {}
+    for i, d in enumerate(posterior.datasets):
+        name = Path(str(d.path)).name if d.path is not None else f"data set {i + 1}"
+        digest = getattr(d, "sha256", None)
+        fp[f"data file {name}"] = f"sha256 {digest}" if digest else "not read from a file"
+    fp["noise model"] = posterior.noise + (f" (dof {posterior.dof!r})" if posterior.noise == "student-t" else "")
+    for name, prior in posterior.priors.priors.items():
+        fp[f"prior of {name}"] = json.dumps(prior.spec())
+    fp["parameters"] = ", ".join(posterior.names)
+    for table, value in study.document.items():
+        if table in TEXT_TABLES:
+            continue
+        if table == "inference" and isinstance(value, dict):
+            value = {k: v for k, v in value.items() if k not in RUN_KEYS}
+        text = json.dumps(value, sort_keys=True, default=str, allow_nan=True)
+        fp[f"study table [{table}]"] = _sha256(text.encode("utf-8"))
+    fp["observation model"] = f"topomod {__version__}, revision {OBSERVATION_MODEL_REVISION}"
+    return fp
+
+
 #: Evaluation cap of each local MAP run (BOBYQA from a prior draw): the seed posterior needs ~2500
 #: to reach its mode from a prior draw (600 stopped 200 log units short, and the chain then spent its
 #: burn-in walking to the mode).
@@ -103,18 +147,21 @@ def fit_study(study, data_paths, *, kind=None, walkers=None, steps=None, seed=No
     if walkers < 2 * len(names):
         raise ModelInputError(f"--walkers {walkers} is too few for {len(names)} parameters; allowed: >= "
                               f"{2 * len(names)}")
+    fingerprint = posterior_fingerprint(study, posterior)
+    backend = None if out_dir is None else Path(out_dir) / "chain.h5"
+    if backend is not None and resume:  # a chain of another posterior is refused now, not after the MAP search
+        check_resume(backend, walkers=walkers, ndim=len(names), seed=streams.stream(seed, "emcee"),
+                     fingerprint=fingerprint)
     # every draw from a named stream of the seed (topomod.streams): MAP starts, the walker ball and the sampler,
     # the prior summaries and the derived outputs never share one
     rng_map = streams.generator(seed, "map_starts")
     theta_map, value, details = map_estimate(posterior, posterior.priors.bounds, starts=map_starts or opts.map_starts,
                                              rng=rng_map, sample=posterior.priors.sample, max_eval=MAP_EVALUATIONS)
-    backend = None if out_dir is None else Path(out_dir) / "chain.h5"
     if backend is not None:
         backend.parent.mkdir(parents=True, exist_ok=True)
     result = run_emcee(posterior, theta_map, walkers=walkers, steps=steps, seed=streams.stream(seed, "emcee"),
-                       backend=backend,
-                       resume=resume, check_every=opts.check_every, progress=progress,
-                       bounds=posterior.priors.bounds)
+                       backend=backend, resume=resume, check_every=opts.check_every, progress=progress,
+                       bounds=posterior.priors.bounds, fingerprint=fingerprint)
     summary = result.summary(names)
     rng_prior = streams.generator(seed, "prior_summaries")
     parameters = {}
@@ -149,7 +196,7 @@ def fit_study(study, data_paths, *, kind=None, walkers=None, steps=None, seed=No
         "parameters": parameters, "diagnostics": result.diagnostics(), "map": dict(zip(names, map(float, theta_map))),
         "map_log_posterior": float(value), "map_starts": details.get("starts") and len(details["starts"]),
         "derived": derived, "notes": notes, "seed": seed,
-        "checkpoint": None if backend is None else str(backend),
+        "checkpoint": None if backend is None else str(backend), "fingerprint": fingerprint,
     }
     return FitOutcome(record=record, posterior=posterior, result=result, datasets=posterior.datasets,
                       prior_draws=posterior.priors.sample(rng_prior, 4000))

@@ -30,7 +30,13 @@ from .priors import PriorSet, prior_from_spec
 from .profile_model import profile_deviation
 from topomod.model.units import RAD_PER_ARCMIN, RAD_PER_ARCSEC
 
-__all__ = ["PARAMETERS", "Posterior", "build_posterior", "NOISE_MODELS"]
+__all__ = ["PARAMETERS", "Posterior", "build_posterior", "NOISE_MODELS", "OBSERVATION_MODEL_REVISION"]
+
+#: Revision of the observation model (this module, profile_model.py, lost_motion_model.py and the forward model
+#: they call): raise it with every change that moves the log posterior of a given theta on given data, so that
+#: ``fit --resume`` refuses a chain sampled under the old model (the chain's fingerprint records it beside
+#: topomod's version, inference/fit.py ``posterior_fingerprint``).
+OBSERVATION_MODEL_REVISION = 1
 
 
 #: Parameters: name -> (internal units per unit of the name, default prior, scope).

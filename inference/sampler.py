@@ -3,27 +3,31 @@
 ``log_post`` is any vectorised ``(W, P) -> (W,)`` function, ``-inf`` outside the support (NaN is
 taken as ``-inf``).  Resume: the chain lives in an in-memory emcee ``Backend``; every ``check_every``
 steps it is written in ``emcee.backends.HDFBackend``'s layout (group ``mcmc``; the sampler's
-``RandomState`` as attributes ``random_state_0..4``, as emcee stores it) to ``<backend>.tmp``,
-fsync'ed and moved over ``backend``: a killed process leaves the last complete checkpoint, never a
-torn HDF5 file (cost: one O(chain size) rewrite per checkpoint).  Resuming loads chain, counts and
-random state and continues from the last state as ``run_mcmc(None, n)`` does; checks fall on
-multiples of ``check_every`` and depend on the stored chain only: the chain is bit-identical.
+``RandomState`` as attributes ``random_state_0..4``, as emcee stores it) to a uniquely named temporary
+file beside ``backend`` (:func:`topomod.files.replacing`), fsync'ed and moved over ``backend``: a killed
+process leaves the last complete checkpoint, never a torn HDF5 file (cost: one O(chain size) rewrite per
+checkpoint).  Resuming loads chain, counts and random state and continues from the last state as
+``run_mcmc(None, n)`` does; checks fall on multiples of ``check_every`` and depend on the stored chain only:
+the chain is bit-identical.  The checkpoint also stores the caller's *fingerprint* of the posterior
+(``{what: value}``); a resume under another fingerprint, seed or shape is refused (:func:`check_resume`).
 """
 
 from __future__ import annotations
 
 import json
-import os
+import re
 import sys
 from dataclasses import dataclass
 from pathlib import Path
 
 import emcee
+import h5py
 import nlopt
 import numpy as np
 from tqdm import tqdm
 
 from topomod import streams
+from topomod.files import replacing
 from topomod.model.errors import ModelInputError
 
 #: Objective given to nlopt (which minimises -log_post) where log_post is -inf.
@@ -199,23 +203,76 @@ class FitResult:
         return {k: v.tolist() if isinstance(v := getattr(self, k), np.ndarray) else v for k in keys}
 
 
-def _write_checkpoint(path: Path, mem: emcee.backends.Backend, seed_key: str) -> None:
-    tmp, it = path.with_name(path.name + ".tmp"), mem.iteration
-    tmp.unlink(missing_ok=True)
-    hdf = emcee.backends.HDFBackend(str(tmp))
-    hdf.reset(mem.nwalkers, mem.ndim)  # emcee's own layout: HDFBackend(path) reads the file
-    hdf.grow(it, None)
-    with hdf.open("a") as f:
-        g = f[hdf.name]
-        g["chain"][...], g["log_prob"][...], g["accepted"][...] = mem.chain[:it], mem.log_prob[:it], mem.accepted
-        g.attrs.update({"iteration": it, "topomod_seed": seed_key,
-                        **{f"random_state_{i}": value for i, value in enumerate(mem.random_state)}})
-    with open(tmp, "rb") as fh:
-        os.fsync(fh.fileno())
-    os.replace(tmp, path)
+def _write_checkpoint(path: Path, mem: emcee.backends.Backend, seed_key: str, fingerprint: dict | None) -> None:
+    it = mem.iteration
+    with replacing(path) as tmp:
+        h5py.File(tmp, "w").close()  # the empty temporary file becomes an empty HDF5 file
+        hdf = emcee.backends.HDFBackend(str(tmp))
+        hdf.reset(mem.nwalkers, mem.ndim)  # emcee's own layout: HDFBackend(path) reads the file
+        hdf.grow(it, None)
+        with hdf.open("a") as f:
+            g = f[hdf.name]
+            g["chain"][...], g["log_prob"][...], g["accepted"][...] = mem.chain[:it], mem.log_prob[:it], mem.accepted
+            g.attrs.update({"iteration": it, "topomod_seed": seed_key,
+                            **({} if fingerprint is None else {"topomod_fingerprint": json.dumps(fingerprint)}),
+                            **{f"random_state_{i}": value for i, value in enumerate(mem.random_state)}})
 
 
-def _open(path, resume: bool, walkers: int, ndim: int, seed_key: str) -> emcee.backends.Backend:
+def _seed_key(seed) -> str:
+    seq = seed if isinstance(seed, np.random.SeedSequence) else np.random.SeedSequence(_integer("seed", seed, 0))
+    return json.dumps({"entropy": str(seq.entropy), "spawn_key": list(seq.spawn_key)})
+
+
+def _short(value) -> str:
+    """A fingerprint value for a message: sha256 digests cut to 12 hex digits."""
+    return re.sub(r"\b([0-9a-f]{12})[0-9a-f]{52}\b", r"\1..", str(value))
+
+
+def fingerprint_differences(held: dict, now: dict) -> list[str]:
+    """What differs between the fingerprint stored in a chain (``held``) and the current one (``now``), key by
+    key in the order of ``now`` (then the keys only the chain has): one phrase per difference."""
+    out = []
+    for key in [*now, *(k for k in held if k not in now)]:
+        if key not in held:
+            out.append(f"{key} is new ({_short(now[key])} now, not in the chain)")
+        elif key not in now:
+            out.append(f"{key} is missing ({_short(held[key])} in the chain, not given now)")
+        elif held[key] != now[key]:
+            out.append(f"{key} differs ({_short(held[key])} in the chain, {_short(now[key])} now)")
+    return out
+
+
+def check_resume(path, *, walkers: int, ndim: int, seed, fingerprint: dict | None = None) -> int:
+    """Raise :class:`ModelInputError` unless the checkpoint ``path`` can be continued by a run of ``walkers``
+    walkers in ``ndim`` dimensions from ``seed`` under ``fingerprint`` (when given: the chain must hold the
+    same); one line naming the first difference.  Returns the steps it holds (0: no file)."""
+    path = Path(path)
+    if not path.exists():
+        return 0
+    reader = emcee.backends.HDFBackend(str(path), read_only=True)
+    try:
+        initialized = reader.initialized
+        with reader.open() as f:
+            attrs = dict(f[reader.name].attrs) if initialized else {}
+    except OSError as exc:
+        raise ModelInputError(f"cannot resume {path}: not an HDF5 file of emcee ({exc})") from None
+    _require(initialized, f"cannot resume {path}: it holds no emcee chain")
+    if fingerprint is not None:
+        _require("topomod_fingerprint" in attrs, f"cannot resume {path}: it holds no fingerprint of its posterior "
+                                                 f"(written before topomod recorded one); start a new chain")
+        diff = fingerprint_differences(json.loads(attrs["topomod_fingerprint"]), fingerprint)
+        more = f"; {len(diff) - 1} more difference(s): " + ", ".join(d.split(" (")[0] for d in diff[1:]) \
+            if len(diff) > 1 else ""
+        _require(not diff, f"cannot resume {path}: {diff[0] if diff else ''}{more}")
+    held = tuple(map(int, reader.shape))
+    _require(held == (walkers, ndim), f"cannot resume {path}: it holds {held}, not (walkers, P) = {(walkers, ndim)}")
+    key = _seed_key(seed)
+    stored = attrs.get("topomod_seed", key)
+    _require(stored == key, f"cannot resume {path}: it was run with seed {stored}, not {key}")
+    return int(attrs.get("iteration", 0))
+
+
+def _open(path, resume: bool, walkers: int, ndim: int, seed, fingerprint) -> emcee.backends.Backend:
     """In-memory backend, empty or loaded from the checkpoint ``path``."""
     mem = emcee.backends.Backend()
     mem.reset(walkers, ndim)
@@ -223,13 +280,9 @@ def _open(path, resume: bool, walkers: int, ndim: int, seed_key: str) -> emcee.b
         return mem
     if not resume:
         raise FileExistsError(f"{path} already holds a chain; pass resume=True to continue it, or a new path")
-    reader = emcee.backends.HDFBackend(str(path), read_only=True)
-    held = tuple(map(int, reader.shape)) if reader.initialized else "no emcee chain"
-    _require(held == (walkers, ndim), f"cannot resume {path}: it holds {held}, not (walkers, P) = {(walkers, ndim)}")
-    with reader.open() as f:
-        stored = f[reader.name].attrs.get("topomod_seed", seed_key)
-    _require(stored == seed_key, f"cannot resume {path}: it was run with seed {stored}, not {seed_key}")
-    if reader.iteration > 0:  # random_state: the 5 elements of RandomState.get_state(), as emcee reads them
+    if check_resume(path, walkers=walkers, ndim=ndim, seed=seed, fingerprint=fingerprint) > 0:
+        # random_state: the 5 elements of RandomState.get_state(), as emcee reads them
+        reader = emcee.backends.HDFBackend(str(path), read_only=True)
         mem.chain, mem.log_prob, mem.random_state = reader.get_chain(), reader.get_log_prob(), reader.random_state
         mem.accepted, mem.iteration = reader.accepted.astype(float), int(reader.iteration)
     return mem
@@ -254,7 +307,7 @@ def _initial_state(fn, start, scale, walkers, seq) -> emcee.State:
 
 def run_emcee(log_post, start, *, walkers: int, steps: int, seed, backend=None, resume: bool = False,
               check_every: int = 100, progress: bool = False, ball: float = 1e-3, bounds=None,
-              moves=None) -> FitResult:
+              moves=None, fingerprint: dict | None = None) -> FitResult:
     """Sample ``log_post`` with emcee's ensemble sampler until converged or ``steps`` steps.
 
     Parameters
@@ -274,16 +327,19 @@ def run_emcee(log_post, start, *, walkers: int, steps: int, seed, backend=None, 
         Initial spread relative to the width of ``bounds`` (P, 2), else to ``|start|`` (1 at 0).
     moves : optional
         emcee moves (default stretch, a = 2); the same ones when resuming.
+    fingerprint : dict, optional
+        What defines ``log_post``, ``{what: value}`` (JSON-ready), stored in the checkpoint; resuming a chain
+        that holds another (or none) is refused naming the first difference (:func:`check_resume`).
     """
     start = np.asarray(start, dtype=float).reshape(-1)
     _require(np.all(np.isfinite(start)) and ball > 0, f"start must be finite, ball > 0: {start.tolist()}, {ball!r}")
     walkers = _integer("walkers (>= 2 P)", walkers, 2 * start.size)
     steps, check_every = _integer("steps", steps), _integer("check_every", check_every)
     seq = seed if isinstance(seed, np.random.SeedSequence) else np.random.SeedSequence(_integer("seed", seed, 0))
-    seed_key = json.dumps({"entropy": str(seq.entropy), "spawn_key": list(seq.spawn_key)})
+    seed_key = _seed_key(seq)
     width = np.diff(_box(bounds), axis=1)[:, 0] if bounds is not None else np.where(start, abs(start), 1.0)
     fn, path = _vectorised(log_post), None if backend is None else Path(backend)
-    mem = _open(path, resume, walkers, start.size, seed_key)
+    mem = _open(path, resume, walkers, start.size, seq, fingerprint)
     it, taus = mem.iteration, {}
     _require(it <= steps, f"{path} already holds {it} steps, more than steps = {steps}")
     state = mem.get_last_sample() if it else _initial_state(fn, start, ball * width, walkers, seq)
@@ -296,6 +352,6 @@ def run_emcee(log_post, start, *, walkers: int, steps: int, seed, backend=None, 
                 bar.update(1)
             it = mem.iteration
             if path is not None:
-                _write_checkpoint(path, mem, seed_key)
+                _write_checkpoint(path, mem, seed_key, fingerprint)
     return FitResult.from_chain(mem.chain[:it], mem.log_prob[:it], mem.accepted, check_every=check_every,
                                 tau_cache=taus)

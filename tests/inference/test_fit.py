@@ -7,6 +7,7 @@ one lucky seed.
 
 from __future__ import annotations
 
+import json
 import math
 import signal
 import subprocess
@@ -250,3 +251,57 @@ def test_bad_data_file_exits_2(tmp_path, capsys, content, fragment):
     err = capsys.readouterr().err
     assert status == 2 and "bad.csv" in err and fragment in err and "Traceback" not in err
     assert not (tmp_path / "o" / "fit.json").exists()
+
+
+def test_resume_refuses_a_chain_of_another_posterior_naming_what_differs(tmp_path, capsys, monkeypatch):
+    """issue 11 item 1: the checkpoint knows what it samples.  Another data file, noise model, prior, study table or
+    observation model: exit 2 before any computing, one line naming what differs, chain and fit.json untouched;
+    the same posterior resumes (and a data file moved to another folder is the same data)."""
+    import hashlib
+    import shutil
+
+    import h5py
+
+    from topomod.inference import fit as fit_module
+
+    study = tmp_path / "small.toml"
+    study.write_text(FORWARD_TEXT + SMALL_INFERENCE)
+    data = small_data(small_study(), DATA_SEEDS["resume"], tmp_path)
+    out = tmp_path / "o"
+    base = ["fit", str(study), "--steps", "100", "--out", str(out), "--json", "--set", "inference.map_starts=1"]
+    assert main([*base, "--data", str(data)]) == 0
+    capsys.readouterr()
+    chain, record = (out / "chain.h5").read_bytes(), (out / "fit.json").read_text()
+    held = json.loads(record)["fingerprint"]
+    assert held["data file d.csv"] == "sha256 " + hashlib.sha256(data.read_bytes()).hexdigest()
+    assert held["noise model"] == "gaussian" and held["parameters"] == "rotation_rad, noise_um:d"
+
+    (tmp_path / "other").mkdir()
+    other = small_data(small_study(), DATA_SEEDS["resume"] + 1, tmp_path / "other")  # also named d.csv
+    sha = lambda p: hashlib.sha256(p.read_bytes()).hexdigest()[:12]
+    cases = [
+        (["--data", str(other)], f"data file d.csv differs (sha256 {sha(data)}.. in the chain, sha256 {sha(other)}.. "
+                                 f"now)"),
+        (["--data", str(data), "--set", "inference.noise=student-t"],
+         "noise model differs (gaussian in the chain, student-t (dof 4.0) now)"),
+        (["--data", str(data), "--set", "inference.priors.rotation_rad={uniform=[0.0,0.002]}"],
+         'prior of rotation_rad differs ({"uniform": [0.0, 0.001]} in the chain, {"uniform": [0.0, 0.002]} now)'),
+        (["--data", str(data), "--set", "load.disc_share=0.6"], "study table [load] differs (sha256 "),
+    ]
+    for extra, difference in cases:
+        assert main([*base, "--resume", *extra]) == 2
+        out_text, err = capsys.readouterr()
+        assert out_text == "" and err.count("\n") == 1 and "Traceback" not in err
+        assert err.startswith(f"topomod: error: cannot resume {out / 'chain.h5'}: {difference}"), err
+        assert (out / "chain.h5").read_bytes() == chain and (out / "fit.json").read_text() == record
+    monkeypatch.setattr(fit_module, "OBSERVATION_MODEL_REVISION", fit_module.OBSERVATION_MODEL_REVISION + 1)
+    assert main([*base, "--resume", "--data", str(data)]) == 2
+    assert "observation model differs (topomod " in capsys.readouterr().err
+    monkeypatch.undo()
+
+    moved = tmp_path / "moved" / "d.csv"
+    moved.parent.mkdir()
+    shutil.copy(data, moved)
+    assert main([*base, "--steps", "200", "--resume", "--data", str(moved)]) == 0  # map_starts: not the posterior
+    with h5py.File(out / "chain.h5", "r") as f:
+        assert int(f["mcmc"].attrs["iteration"]) == 200

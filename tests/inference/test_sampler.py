@@ -431,3 +431,76 @@ def test_existing_file_needs_resume(tmp_path):
         run_emcee(log_post, [0.5, -1.0], backend=path, resume=True, **{**RUN, "steps": 40, "walkers": 8})
     longer = run_emcee(log_post, [0.5, -1.0], backend=path, resume=True, **{**RUN, "steps": 100})
     assert np.array_equal(longer.chain, run_emcee(log_post, [0.5, -1.0], **{**RUN, "steps": 100}).chain)
+
+
+# --------------------------------------------------------------------------------------------
+# The fingerprint of the posterior in the checkpoint, and the temporary file of a checkpoint
+# --------------------------------------------------------------------------------------------
+
+FINGERPRINT = {"data file a.csv": "sha256 " + "a" * 64, "noise model": "gaussian", "parameters": "x, y"}
+
+
+def test_the_checkpoint_holds_the_fingerprint_and_a_resume_compares_it_key_by_key(tmp_path):
+    path = tmp_path / "chain.h5"
+    log_post = load_log_post()
+    run_emcee(log_post, [0.5, -1.0], backend=path, fingerprint=FINGERPRINT, **{**RUN, "steps": 40})
+    with h5py.File(path, "r") as f:
+        assert json.loads(f["mcmc"].attrs["topomod_fingerprint"]) == FINGERPRINT
+    before = path.read_bytes()
+    cases = [
+        ({**FINGERPRINT, "data file a.csv": "sha256 " + "b" * 64},
+         "data file a.csv differs (sha256 aaaaaaaaaaaa.. in the chain, sha256 bbbbbbbbbbbb.. now)"),
+        ({**FINGERPRINT, "noise model": "student-t (dof 4.0)", "parameters": "x, z"},
+         "noise model differs (gaussian in the chain, student-t (dof 4.0) now); 1 more difference(s): parameters "
+         "differs"),
+        ({**FINGERPRINT, "data file b.csv": "sha256 " + "c" * 64},
+         "data file b.csv is new (sha256 cccccccccccc.. now, not in the chain)"),
+        ({k: v for k, v in FINGERPRINT.items() if k != "noise model"},
+         "noise model is missing (gaussian in the chain, not given now)"),
+    ]
+    for fingerprint, difference in cases:
+        with pytest.raises(ModelInputError) as info:
+            run_emcee(log_post, [0.5, -1.0], backend=path, resume=True, fingerprint=fingerprint,
+                      **{**RUN, "steps": 60})
+        assert str(info.value) == f"cannot resume {path}: {difference}"
+        assert path.read_bytes() == before  # a refused resume leaves the chain as it was
+    longer = run_emcee(log_post, [0.5, -1.0], backend=path, resume=True, fingerprint=dict(FINGERPRINT),
+                       **{**RUN, "steps": 60})
+    assert longer.n_steps == 60
+
+
+def test_a_chain_without_a_fingerprint_is_not_resumed_under_one(tmp_path):
+    path = tmp_path / "chain.h5"
+    run_emcee(load_log_post(), [0.5, -1.0], backend=path, **{**RUN, "steps": 20})  # as before fingerprints
+    with pytest.raises(ModelInputError, match="holds no fingerprint of its posterior"):
+        sampler.check_resume(path, walkers=RUN["walkers"], ndim=2, seed=RUN["seed"], fingerprint=FINGERPRINT)
+    assert sampler.check_resume(path, walkers=RUN["walkers"], ndim=2, seed=RUN["seed"]) == 20
+    assert sampler.check_resume(tmp_path / "none.h5", walkers=RUN["walkers"], ndim=2, seed=RUN["seed"]) == 0
+    (tmp_path / "junk.h5").write_text("not hdf5")
+    with pytest.raises(ModelInputError, match="not an HDF5 file of emcee"):
+        sampler.check_resume(tmp_path / "junk.h5", walkers=RUN["walkers"], ndim=2, seed=RUN["seed"])
+
+
+def test_checkpoints_go_through_unique_temporary_names_and_a_failed_one_leaves_the_last(tmp_path, monkeypatch):
+    """No fixed chain.h5.tmp that two writers would share: each checkpoint has a name of its own beside the
+    chain; a failing rename (full disk) leaves the previous checkpoint and no temporary file."""
+    path = tmp_path / "chain.h5"
+    moved, real = [], os.replace
+
+    def spy(src, dst):
+        moved.append(Path(src))
+        real(src, dst)
+
+    monkeypatch.setattr(os, "replace", spy)
+    run_emcee(load_log_post(), [0.5, -1.0], backend=path, **{**RUN, "steps": 60})
+    assert len(moved) == 3 and len({p.name for p in moved}) == 3
+    assert all(p.parent == tmp_path and p.name.startswith(".chain.h5.") and p.name != "chain.h5.tmp" for p in moved)
+    before = path.read_bytes()
+
+    def full(src, dst):
+        raise OSError(28, "No space left on device")
+
+    monkeypatch.setattr(os, "replace", full)
+    with pytest.raises(OSError, match="No space left"):
+        run_emcee(load_log_post(), [0.5, -1.0], backend=path, resume=True, **{**RUN, "steps": 80})
+    assert path.read_bytes() == before and [p.name for p in tmp_path.iterdir()] == ["chain.h5"]
