@@ -93,8 +93,10 @@ def test_the_same_folder_by_another_path_is_the_same_lock(tmp_path, monkeypatch)
     (tmp_path / "real").mkdir()
     (tmp_path / "link").symlink_to(tmp_path / "real")
     monkeypatch.chdir(tmp_path / "real")
+    (tmp_path / "out-link").symlink_to(tmp_path / "real" / "out")  # a link to the output itself (not there yet)
     with output_lock(tmp_path / "real" / "out"):
-        for alias in (Path("out"), tmp_path / "link" / "out", tmp_path / "real" / "." / "out"):
+        for alias in (Path("out"), tmp_path / "link" / "out", tmp_path / "real" / "." / "out", tmp_path / "out-link",
+                      tmp_path / "link" / ".." / "real" / "out"):
             with pytest.raises(OutputLocked):
                 with output_lock(alias):
                     pass

@@ -36,10 +36,10 @@ class OutputLocked(ModelInputError):
 
 
 def lock_path(target) -> Path:
-    """The lock file of ``target``: ``.<name>.lock`` in the folder that holds it (symlinks resolved)."""
-    target = Path(os.path.abspath(target))
-    parent = target.parent.resolve()
-    return parent / f".{target.name}.lock"
+    """The lock file of ``target``: ``.<name>.lock`` in the folder that holds it, symlinks resolved (so that every
+    path to one output, relative, absolute or through a link, names one lock)."""
+    target = Path(target).resolve()
+    return target.parent / f".{target.name}.lock"
 
 
 def _alive(pid: int) -> bool:
