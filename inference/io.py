@@ -3,7 +3,11 @@
 Three layouts told apart by their columns (:data:`LAYOUTS`): profile trace, raw point cloud of the disc (projected
 here onto the standard profile), lost-motion test.  Values are converted to mm, rad, N*mm with the signs of SPEC
 section 0.  NaN policy: NaN and infinite values are refused, never dropped.  Every error is one line
-``file:line: column name: what is wrong`` (lines counted from 1, metadata lines included).
+``file:line: column name: what is wrong`` (lines counted from 1, metadata lines included).  The reader streams
+(one line at a time, rows converted in chunks of :data:`CHUNK_ROWS`): its memory is the arrays it keeps, within
+the limits :data:`MAX_FILE_BYTES`, :data:`MAX_ROWS`, :data:`MAX_LINE_BYTES`, :data:`MAX_METADATA`; values beyond
+the physical bounds :data:`MAX_POINT_DEVIATION`, :data:`MAX_LOST_MOTION_ANGLE` and a point measured twice are
+refused too (data/README.md).
 """
 
 from __future__ import annotations
@@ -25,8 +29,8 @@ from topomod.model.profile import curve
 from topomod.model.units import RAD_PER_ARCSEC
 
 __all__ = ["DataError", "ProfileData", "LostMotionData", "LAYOUTS", "OPTIONAL", "KINDS", "MIN_ROWS", "MAX_ROWS",
-           "MAX_FILE_BYTES", "MAX_LINE_BYTES", "MAX_METADATA", "MAX_POINT_DEVIATION", "MAX_LOST_MOTION_ANGLE",
-           "read_data", "project_points", "write_profile_csv", "write_lost_motion_csv"]
+           "MAX_FILE_BYTES", "MAX_LINE_BYTES", "MAX_METADATA", "CHUNK_ROWS", "MAX_POINT_DEVIATION",
+           "MAX_LOST_MOTION_ANGLE", "read_data", "project_points", "write_profile_csv", "write_lost_motion_csv"]
 
 #: Columns of each layout with their unit or values; data/schema.md describes them (a test checks it agrees).
 LAYOUTS: dict[str, dict[str, str]] = {
