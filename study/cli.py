@@ -3,7 +3,10 @@
 ``main(argv=None) -> int`` so that tests call it in process.  Exit status: 0
 success, 2 bad input (one line on stderr, no traceback, nothing written), 3 an
 allocation that is infeasible or fails its fresh verification (the best
-allocation found is still written, marked), 1 a closed output pipe.
+allocation found is still written, marked), 1 a closed output pipe.  Every command
+that writes an output (fit, run, allocate --out, simulate) holds its lock
+(:func:`topomod.locks.output_lock`) from its first check to its last write: a
+second writer of the same output gets status 2.
 """
 
 from __future__ import annotations

@@ -174,3 +174,19 @@ def test_a_second_concurrent_writer_exits_2_with_one_line(tmp_path, capsys, hold
     assert err.strip().count("\n") == 0 and "Traceback" not in err
     assert err.startswith(f"topomod: error: {target} is being written by PID {proc.pid} on ")
     assert sorted(p.name for p in tmp_path.iterdir()) == [lock_path(target).name]  # nothing written but the lock
+
+
+def test_run_locks_its_default_report_folder(tmp_path, capsys, holder, monkeypatch):
+    """Without --out, run writes reports/<study>/<run_id>/ (relative to the working directory, here tmp_path):
+    that folder is locked as an --out is."""
+    import topomod.study.report.manifest as manifest
+
+    monkeypatch.setattr(manifest, "run_id", lambda study, seed: "20261221T000000Z-fixed")
+    monkeypatch.chdir(tmp_path)
+    target = tmp_path / "reports" / "seed" / "20261221T000000Z-fixed"
+    proc = holder(target)
+    assert main(["run", str(SEED), "--fast"]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("topomod: error: reports/seed/20261221T000000Z-fixed is being written by PID "
+                          f"{proc.pid} "), err
+    assert [p.name for p in target.parent.iterdir()] == [lock_path(target).name]
