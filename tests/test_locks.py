@@ -190,3 +190,37 @@ def test_run_locks_its_default_report_folder(tmp_path, capsys, holder, monkeypat
     assert err.startswith("topomod: error: reports/seed/20261221T000000Z-fixed is being written by PID "
                           f"{proc.pid} "), err
     assert [p.name for p in target.parent.iterdir()] == [lock_path(target).name]
+
+
+@pytest.mark.skipif(os.geteuid() == 0, reason="root writes into a read-only folder")
+def test_an_output_in_a_read_only_folder_is_named_as_given(tmp_path):
+    folder = tmp_path / "ro"
+    folder.mkdir()
+    folder.chmod(0o555)
+    try:
+        with pytest.raises(OSError) as info:
+            with output_lock(folder / "out"):
+                pass
+    finally:
+        folder.chmod(0o755)
+    assert info.value.filename == str(folder / "out") and "creating its lock" in info.value.strerror
+
+
+def test_a_lock_that_cannot_be_created_names_the_output(tmp_path, monkeypatch, capsys):
+    """A failing creation (here ENOSPC from os.open) is an OSError naming the output the user gave: the CLI's
+    one line 'topomod: error: <output>: No space left on device (creating its lock ...)', exit 2."""
+    import errno
+
+    real = os.open
+
+    def full(path, flags, mode=0o777):
+        if str(path).endswith(".lock"):
+            raise OSError(errno.ENOSPC, "No space left on device", str(path))
+        return real(path, flags, mode)
+
+    monkeypatch.setattr(os, "open", full)
+    target = tmp_path / "out"
+    assert main(["simulate", str(SEED), "--kind", "profile", "--seed", "1", "--out", str(target)]) == 2
+    assert capsys.readouterr().err == (f"topomod: error: {target}: No space left on device (creating its lock "
+                                       f"{lock_path(target)})\n")
+    assert list(tmp_path.iterdir()) == []

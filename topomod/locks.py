@@ -149,14 +149,21 @@ def output_lock(target, *, command: str = "topomod", note=None):
     """
     target = Path(target)
     path = lock_path(target)
-    created = _created_parents(path.parent)
+    try:
+        created = _created_parents(path.parent)
+    except OSError as exc:  # named by the output the user gave, not by the lock file
+        raise OSError(exc.errno, f"{exc.strerror} (creating the folder of its lock, {exc.filename})",
+                      str(target)) from None
     record = {"pid": os.getpid(), "host": socket.gethostname(), "command": command,
               "started": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
               "token": uuid.uuid4().hex}
     try:
         for _ in range(10):  # each round: create, or take over a stale lock, or refuse
-            if _create(path, record):
-                break
+            try:
+                if _create(path, record):
+                    break
+            except OSError as exc:  # no permission, a full disk: named by the output the user gave
+                raise OSError(exc.errno, f"{exc.strerror} (creating its lock {path})", str(target)) from None
             holder = _read(path)
             if holder is None:
                 continue  # released between our attempt and the read
