@@ -598,10 +598,9 @@ def test_identification_section_follows_the_fit(records):
         cells = _cells(_section(text, "### Sampler and diagnostics"), name, width=4)
         assert _shows(cells[1], tau) and _shows(cells[2], d["n_steps"] / tau) and _shows(cells[3], ess), name
     for name, p in r["parameters"].items():
-        spec = report_inference.param_spec(name)
         cells = _cells(text, name, p["prior"]["describe"])
         assert all(_shows(c, p[k]) for c, k in zip(cells[2:7], ("mean", "sd", "q05", "q50", "q95"))), name
-        assert cells[7] == numbers.num(r["map"].get(name), spec), name
+        assert (cells[7] == "-") if r["map"].get(name) is None else _shows(cells[7], r["map"][name]), name
         assert _shows(cells[8], p["sd"] / p["prior"]["sd"]) and cells[9] == ("yes" if p["informed"] else "no"), name
     blind = [n for n, p in r["parameters"].items() if not p["informed"]]
     assert (f"The data taught (almost) nothing about {', '.join(blind)}" in text if blind else
