@@ -71,6 +71,20 @@ def records():
 
 
 @pytest.fixture(scope="module")
+def seed_pngs(records):
+    """Every figure of the seed records, rendered once for the module (about 13 s): the figure makers' output."""
+    return {"figures": figures.make_figures(records), "inference": figures_inference.make_inference_figures(records)}
+
+
+@pytest.fixture
+def rendered_once(monkeypatch, seed_pngs):
+    """write_report takes the module's one rendering of the seed figures instead of drawing them again: for the
+    tests of the report directory (files, atomicity), not of the figures (those are tested on seed_pngs)."""
+    monkeypatch.setattr(report, "make_figures", lambda records: dict(seed_pngs["figures"]))
+    monkeypatch.setattr(report, "make_inference_figures", lambda records: dict(seed_pngs["inference"]))
+
+
+@pytest.fixture(scope="module")
 def nominal_records():
     """The seed without [tolerances.*], [requirements], [monte_carlo], [allocation] and [inference*]: no
     tolerance study and no fit."""
@@ -238,8 +252,8 @@ def test_markdown_escapes_hostile_strings(hostile):
 
 # -- HTML ----------------------------------------------------------------------------------------
 
-def test_html_is_self_contained(records):
-    pngs = figures.make_figures(records) | figures_inference.make_inference_figures(records)
+def test_html_is_self_contained(records, seed_pngs):
+    pngs = seed_pngs["figures"] | seed_pngs["inference"]
     page = report.render_html(records, pngs)
     assert page.startswith("<!DOCTYPE html>")
     links = re.findall(r'(?:src|href)\s*=\s*"([^"]*)"', page)
@@ -288,8 +302,8 @@ def test_profile_magnification_is_round_and_stated(records):
     assert ax.get_aspect() == 1.0
 
 
-def test_make_figures_gives_png_of_every_figure(records):
-    pngs = figures.make_figures(records)
+def test_make_figures_gives_png_of_every_figure(records, seed_pngs):
+    pngs = seed_pngs["figures"]
     assert list(pngs) == list(figures.FIGURES) + list(figures.TOLERANCE_FIGURES)
     assert all(data.startswith(PNG) and len(data) > 10_000 for data in pngs.values())
     if "matplotlib.pyplot" in sys.modules:  # nothing registered with pyplot
@@ -311,7 +325,7 @@ def _leftovers(parent: Path) -> list[str]:
     return sorted(p.name for p in parent.iterdir() if p.name.startswith("."))
 
 
-def test_write_report_creates_every_file(records, tmp_path):
+def test_write_report_creates_every_file(records, tmp_path, rendered_once):
     out = tmp_path / "reports" / "seed" / "run-1"
     manifest = {"run_id": "run-1", "seed": 0, "study_sha256": records.study.source_sha256}
     assert report.write_report(records, out, manifest) == out
@@ -329,7 +343,7 @@ def test_write_report_creates_every_file(records, tmp_path):
     assert (out / "figures" / "profile.png").read_bytes().startswith(PNG)
 
 
-def test_summary_json_writes_nan_as_null(records, tmp_path):
+def test_summary_json_writes_nan_as_null(records, tmp_path, rendered_once):
     odd = dataclasses.replace(records, summary={**records.summary, "lost_motion_arcmin": float("nan"),
                                                 "extra_um": np.float64("inf")})
     report.write_report(odd, tmp_path / "run", {})
@@ -340,7 +354,7 @@ def test_summary_json_writes_nan_as_null(records, tmp_path):
     assert list(summary) == sorted(summary)
 
 
-def test_write_report_accepts_an_empty_out_dir(records, tmp_path):
+def test_write_report_accepts_an_empty_out_dir(records, tmp_path, rendered_once):
     out = tmp_path / "run"
     out.mkdir()
     report.write_report(records, out, {})
@@ -367,7 +381,7 @@ def test_a_failing_figure_leaves_nothing(records, tmp_path, monkeypatch):
     assert not out.exists() and list(tmp_path.iterdir()) == []
 
 
-def test_a_failure_while_writing_leaves_nothing(records, tmp_path, monkeypatch):
+def test_a_failure_while_writing_leaves_nothing(records, tmp_path, monkeypatch, rendered_once):
     original, calls = Path.write_bytes, []
 
     def flaky(self, data):
@@ -473,7 +487,7 @@ def test_no_tolerance_sections_without_a_tolerance_study(nominal_records, tmp_pa
     assert not (out / "tolerance.json").exists()
 
 
-def test_write_report_writes_the_tolerance_figures_and_tables(records, tmp_path):
+def test_write_report_writes_the_tolerance_figures_and_tables(records, tmp_path, rendered_once):
     out = report.write_report(records, tmp_path / "run", {})
     for name in figures.TOLERANCE_FIGURES:
         data = (out / "figures" / name).read_bytes()
@@ -661,8 +675,8 @@ def test_identification_strings_are_escaped(records):
     assert "/x/" not in text and "/x/" not in page
 
 
-def test_fit_figures_are_png_of_the_registry(records):
-    pngs = figures_inference.make_inference_figures(records)
+def test_fit_figures_are_png_of_the_registry(records, seed_pngs):
+    pngs = seed_pngs["inference"]
     assert list(pngs) == list(figures_inference.INFERENCE_FIGURES)
     assert all(data.startswith(PNG) and len(data) > 10_000 for data in pngs.values())
     if "matplotlib.pyplot" in sys.modules:
