@@ -22,6 +22,7 @@ from pathlib import Path
 import numpy as np
 
 from topomod import streams
+from topomod.progress import reporter
 from topomod.model.errors import ModelInputError
 from topomod.model.evaluate import stage_outputs
 from topomod.model.stage import stage_arguments
@@ -89,8 +90,13 @@ MAP_EVALUATIONS = 3000
 
 
 def fit_study(study, data_paths, *, kind=None, walkers=None, steps=None, seed=None, out_dir=None,
-              resume=False, progress=False, map_starts=None) -> FitOutcome:
-    """Fit the study's modification to the data files (see the module docstring)."""
+              resume=False, progress=None, map_starts=None) -> FitOutcome:
+    """Fit the study's modification to the data files (see the module docstring).
+
+    ``progress``: a :class:`topomod.progress.Reporter`; stages "fit: MAP search" (posterior evaluations,
+    at most ``starts x MAP_EVALUATIONS`` plus the start draws) and "fit: emcee" (steps, with each
+    convergence check).  None: silent.
+    """
     opts = study.inference
     walkers = walkers or opts.walkers
     steps = steps or opts.steps
@@ -106,8 +112,15 @@ def fit_study(study, data_paths, *, kind=None, walkers=None, steps=None, seed=No
     # every draw from a named stream of the seed (topomod.streams): MAP starts, the walker ball and the sampler,
     # the prior summaries and the derived outputs never share one
     rng_map = streams.generator(seed, "map_starts")
-    theta_map, value, details = map_estimate(posterior, posterior.priors.bounds, starts=map_starts or opts.map_starts,
-                                             rng=rng_map, sample=posterior.priors.sample, max_eval=MAP_EVALUATIONS)
+    starts = map_starts or opts.map_starts
+    with reporter(progress).stage("fit: MAP search", starts * (MAP_EVALUATIONS + 4), unit="evaluations",
+                                  cap=True) as stage:
+        def counted(theta):
+            stage.update(len(theta))
+            return posterior(theta)
+
+        theta_map, value, details = map_estimate(counted, posterior.priors.bounds, starts=starts, rng=rng_map,
+                                                 sample=posterior.priors.sample, max_eval=MAP_EVALUATIONS)
     backend = None if out_dir is None else Path(out_dir) / "chain.h5"
     if backend is not None:
         backend.parent.mkdir(parents=True, exist_ok=True)

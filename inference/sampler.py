@@ -14,17 +14,16 @@ from __future__ import annotations
 
 import json
 import os
-import sys
 from dataclasses import dataclass
 from pathlib import Path
 
 import emcee
 import nlopt
 import numpy as np
-from tqdm import tqdm
 
 from topomod import streams
 from topomod.model.errors import ModelInputError
+from topomod.progress import reporter
 
 #: Objective given to nlopt (which minimises -log_post) where log_post is -inf.
 PENALTY = 1e30
@@ -252,8 +251,19 @@ def _initial_state(fn, start, scale, walkers, seq) -> emcee.State:
     return emcee.State(coords, log_prob=lp, random_state=state)
 
 
+def _checked(mem, it: int, check_every: int, taus: dict, stage) -> str:
+    """The status of the convergence check at ``it`` steps, reported to ``stage`` (tau_max, smallest ESS, status)."""
+    status, tau = _assess(mem.chain[:it], mem.accepted.mean() / it, check_every, taus)
+    if np.all(np.isfinite(tau)):
+        ess = (it - min(int(2 * tau.max()), it // 2)) * mem.nwalkers / tau  # as FitResult.from_chain
+        stage.note(f"check: tau_max {tau.max():.1f}, ESS min {ess.min():.0f}, {status}")
+    else:
+        stage.note(f"check: tau not yet defined, {status}")
+    return status
+
+
 def run_emcee(log_post, start, *, walkers: int, steps: int, seed, backend=None, resume: bool = False,
-              check_every: int = 100, progress: bool = False, ball: float = 1e-3, bounds=None,
+              check_every: int = 100, progress=None, ball: float = 1e-3, bounds=None,
               moves=None) -> FitResult:
     """Sample ``log_post`` with emcee's ensemble sampler until converged or ``steps`` steps.
 
@@ -268,8 +278,10 @@ def run_emcee(log_post, start, *, walkers: int, steps: int, seed, backend=None, 
     backend, resume : str or Path, bool
         HDF5 checkpoint, rewritten at every check.  An existing file is an error unless
         ``resume``; ``resume`` without a file starts a new run.
-    check_every, progress : int, bool
-        Steps between convergence checks (at its multiples); tqdm bar, only on a terminal.
+    check_every : int
+        Steps between convergence checks (at its multiples).
+    progress : topomod.progress.Reporter, optional
+        Reports the stage "fit: emcee" (steps) and, at each check, tau_max, the smallest ESS and the status.
     ball : float
         Initial spread relative to the width of ``bounds`` (P, 2), else to ``|start|`` (1 at 0).
     moves : optional
@@ -288,12 +300,11 @@ def run_emcee(log_post, start, *, walkers: int, steps: int, seed, backend=None, 
     _require(it <= steps, f"{path} already holds {it} steps, more than steps = {steps}")
     state = mem.get_last_sample() if it else _initial_state(fn, start, ball * width, walkers, seq)
     sampler = emcee.EnsembleSampler(walkers, start.size, fn, moves=moves, vectorize=True, backend=mem)
-    with tqdm(total=steps, initial=it, disable=not (progress and sys.stderr.isatty())) as bar:
-        while not it or (it < steps and _assess(mem.chain[:it], mem.accepted.mean() / it, check_every,
-                                                 taus)[0] != "converged"):
+    with reporter(progress).stage("fit: emcee", steps, unit="steps", done=it, cap=True) as stage:
+        while not it or (_checked(mem, it, check_every, taus, stage) != "converged" and it < steps):
             n = min(check_every - it % check_every, steps - it)
             for state in sampler.sample(state, iterations=n, skip_initial_state_check=it > 0):
-                bar.update(1)
+                stage.update(1)
             it = mem.iteration
             if path is not None:
                 _write_checkpoint(path, mem, seed_key)

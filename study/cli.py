@@ -16,6 +16,7 @@ from pathlib import Path
 
 from topomod.files import to_json
 from topomod.model.errors import ModelInputError
+from topomod.progress import Reporter
 from topomod.study.tolerance.executors import SCHEDULER_TIMEOUT
 
 __all__ = ["main", "COMMANDS", "EXIT_STATUS"]
@@ -96,9 +97,10 @@ def cmd_run(args) -> int:
     from topomod.study.tolerance.executors import make_executor
 
     with make_executor(args.workers, args.scheduler, args.scheduler_timeout) as executor:
-        records = build_records(study, fast=args.fast, seed=seed, executor=executor)
+        records = build_records(study, fast=args.fast, seed=seed, executor=executor, progress=args.progress)
     manifest = mf.build_manifest(study, seed=seed, command=mf.command_line(args.argv), run=run, fast=args.fast)
-    path = write_report(records, out, manifest)
+    with args.progress.stage("report: figures and files"):
+        path = write_report(records, out, manifest)
     print(f"report: {path / 'index.html'}")
     print(f"        {path / 'report.md'}")
     return EXIT_OK
@@ -123,7 +125,8 @@ def cmd_tolerance(args) -> int:
         result = run_tolerance(study, samples=args.samples or mc.samples, method="qmc" if args.qmc else mc.method,
                                phases=args.phases or mc.phases, seed=mc.seed if args.seed is None else args.seed,
                                executor=executor, stop_halfwidth=args.stop_halfwidth or mc.stop_halfwidth,
-                               sobol_samples=args.sobol_samples or mc.sobol_samples, sobol=not args.no_sobol)
+                               sobol_samples=args.sobol_samples or mc.sobol_samples, sobol=not args.no_sobol,
+                               progress=args.progress)
     s = result.summary
     if args.json:
         print(to_json(s), end="")
@@ -157,7 +160,7 @@ def cmd_allocate(args) -> int:
         raise ModelInputError(f"{args.study} has no [requirements]; the allocation needs at least one")
     seed = study.monte_carlo.seed if args.seed is None else args.seed
     with make_executor(args.workers, args.scheduler, args.scheduler_timeout) as executor:
-        result = allocate(study, seed=seed, executor=executor)
+        result = allocate(study, seed=seed, executor=executor, progress=args.progress)
     record = result.to_dict()
     text = mf.dumps(record)
     if args.out is not None:
@@ -228,7 +231,7 @@ def cmd_fit(args) -> int:
     if chain.exists() and not args.resume:
         raise ModelInputError(f"{chain} holds a previous chain; use --resume to continue it or choose --out")
     outcome = fit_study(study, paths, kind=args.kind, walkers=args.walkers, steps=args.steps, seed=args.seed,
-                        out_dir=out, resume=args.resume, progress=sys.stderr.isatty())
+                        out_dir=out, resume=args.resume, progress=args.progress)
     mf.write_text_atomic(out / "fit.json", mf.dumps(outcome.record))
     if args.json:
         print(to_json(outcome.record), end="")
@@ -378,6 +381,7 @@ def build_parser() -> argparse.ArgumentParser:
     for name, (text, setup, handler) in COMMANDS.items():
         p = sub.add_parser(name, help=text, description=text)
         setup(p)
+        p.add_argument("--quiet", "-q", action="store_true", help="no progress on stderr (errors are still printed)")
         p.set_defaults(handler=handler)
     return parser
 
@@ -410,6 +414,7 @@ def main(argv=None) -> int:
     try:
         args = build_parser().parse_args([a for a in argv if a != "--debug"])
         args.argv = argv
+        args.progress = Reporter(sys.stderr, quiet=args.quiet)
         return args.handler(args)
     except ModelInputError as exc:
         print(f"topomod: error: {exc}", file=sys.stderr)

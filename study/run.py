@@ -12,6 +12,7 @@ from dataclasses import dataclass, field, replace
 
 import pandas as pd
 
+from topomod.progress import reporter
 from topomod.study.nominal.records import evaluate_study, nominal_tables, summary
 from topomod.study.nominal.seed_paper import seed_tables
 
@@ -63,8 +64,9 @@ FAST_TOLERANCE = dict(samples=4096, sobol_samples=64, allocation_samples=512)
 FAST_FIT_STEPS = 600
 
 
-def tolerance_records(study, *, fast: bool, seed: int | None = None, executor=None):
-    """(plain MC result, QMC result, allocation) of a study with tolerances; sizes from [monte_carlo]."""
+def tolerance_records(study, *, fast: bool, seed: int | None = None, executor=None, progress=None):
+    """(plain MC result, QMC result, allocation) of a study with tolerances; sizes from [monte_carlo].
+    ``progress``: a :class:`topomod.progress.Reporter` for their stages."""
     from topomod.study.tolerance.allocation import allocate
     from topomod.study.tolerance.propagation import run_tolerance
 
@@ -72,7 +74,7 @@ def tolerance_records(study, *, fast: bool, seed: int | None = None, executor=No
     seed = mc.seed if seed is None else seed
     samples = FAST_TOLERANCE["samples"] if fast else mc.samples
     common = dict(samples=samples, phases=mc.phases, seed=seed, executor=executor,
-                  stop_halfwidth=mc.stop_halfwidth)
+                  stop_halfwidth=mc.stop_halfwidth, progress=progress)
     plain = run_tolerance(study, method="mc", sobol_samples=FAST_TOLERANCE["sobol_samples"] if fast
                           else mc.sobol_samples, **common)
     # the QMC comparison run: the largest power of two not above the MC sample count
@@ -81,17 +83,25 @@ def tolerance_records(study, *, fast: bool, seed: int | None = None, executor=No
     if study.requirements:
         if fast:
             study = replace(study, allocation=replace(study.allocation, samples=FAST_TOLERANCE["allocation_samples"]))
-        allocation = allocate(study, seed=seed, executor=executor)
+        allocation = allocate(study, seed=seed, executor=executor, progress=progress)
     return plain, quasi, allocation
 
 
-def build_records(study, *, fast: bool = False, seed: int | None = None, executor=None) -> Records:
-    """All result records of a study.  ``fast`` uses coarser curves, fewer phases and samples (CI)."""
-    result = evaluate_study(study)
-    s = summary(study, result)
-    tables = nominal_tables(study, result, fast=fast)
+def build_records(study, *, fast: bool = False, seed: int | None = None, executor=None, progress=None) -> Records:
+    """All result records of a study.  ``fast`` uses coarser curves, fewer phases and samples (CI).
+
+    ``progress``: a :class:`topomod.progress.Reporter`; stages "nominal design", then those of the tolerance
+    study, the allocation and the fit (None: silent).
+    """
+    with reporter(progress).stage("nominal design", 3, unit="parts") as stage:
+        result = evaluate_study(study)
+        s = summary(study, result)
+        stage.update()
+        tables = nominal_tables(study, result, fast=fast)
+        stage.update()
+        comparison, errata, readings = seed_tables(study, result)
+        stage.update()
     sweep = tables["phase_sweep"]
-    comparison, errata, readings = seed_tables(study, result)
     notes = []
     if s["interference"]:
         notes.append("The disc interferes with the pins (negative dead band): no load results.")
@@ -99,11 +109,12 @@ def build_records(study, *, fast: bool = False, seed: int | None = None, executo
         notes.append("An iterative solver did not converge for some evaluations; their values are flagged.")
     tolerance = tolerance_qmc = allocation = fit = None
     if study.tolerances is not None:
-        tolerance, tolerance_qmc, allocation = tolerance_records(study, fast=fast, seed=seed, executor=executor)
+        tolerance, tolerance_qmc, allocation = tolerance_records(study, fast=fast, seed=seed, executor=executor,
+                                                                 progress=progress)
     if study.inference is not None and study.inference.data:
         from topomod.inference.fit import fit_study
 
         fit = fit_study(study, study.inference.data, steps=FAST_FIT_STEPS if fast else None,
-                        map_starts=1 if fast else None)
+                        map_starts=1 if fast else None, progress=progress)
     return Records(study=study, summary=s, **tables, seed_comparison=comparison, errata=errata, readings=readings,
                    notes=notes, tolerance=tolerance, tolerance_qmc=tolerance_qmc, allocation=allocation, fit=fit)

@@ -24,13 +24,17 @@ import nlopt
 import numpy as np
 from scipy import special
 
+from topomod.progress import reporter
+
 from .intervals import wilson_upper
 from .montecarlo import CHUNK, ChunkSpec, crank_phases, evaluate_draws, run_chunk
 
-__all__ = ["AllocationResult", "allocate", "XTOL_REL"]
+__all__ = ["AllocationResult", "allocate", "XTOL_REL", "MAX_EVALUATIONS"]
 
 #: COBYLA's relative step tolerance on the log width factors: the optimum is known to about this fraction.
 XTOL_REL = 1e-3
+#: COBYLA's evaluation budget (constraint evaluations on the fixed draws).
+MAX_EVALUATIONS = 150
 
 
 @dataclass(frozen=True)
@@ -105,7 +109,12 @@ def _draws(study, samples, seed):
 
 
 def allocate(study, *, seed: int = 0, executor=None, progress=None) -> AllocationResult:
-    """Run the allocation of the study's ``[allocation]`` (see the module docstring)."""
+    """Run the allocation of the study's ``[allocation]`` (see the module docstring).
+
+    ``progress``: a :class:`topomod.progress.Reporter` (stages "allocation: optimisation" and
+    "allocation: verification").
+    """
+    progress = reporter(progress)
     opts, tol = study.allocation, study.tolerances
     reqs = study.requirements
     names = tuple(t.name for t in tol.tolerances)
@@ -117,6 +126,7 @@ def allocate(study, *, seed: int = 0, executor=None, progress=None) -> Allocatio
     u = _draws(study, opts.samples, seed)
     targets = np.array([r.target if r.target is not None else opts.target for r in reqs])
     cache = {}
+    stage = None
 
     def constraints(x):
         key = tuple(np.round(x, 12))
@@ -125,8 +135,8 @@ def allocate(study, *, seed: int = 0, executor=None, progress=None) -> Allocatio
             out = evaluate_draws(study, u, phases, scales)
             soft = np.array([_violation_soft(out[r.output], r, opts.smoothing).mean() for r in reqs])
             cache[key] = wilson_upper(soft, u.shape[0]) - targets
-            if progress:
-                progress(len(cache))
+            if stage is not None:
+                stage.update()
         return cache[key]
 
     def cost(x):
@@ -142,12 +152,14 @@ def allocate(study, *, seed: int = 0, executor=None, progress=None) -> Allocatio
     opt.add_inequality_mconstraint(lambda result, x, grad: result.__setitem__(slice(None), constraints(x)),
                                    [1e-4] * len(reqs))
     opt.set_xtol_rel(XTOL_REL)
-    opt.set_maxeval(150)
+    opt.set_maxeval(MAX_EVALUATIONS)
     opt.set_initial_step([0.3] * n)
-    try:
-        opt.optimize(np.zeros(n))
-    except nlopt.RoundoffLimited:  # COBYLA stalls on the noise floor; the points seen are still valid
-        pass
+    with progress.stage("allocation: optimisation", MAX_EVALUATIONS, unit="evaluations", cap=True) as stage:
+        try:
+            opt.optimize(np.zeros(n))
+        except nlopt.RoundoffLimited:  # COBYLA stalls on the noise floor; the points seen are still valid
+            pass
+    stage = None
     # the best feasible point COBYLA saw, else the least infeasible
     points = [(np.array(k), v) for k, v in cache.items()]
     feasible_points = [(cost(p), p) for p, v in points if np.all(v <= 1e-4)]
@@ -167,10 +179,12 @@ def allocate(study, *, seed: int = 0, executor=None, progress=None) -> Allocatio
     seen = 0
     chunks = (run_chunk(spec, i) for i in range(spec.chunks)) if executor is None else \
         (r for _, r in executor.map_ordered(run_chunk, spec, range(spec.chunks)))
-    for result in chunks:
-        for j, r in enumerate(reqs):
-            counts[j] += np.sum(r.violated(result[r.output]))
-        seen += result["interference"].size
+    with progress.stage("allocation: verification", verify, unit="samples") as stage:
+        for result in chunks:
+            for j, r in enumerate(reqs):
+                counts[j] += np.sum(r.violated(result[r.output]))
+            seen += result["interference"].size
+            stage.update(result["interference"].size)
     verified = counts / seen
     return AllocationResult(
         names=names, units=tuple(t.unit for t in tol.tolerances), stated=tuple(t.width() for t in tol.tolerances),

@@ -16,7 +16,6 @@ samples of the Monte Carlo run (at most ``REGRESSION_SAMPLES``).
 from __future__ import annotations
 
 import math
-import sys
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -24,6 +23,7 @@ import pandas as pd
 from scipy.stats import qmc
 
 from topomod import streams
+from topomod.progress import reporter
 
 from .executors import InProcess
 from .montecarlo import CHUNK, OUTPUT_NAMES, ChunkSpec, crank_phases, evaluate_draws, model_for, run_chunk
@@ -52,14 +52,6 @@ class ToleranceResult:
     """Regression contribution table, one row per (output, group), with R^2."""
 
 
-def _progress(total: int, label: str):
-    if not sys.stderr.isatty():
-        return None
-    from tqdm import tqdm
-
-    return tqdm(total=total, desc=label, unit="sample", file=sys.stderr, leave=False)
-
-
 def _violations(study, chunk):
     flags = {r.output: r.violated(chunk[r.output]) for r in study.requirements}
     flags["interference"] = chunk["interference"]
@@ -68,11 +60,12 @@ def _violations(study, chunk):
 
 def run_tolerance(study, *, samples: int, method: str = "mc", phases: int = 8, seed: int = 0, executor=None,
                   stop_halfwidth: float | None = None, sobol_samples: int = 512, sobol: bool = True,
-                  clearance_model: str | None = None) -> ToleranceResult:
+                  clearance_model: str | None = None, progress=None) -> ToleranceResult:
     """Propagate the study's tolerances; see the module docstring.
 
     ``samples`` counts model evaluations per crank phase, i.e. samples of the errors;
-    a QMC run rounds it up to a power of two.
+    a QMC run rounds it up to a power of two.  ``progress``: a :class:`topomod.progress.Reporter`
+    (stages "tolerance: Monte Carlo" or "tolerance: quasi Monte Carlo", then "tolerance: Sobol indices").
     """
     tol = study.tolerances
     tooth = any(t.name == "tooth_pitch" for t in tol.tolerances)
@@ -85,30 +78,29 @@ def run_tolerance(study, *, samples: int, method: str = "mc", phases: int = 8, s
     executor = executor or InProcess()
     reduction = Reduction()
     kept_x, kept_y = [], {name: [] for name in OUTPUT_NAMES}
-    bar = _progress(samples, "tolerance")
+    progress = reporter(progress)
+    label = "tolerance: quasi Monte Carlo" if method == "qmc" else "tolerance: Monte Carlo"
     stopped_at = None
     not_converged = 0
     results = executor.map_ordered(run_chunk, spec, range(spec.chunks))
     try:
-        for index, chunk in results:
-            reduction.add_chunk({"outputs": {name: chunk[name] for name in OUTPUT_NAMES},
-                                 "violations": _violations(study, chunk)})
-            not_converged += int(np.count_nonzero(~chunk["converged"]))
-            if "inputs" in chunk:
-                kept_x.append(chunk["inputs"])
-                for name in OUTPUT_NAMES:
-                    kept_y[name].append(chunk[name][: chunk["inputs"].shape[0]])
-            if bar is not None:
-                bar.update(chunk["interference"].size)
-            if stop_halfwidth is not None and stop_rule(reduction.violations, halfwidth=stop_halfwidth):
-                stopped_at = reduction.violations.samples
-                break
+        with progress.stage(label, samples, unit="samples", cap=stop_halfwidth is not None) as stage:
+            for index, chunk in results:
+                reduction.add_chunk({"outputs": {name: chunk[name] for name in OUTPUT_NAMES},
+                                     "violations": _violations(study, chunk)})
+                not_converged += int(np.count_nonzero(~chunk["converged"]))
+                if "inputs" in chunk:
+                    kept_x.append(chunk["inputs"])
+                    for name in OUTPUT_NAMES:
+                        kept_y[name].append(chunk[name][: chunk["inputs"].shape[0]])
+                stage.update(chunk["interference"].size)
+                if stop_halfwidth is not None and stop_rule(reduction.violations, halfwidth=stop_halfwidth):
+                    stopped_at = reduction.violations.samples
+                    break
     finally:
         close = getattr(results, "close", None)
         if close is not None:
             close()
-        if bar is not None:
-            bar.close()
     record = reduction.to_dict()
     outputs = {name: {k: s[k] for k in ("n", "n_nan", "mean", "sd", "min", "max", "p01", "p05", "p50", "p95",
                                           "p99", "exact_percentiles", "resolution") if k in s}
@@ -135,7 +127,7 @@ def run_tolerance(study, *, samples: int, method: str = "mc", phases: int = 8, s
         result.contributions = _contributions(study, np.concatenate(kept_x),
                                               {k: np.concatenate(v) for k, v in kept_y.items()})
     if sobol:
-        result.sobol = sobol_study(study, sobol_samples, psi, seed, clearance_model)
+        result.sobol = sobol_study(study, sobol_samples, psi, seed, clearance_model, progress=progress)
         summary["sobol"] = _sobol_record(result.sobol)
         summary["sobol_samples"] = sobol_samples
     return result
@@ -163,7 +155,7 @@ def _contributions(study, x, y) -> pd.DataFrame:
     return pd.DataFrame(rows)
 
 
-def sobol_study(study, n: int, phases: np.ndarray, seed: int, clearance_model=None) -> pd.DataFrame:
+def sobol_study(study, n: int, phases: np.ndarray, seed: int, clearance_model=None, progress=None) -> pd.DataFrame:
     """First- and total-order Sobol indices of every output for every tolerance group."""
     tol = study.tolerances
     d = tol.dimension
@@ -171,9 +163,14 @@ def sobol_study(study, n: int, phases: np.ndarray, seed: int, clearance_model=No
     base = engine.random(n)
     a, b = base[:, :d], base[:, d:]
     groups = _groups_columns(study)
-    evaluate = lambda u: evaluate_draws(study, u, phases, None, clearance_model)
-    f_a, f_b = evaluate(a), evaluate(b)
-    f_ab = [evaluate(ab_matrix(a, b, cols)) for _, cols in groups]
+    with reporter(progress).stage("tolerance: Sobol indices", (2 + len(groups)) * n, unit="samples") as stage:
+        def evaluate(u):
+            out = evaluate_draws(study, u, phases, None, clearance_model)
+            stage.update(u.shape[0])
+            return out
+
+        f_a, f_b = evaluate(a), evaluate(b)
+        f_ab = [evaluate(ab_matrix(a, b, cols)) for _, cols in groups]
     rows = []
     for name in OUTPUT_NAMES:
         table = sobol_indices(f_a[name], f_b[name], np.stack([f[name] for f in f_ab]),

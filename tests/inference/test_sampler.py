@@ -14,6 +14,7 @@ Oracles and tolerances:
 
 from __future__ import annotations
 
+import io
 import json
 import math
 import os
@@ -37,6 +38,7 @@ import topomod.inference.sampler as sampler
 from topomod.inference.priors import PRIORS, PriorSet, prior_from_spec
 from topomod.inference.sampler import FitResult, convergence_status, map_estimate, run_emcee
 from topomod.model.errors import ModelInputError
+from topomod.progress import Reporter
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -274,7 +276,16 @@ def test_emcee_banana_against_grid():
 
 def test_fit_result_reports():
     log_post, _ = gaussian(np.array([0.0, 0.0]), np.array([1.0, 1.0]), 0.0)
-    result = run_emcee(log_post, [0.0, 0.0], walkers=8, steps=300, seed=0, progress=True)
+    stream = io.StringIO()
+    result = run_emcee(log_post, [0.0, 0.0], walkers=8, steps=300, seed=0, progress=Reporter(stream))
+    # the progress lines (stderr not a terminal): the stage, then each convergence check (steps 100, 200, 300)
+    lines = stream.getvalue().splitlines()
+    assert lines[0] == "topomod: fit: emcee: started (at most 300 steps)" and lines[-1].startswith(
+        f"topomod: fit: emcee: done, {result.n_steps} steps in ")
+    checks = [line for line in lines if ": check: " in line]
+    assert [c.split(": ")[3] for c in checks] == ["100/300 steps", "200/300 steps", "300/300 steps"][:len(checks)]
+    assert len(checks) == result.n_steps // 100
+    assert f"tau_max {result.tau.max():.1f}, ESS min {result.ess.min():.0f}, {result.status}" in checks[-1]
     tau = result.tau
     assert result.burn == min(int(2 * tau.max()), 150) and result.thin == max(1, int(tau.min() / 2))
     np.testing.assert_allclose(result.ess, (result.n_steps - result.burn) * result.n_walkers / tau)

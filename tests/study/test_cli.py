@@ -287,3 +287,70 @@ def test_a_short_chain_still_writes_fit_json_with_nulls(capsys, tmp_path):
     for record in (json.loads(stdout), json.loads((out / "fit.json").read_text())):
         assert record["diagnostics"]["status"] == "unreliable"
         assert None in record["diagnostics"]["tau"] and record["diagnostics"]["n_steps"] == 2
+
+
+TINY_TOLERANCE = ("tolerance", str(SEED), "--samples", "16", "--sobol-samples", "16", "--phases", "1")
+
+
+# -- progress on stderr ---------------------------------------------------------------------------
+
+class _Terminal:
+    """A stderr that says it is a terminal (tqdm writes to it)."""
+
+    def __init__(self):
+        import io
+
+        self.buffer = io.StringIO()
+
+    def isatty(self):
+        return True
+
+    def write(self, text):
+        return self.buffer.write(text)
+
+    def flush(self):
+        pass
+
+
+def test_progress_lines_on_a_non_terminal_stderr_and_nothing_on_stdout(capsys, monkeypatch):
+    import topomod.progress
+
+    monkeypatch.setattr(topomod.progress, "LINE_INTERVAL", 0.0)  # a line at every update: no waiting
+    status, out, err = run_cli(capsys, *TINY_TOLERANCE, "--json")
+    assert status == 0
+    json.loads(out)  # stdout is the JSON object alone
+    lines = err.splitlines()
+    assert lines[0] == "topomod: tolerance: Monte Carlo: started (16 samples)"
+    assert "topomod: tolerance: Monte Carlo: 16/16 samples, " in lines[1] and lines[1].endswith(" s elapsed")
+    assert lines[2].startswith("topomod: tolerance: Monte Carlo: done, 16/16 samples in ")
+    assert lines[3] == "topomod: tolerance: Sobol indices: started (160 samples)"  # (2 + 8 groups) x 16 rows
+    assert lines[-1].startswith("topomod: tolerance: Sobol indices: done, 160/160 samples in ")
+    assert all(line.startswith("topomod: tolerance: ") for line in lines)
+
+
+def test_progress_bars_on_a_terminal(capsys, monkeypatch):
+    terminal = _Terminal()
+    monkeypatch.setattr(sys, "stderr", terminal)
+    status = main(list(TINY_TOLERANCE) + ["--json"])
+    out, _ = capsys.readouterr()
+    assert status == 0
+    json.loads(out)
+    bars = terminal.buffer.getvalue()
+    assert "tolerance: Monte Carlo" in bars and "tolerance: Sobol indices" in bars
+    assert "16/16" in bars and "160/160" in bars and "samples/s" in bars
+    assert "topomod:" not in bars  # bars, not lines
+
+
+@pytest.mark.parametrize("argv", [
+    TINY_TOLERANCE,
+    ("evaluate", str(SEED)),
+    ("allocate", str(SEED), "--set", "allocation.samples=64", "--set", "allocation.phases=1",
+     "--set", "allocation.target=0.3", "--set", "monte_carlo.phases=1"),
+])
+def test_quiet_prints_nothing_on_stderr(capsys, monkeypatch, argv):
+    terminal = _Terminal()
+    monkeypatch.setattr(sys, "stderr", terminal)
+    status = main(list(argv) + ["--quiet"])
+    out, _ = capsys.readouterr()
+    assert status == 0, terminal.buffer.getvalue()
+    assert terminal.buffer.getvalue() == "" and out
