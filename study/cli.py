@@ -176,16 +176,35 @@ def cmd_allocate(args) -> int:
         for r in record["requirements"]:
             print(f"  {r['output']:24s} target {r['target']:.4g}: fresh {record['verify_samples']} samples "
                   f"p = {r['verified']:.5f} (upper95 {r['verified_upper95']:.5f})")
-        print(f"  verification {'passed' if result.passed else 'FAILED'}; binding requirement: {result.binding}")
+        print(f"  verification {'passed' if result.passed else 'FAILED'}; binding requirement: "
+              f"{_binding_text(study, record)}")
     if not result.feasible:
-        print(f"topomod: the allocation is infeasible: {result.binding} cannot meet its target within the "
-              f"width bounds; the best allocation found is marked infeasible", file=sys.stderr)
+        print(f"topomod: the allocation is infeasible: {_binding_text(study, record)}; the best allocation found is "
+              f"marked infeasible", file=sys.stderr)
         return EXIT_INFEASIBLE
     if not result.passed:
         print("topomod: the allocation met its smoothed constraints but the fresh verification run misses a "
               "target; it is written with passed = false", file=sys.stderr)
         return EXIT_INFEASIBLE
     return EXIT_OK
+
+
+def _binding_text(study, record) -> str:
+    """The binding requirement and why, e.g. 'backlash_arcmin (violated at the nominal design: 3.04 > 2.8)'."""
+    name, reason = record["binding"], record["binding_reason"]
+    if name is None:
+        return f"none ({reason})"
+    if reason == "violated at the nominal design":
+        reqs = {r.output: r for r in study.requirements}
+        shown = [f"{n} = {_number(record['nominal'][n])} {'>' if reqs[n].sense == 'max' else '<'} {reqs[n].limit:g}"
+                 for n in record["violated_at_nominal"]]
+        return f"{name} (violated at the nominal design, every error at its centre: {'; '.join(shown)})"
+    others = [n for n in record["active"] if n != name]
+    return f"{name} ({reason}{'; also active: ' + ', '.join(others) if others else ''})"
+
+
+def _number(value) -> str:
+    return "null (interference)" if value is None or not math.isfinite(value) else f"{value:.4g}"
 
 
 def cmd_simulate(args) -> int:

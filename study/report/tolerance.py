@@ -301,11 +301,13 @@ def _allocation_blocks(rec) -> list:
                _pct(r["verified_upper95"], se), "yes" if r["verified"] <= r["target"] else "no"]
               for r in d["requirements"]]
     stage = d["evaluations"] * d["samples"] * d["phases"]
+    reason = d.get("binding_reason") or "the largest constraint value"
     if d["feasible"]:
-        verdict = f"The optimiser met every constraint (feasible); binding requirement: {d['binding'] or '-'}. "
+        verdict = (f"The optimiser met every constraint (feasible); binding requirement: {d['binding'] or '-'} "
+                   f"({reason}). ")
     else:
         verdict = (f"The optimiser did not meet every constraint (infeasible); binding requirement: "
-                   f"{d['binding'] or '-'} (the largest constraint value; the widths above are the least infeasible "
+                   f"{d['binding'] or '-'} ({reason}; the widths above are the least infeasible "
                    f"point found, not an allocation that meets the targets). ")
     above = [r["output"] for r in d["requirements"] if r["verified"] > r["target"]]
     verdict += ("Verification passed: every fresh estimate meets its target." if d["passed"] else

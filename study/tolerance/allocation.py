@@ -13,6 +13,14 @@ constraint is on the one-sided 95 % Wilson upper bound of each smoothed
 probability.  The optimum is then checked with an independent, fresh Monte Carlo
 run ``verify_factor`` (>= 4) times larger, with the plain indicator: the allocation
 passes when every fresh point estimate meets its target.
+
+The binding requirement is named from what actually limits the widths, in this order: a requirement
+already violated by the centre design (every error at the centre of its distribution, i.e. all widths
+-> 0: no allocation can meet it); for an infeasible result, one whose constraint is still above its
+target with every width at the lower bound (none within the bounds can), else the one furthest above
+its target at the least infeasible point; for a feasible one, the most nearly active constraint at the
+optimum (within :data:`ACTIVE_FRACTION` of its target).  ``binding_reason`` says which case applies,
+``active`` lists every requirement within that margin of (or above) its target at the chosen point.
 """
 
 from __future__ import annotations
@@ -29,12 +37,15 @@ from topomod.progress import reporter
 from .intervals import wilson_upper
 from .montecarlo import CHUNK, ChunkSpec, crank_phases, evaluate_draws, run_chunk
 
-__all__ = ["AllocationResult", "allocate", "XTOL_REL", "MAX_EVALUATIONS"]
+__all__ = ["AllocationResult", "allocate", "XTOL_REL", "MAX_EVALUATIONS", "ACTIVE_FRACTION"]
 
 #: COBYLA's relative step tolerance on the log width factors: the optimum is known to about this fraction.
 XTOL_REL = 1e-3
 #: COBYLA's evaluation budget (constraint evaluations on the fixed draws).
 MAX_EVALUATIONS = 150
+#: A constraint is active when its bound is within this fraction of its target (COBYLA stops within ~3 %
+#: of an active target on the seed study: 4.86 % and 4.92 % against 5 %, the inactive ones at <= 3.9 %).
+ACTIVE_FRACTION = 0.05
 
 
 @dataclass(frozen=True)
@@ -63,7 +74,7 @@ class AllocationResult:
     passed: bool
     """True when every fresh point estimate meets its target."""
     binding: str | None
-    """The requirement with the largest constraint value (binding at an infeasible optimum)."""
+    """The requirement that limits the widths (module docstring), None when none is active."""
     evaluations: int
     optimiser: str
     samples: int
@@ -72,6 +83,15 @@ class AllocationResult:
     """Crank phases per sample in the optimisation."""
     verify_phases: int = 0
     """Crank phases per sample in the verification (the study's)."""
+    binding_reason: str = ""
+    """Why ``binding`` binds: 'violated at the nominal design', 'above its target at the lower width bounds',
+    'above its target at the least infeasible point', 'active at the optimum', or 'none active'."""
+    active: tuple = ()
+    """Requirements within ACTIVE_FRACTION of (or above) their target at the chosen point."""
+    nominal: tuple = ()
+    """Each requirement's output at the centre design (every error at its centre), worst over the phases."""
+    nominal_violated: tuple = ()
+    """Requirements that the centre design already violates."""
 
     def to_dict(self) -> dict:
         return {
@@ -82,6 +102,8 @@ class AllocationResult:
                              for r, t, su, v, vu in zip(self.requirements, self.targets, self.smoothed_upper,
                                                         self.verified, self.verified_upper)],
             "feasible": self.feasible, "passed": self.passed, "binding": self.binding,
+            "binding_reason": self.binding_reason, "active": list(self.active),
+            "nominal": dict(zip(self.requirements, self.nominal)), "violated_at_nominal": list(self.nominal_violated),
             "evaluations": self.evaluations, "optimiser": self.optimiser, "samples": self.samples,
             "verify_samples": self.verify_samples, "phases": self.phases, "verify_phases": self.verify_phases,
         }
@@ -108,6 +130,27 @@ def _draws(study, samples, seed):
     return np.concatenate([draws(spec, i) for i in range(spec.chunks)])
 
 
+def _centre(study, phases) -> dict:
+    """Outputs of the centre design (every error at the centre of its distribution: all widths -> 0), worst
+    over ``phases``; ``(1,)`` each."""
+    tol = study.tolerances
+    return evaluate_draws(study, np.full((1, tol.dimension), 0.5), phases, {t.name: 0.0 for t in tol.tolerances})
+
+
+def _binding(reqs, targets, g, feasible, nominal_violated, at_lower):
+    """(binding requirement or None, reason, active requirements): see the module docstring."""
+    active = tuple(r.output for r, gj, t in zip(reqs, g, targets) if gj >= -ACTIVE_FRACTION * t)
+    if nominal_violated:
+        return nominal_violated[0], "violated at the nominal design", active
+    if not feasible:
+        if at_lower is not None and np.any(at_lower > 1e-4):
+            return reqs[int(np.argmax(at_lower))].output, "above its target at the lower width bounds", active
+        return reqs[int(np.argmax(g))].output, "above its target at the least infeasible point", active
+    if not active:
+        return None, "none active", active
+    return reqs[int(np.argmax(g))].output, "active at the optimum", active
+
+
 def allocate(study, *, seed: int = 0, executor=None, progress=None) -> AllocationResult:
     """Run the allocation of the study's ``[allocation]`` (see the module docstring).
 
@@ -125,6 +168,9 @@ def allocate(study, *, seed: int = 0, executor=None, progress=None) -> Allocatio
     verify_phases = crank_phases(study.gear.pins, study.gear.teeth, study.monte_carlo.phases, tooth)
     u = _draws(study, opts.samples, seed)
     targets = np.array([r.target if r.target is not None else opts.target for r in reqs])
+    centre = _centre(study, verify_phases)
+    nominal = tuple(float(centre[r.output][0]) for r in reqs)
+    nominal_violated = tuple(r.output for r in reqs if r.violated(centre[r.output])[0])
     cache = {}
     stage = None
 
@@ -169,7 +215,10 @@ def allocate(study, *, seed: int = 0, executor=None, progress=None) -> Allocatio
     else:
         x = min(points, key=lambda t: np.max(t[1]))[0]
         feasible = False
-    g = constraints(x)
+    g, evaluations = constraints(x), len(cache)
+    # infeasible: which requirement no width within the bounds can meet (one more evaluation, at the lower bounds)
+    at_lower = None if feasible or nominal_violated else constraints(np.full(n, math.log(opts.lower)))
+    binding, reason, active = _binding(reqs, targets, g, feasible, nominal_violated, at_lower)
     scales = dict(zip(names, np.exp(x)))
     verify = int(opts.verify_factor * opts.samples)
     verify = CHUNK * math.ceil(verify / CHUNK)
@@ -192,6 +241,7 @@ def allocate(study, *, seed: int = 0, executor=None, progress=None) -> Allocatio
         requirements=tuple(r.output for r in reqs), targets=tuple(float(t) for t in targets),
         smoothed_upper=tuple(float(v) for v in g + targets), verified=tuple(float(v) for v in verified),
         verified_upper=tuple(float(v) for v in wilson_upper(verified, seen)), feasible=feasible,
-        passed=bool(np.all(verified <= targets)), binding=reqs[int(np.argmax(g))].output,
-        evaluations=len(cache), optimiser="nlopt LN_COBYLA", samples=int(u.shape[0]), verify_samples=int(seen),
-        phases=int(phases.size), verify_phases=int(verify_phases.size))
+        passed=bool(np.all(verified <= targets)), binding=binding,
+        evaluations=evaluations, optimiser="nlopt LN_COBYLA", samples=int(u.shape[0]), verify_samples=int(seen),
+        phases=int(phases.size), verify_phases=int(verify_phases.size), binding_reason=reason, active=active,
+        nominal=nominal, nominal_violated=nominal_violated)

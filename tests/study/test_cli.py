@@ -354,3 +354,22 @@ def test_quiet_prints_nothing_on_stderr(capsys, monkeypatch, argv):
     out, _ = capsys.readouterr()
     assert status == 0, terminal.buffer.getvalue()
     assert terminal.buffer.getvalue() == "" and out
+
+
+# -- allocate: the binding requirement ---------------------------------------------------------------
+
+def test_allocate_names_a_requirement_the_nominal_design_already_violates(capsys, tmp_path):
+    """backlash <= 1.5': the centre design already has 1.6' or more (the rotation gap alone is 1.60'), so no
+    widths can meet it: binding backlash_arcmin, 'violated at the nominal design', with its value; exit 3."""
+    out = tmp_path / "allocation.json"
+    status, stdout, err = run_cli(capsys, "allocate", str(SEED), "--set", "requirements.backlash_arcmin={ max = 1.5 }",
+                                  "--set", "allocation.samples=64", "--set", "allocation.phases=1",
+                                  "--set", "monte_carlo.phases=1", "--out", str(out), "--quiet")
+    assert status == 3
+    record = json.loads(out.read_text())
+    assert record["feasible"] is False
+    assert record["binding"] == "backlash_arcmin" and record["binding_reason"] == "violated at the nominal design"
+    assert record["violated_at_nominal"] == ["backlash_arcmin"] and record["nominal"]["backlash_arcmin"] > 1.5
+    assert "binding requirement: backlash_arcmin (violated at the nominal design" in stdout
+    assert err.count("\n") == 1 and "infeasible: backlash_arcmin (violated at the nominal design" in err
+    assert f"backlash_arcmin = {record['nominal']['backlash_arcmin']:.4g} > 1.5" in err

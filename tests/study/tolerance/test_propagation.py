@@ -169,6 +169,28 @@ def test_allocation_lowers_the_cost_and_the_fresh_run_verifies_it():
     assert result.cost_after < result.cost_before
     assert result.verify_samples >= 4 * 512
     assert all(v <= t for v, t in zip(result.verified, result.targets))
+    assert result.binding_reason == "active at the optimum" and result.binding in result.active
+    assert not result.nominal_violated
+
+
+def test_the_binding_requirement_is_the_one_that_limits_the_widths():
+    """Order: violated at the nominal design; infeasible: above target even at the lower width bounds, else the
+    largest excess at the least infeasible point; feasible: the most nearly active (within 5 % of its target)."""
+    from topomod.study.studyfile.tolerances import Requirement
+    from topomod.study.tolerance.allocation import ACTIVE_FRACTION, _binding
+
+    reqs = tuple(Requirement(name, "max", 1.0, None) for name in "abc")
+    targets = np.full(3, 0.05)
+    assert ACTIVE_FRACTION * 0.05 == pytest.approx(0.0025)
+    g = np.array([-0.01, -0.001, -0.002])  # b and c within 0.0025 of their target
+    assert _binding(reqs, targets, g, True, (), None) == ("b", "active at the optimum", ("b", "c"))
+    assert _binding(reqs, targets, np.full(3, -0.01), True, (), None) == (None, "none active", ())
+    g = np.array([0.3, 0.01, -0.02])
+    assert _binding(reqs, targets, g, False, (), np.array([-0.04, 0.002, -0.05])) == (
+        "b", "above its target at the lower width bounds", ("a", "b"))
+    assert _binding(reqs, targets, g, False, (), np.full(3, -0.04))[:2] == (
+        "a", "above its target at the least infeasible point")
+    assert _binding(reqs, targets, g, False, ("c",), None)[:2] == ("c", "violated at the nominal design")
 
 
 def test_infeasible_allocation_exits_3_and_names_the_binding_requirement(tmp_path, capsys):
