@@ -48,7 +48,7 @@ def _format_text(s: dict) -> str:
     """Human-readable summary of ``evaluate``."""
     fmt = lambda v, spec: "null" if v is None else format(v, spec)
     lines = [f"study {s['study']}: clearance model {s['clearance_model']}, Hertz {s['hertz']}, "
-             f"approach {s['approach']}, K1 = {s['K1']:.6f}",
+             f"approach {s['approach']}, K1 = {s['K1']:.6f}, crank phase {s['phase_deg']:g} deg",
              f"  free angle per side (right, left)  {fmt(s['free_angle_per_side_arcmin'], '.4f')}'  "
              f"{fmt(s['free_angle_left_arcmin'], '.4f')}'",
              f"  dead band / backlash / lost motion  {fmt(s['dead_band_arcmin'], '.4f')}'  "
@@ -73,7 +73,9 @@ def cmd_evaluate(args) -> int:
     from topomod.study.studyfile.schema import load_study
 
     study = load_study(args.study, args.overrides)
-    record = summary(study, evaluate_study(study))
+    phase_deg = args.phase_deg % 360.0  # modulo one crank turn, after which every pin is back where it was
+    phase_deg = 0.0 if phase_deg == 360.0 else phase_deg  # (-1e-20) % 360.0 rounds to 360.0
+    record = summary(study, evaluate_study(study, phase=math.radians(phase_deg)), phase_deg=phase_deg)
     if args.json:
         print(to_json(record), end="")
     else:
@@ -131,7 +133,9 @@ def cmd_tolerance(args) -> int:
     if args.json:
         print(to_json(s), end="")
         return EXIT_OK
-    print(f"study {s['study']}: {s['samples']} samples x {s['phases']} crank phases ({s['method']}, "
+    rounded = (f" ({s['samples_requested']} requested, rounded up to a power of two)"
+               if s["method"] == "qmc" and s["samples"] != s["samples_requested"] else "")
+    print(f"study {s['study']}: {s['samples']} samples{rounded} x {s['phases']} crank phases ({s['method']}, "
           f"{s['clearance_model']} clearance), interval {s['interval']}")
     print(f"  interference  p = {s['interference']['p']:.5f}  {_interval(s['interference'])}")
     for name, r in s["requirements"].items():
@@ -142,7 +146,23 @@ def cmd_tolerance(args) -> int:
         cells = "".join(f"{o[k]:10.4g}" if o.get(k) is not None else f"{'-':>10}" for k in
                         ("mean", "sd", "p01", "p50", "p99"))
         print(f"  {name:26s}{cells}")
+    if "sobol" in s:
+        print("\n".join(_sobol_text(s["sobol"], s["sobol_samples"])))
     return EXIT_OK
+
+
+def _sobol_text(sobol: dict, rows: int) -> list[str]:
+    """The Sobol table of ``tolerance``: per output and group the total and first order with their intervals."""
+    cell = lambda v: f"{v:7.3f}" if v is not None else f"{'-':>7}"
+    pair = lambda lo, hi: f"[{cell(lo)}, {cell(hi)}]"
+    lines = [f"  Sobol indices ({rows} rows, 95 % bootstrap intervals; first order is noise where its interval "
+             f"holds 0)", f"  {'output / group':32s}{'total':>7}  {'interval':18s}  {'first':>7}  interval"]
+    for output, groups in sobol.items():
+        lines.append(f"  {output}")
+        for group, v in groups.items():
+            lines.append(f"    {group:30s}{cell(v['total_order'])}  {pair(v['total_low'], v['total_high'])}  "
+                         f"{cell(v['first_order'])}  {pair(v['first_low'], v['first_high'])}")
+    return lines
 
 
 def _interval(record) -> str:
@@ -288,8 +308,40 @@ _seed = _integer(0, "a non-negative integer (--seed)")
 _positive = _integer(1, "a positive integer")
 
 
+def _finite(option: str):
+    """argparse type: a finite number; the error names ``option``."""
+    def parse(text: str) -> float:
+        try:
+            value = float(text)
+        except ValueError:
+            value = math.nan
+        if not math.isfinite(value):
+            raise argparse.ArgumentTypeError(f"{option} {text!r} must be a finite number")
+        return value
+    return parse
+
+
+def _study_size(option: str, path: str, name: str):
+    """argparse type: an integer that the study key ``[path] name`` admits (one source of the range: the schema)."""
+    def parse(text: str) -> int:
+        from topomod.study.studyfile.schema import SCHEMA, check_value
+
+        try:
+            value = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{option} {text!r} must be an integer, "
+                                             f"{SCHEMA[path].key(name).describe()}") from None
+        try:
+            return check_value(option, path, name, value)
+        except ModelInputError as exc:
+            raise argparse.ArgumentTypeError(str(exc)) from None
+    return parse
+
+
 def _setup_evaluate(p):
     _add_study(p)
+    p.add_argument("--phase-deg", type=_finite("--phase-deg"), default=0.0, metavar="PSI",
+                   help="crank phase psi [deg], any finite number, taken modulo 360 (default 0)")
     p.add_argument("--json", action="store_true", help="print one JSON object")
 
 
@@ -333,10 +385,13 @@ def _setup_scale_out(p):
 
 def _setup_tolerance(p):
     _add_study(p)
-    p.add_argument("--samples", type=_positive, default=None, help="samples of the errors (default [monte_carlo])")
+    p.add_argument("--samples", type=_study_size("--samples", "monte_carlo", "samples"), default=None,
+                   help="samples of the errors (default [monte_carlo]; with --qmc rounded up to a power of two)")
     p.add_argument("--qmc", action="store_true", help="scrambled Sobol points instead of plain Monte Carlo")
-    p.add_argument("--phases", type=_positive, default=None, help="crank phases per sample (default [monte_carlo])")
-    p.add_argument("--sobol-samples", type=_positive, default=None, help="rows of the Sobol-index design")
+    p.add_argument("--phases", type=_study_size("--phases", "monte_carlo", "phases"), default=None,
+                   help="crank phases per sample, 1..1024 (default [monte_carlo])")
+    p.add_argument("--sobol-samples", type=_study_size("--sobol-samples", "monte_carlo", "sobol_samples"),
+                   default=None, help="rows of the Sobol-index design, a power of two >= 16")
     p.add_argument("--no-sobol", action="store_true", help="skip the Sobol indices")
     p.add_argument("--stop-halfwidth", type=_halfwidth, default=None,
                    help="stop once the 95 %% interval of P(any violation) is narrower than +-H")
@@ -376,7 +431,7 @@ def _setup_fit(p):
 
 #: Subcommands: name -> (help, argument setup, handler).
 COMMANDS = {
-    "evaluate": ("evaluate the nominal design at crank phase 0", _setup_evaluate, cmd_evaluate),
+    "evaluate": ("evaluate the nominal design at a crank phase (default 0)", _setup_evaluate, cmd_evaluate),
     "run": ("run the study and write the report", _setup_run, cmd_run),
     "tolerance": ("propagate the tolerances by Monte Carlo: distributions, violations, Sobol indices",
                   _setup_tolerance, cmd_tolerance),

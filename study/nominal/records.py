@@ -1,7 +1,7 @@
 """From a study to result records: the nominal evaluation, the curves and tables of the report.
 
 Everything here is computation; nothing is written.  :func:`evaluate_study`
-gives the nominal design at psi = 0 and :func:`summary` the JSON record of
+gives the nominal design at a crank phase psi (default 0) and :func:`summary` the JSON record of
 ``topomod evaluate --json`` (and ``summary.json``).  :func:`build_records`
 adds the per-pin table for the three clearance models, the profile and relief
 curves, the torque-angle curve, the crank-phase sweep and the comparison with
@@ -40,8 +40,9 @@ def _float(x):
     return None if not math.isfinite(x) else x
 
 
-def summary(study, result: StageResult) -> dict:
-    """The JSON record of one nominal evaluation (keys of ``topomod evaluate --json``)."""
+def summary(study, result: StageResult, phase_deg: float = 0.0) -> dict:
+    """The JSON record of one nominal evaluation (keys of ``topomod evaluate --json``) at crank phase
+    ``phase_deg`` [deg] (the phase ``result`` was evaluated at, recorded as given)."""
     clr, load = result.clearance, result.load
     right = np.flatnonzero(clr.flank > 0)
     interference = bool(result.interference)
@@ -55,11 +56,12 @@ def summary(study, result: StageResult) -> dict:
         "approach": study.options.approach,
         "k1_definition": study.gear.k1_definition,
         "K1": _float(study.gear.k1),
+        "phase_deg": float(phase_deg),
         "rotation_rad": _float(study.modification.rotation),
         "relief_m1_mm": None if shape is None else _float(shape.m1),
         "relief_m2_mm": None if shape is None else _float(shape.m2),
         "pins": [int(i) for i in right],
-        "pin_angles_deg": [round(float(np.degrees(clr.phi[i])), 9) for i in right],
+        "pin_angles_deg": [round(float(np.degrees(clr.phi[i])) % 360.0, 9) for i in right],
         "teeth_in_contact": nulls(int(load.teeth_in_contact)),
         "first_pin": nulls(int(first)),
         "last_pin": nulls(int(last)),

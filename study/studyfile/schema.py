@@ -39,7 +39,7 @@ from topomod.model.params import K1_DEFINITIONS, Gear, Material, Modification, R
 from topomod.model.relief import RELIEF_FITS
 
 __all__ = ["StudyError", "Range", "Key", "Table", "SCHEMA", "LoadCase", "Options", "Study",
-           "load_study", "load_study_text", "parse_override", "apply_overrides"]
+           "load_study", "load_study_text", "parse_override", "apply_overrides", "check_value"]
 
 
 class StudyError(ModelInputError):
@@ -89,6 +89,7 @@ class Key:
     length: int | None = None     # number of items of a list
     increasing: bool = False      # a list must be strictly increasing
     allowed: str | None = None    # text of the allowed values when the range alone does not say it
+    power_of_two: bool = False    # an int that must be a power of two (the rows of a scrambled Sobol design)
 
     def describe(self) -> str:
         """What is allowed, for error messages."""
@@ -97,8 +98,14 @@ class Key:
         if self.choices is not None:
             return ", ".join(_show(k) for k in self.choices)
         if self.range is not None:
-            return self.range.text(self.name)
+            return ("a power of two " if self.power_of_two else "") + self.range.text(self.name)
         return _KINDS[self.kind]
+
+    def admits(self, value) -> bool:
+        """True when the number ``value`` (file units) is in range (and a power of two where required)."""
+        if self.range is not None and value not in self.range:
+            return False
+        return not self.power_of_two or (int(value) == value and value >= 1 and int(value) & (int(value) - 1) == 0)
 
 
 @dataclass(frozen=True)
@@ -172,7 +179,8 @@ SCHEMA: dict[str, Table] = {
         Key("samples", "int", 10000, Range(1, None, lo_open=False), field="samples"),
         Key("phases", "int", 8, Range(1, 1024, lo_open=False, hi_open=False), field="phases"),
         Key("method", "str", "mc", choices={"mc": None, "qmc": None}, field="method"),
-        Key("sobol_samples", "int", 512, Range(16, None, lo_open=False), field="sobol_samples"),
+        # the rows of a scrambled Sobol design: a power of two keeps its balance (scipy warns otherwise)
+        Key("sobol_samples", "int", 512, Range(16, None, lo_open=False), field="sobol_samples", power_of_two=True),
         Key("stop_halfwidth", default=None, range=Range(0, 0.5), field="stop_halfwidth"),
         Key("seed", "int", 0, Range(0, None, lo_open=False), field="seed"),
         Key("clearance_model", "str", "consistent", choices={"consistent": None, "exact": None},
@@ -341,6 +349,8 @@ def _convert(key: Key, value, where: str, fname: str):
         _fail(f"{bad} is not known; allowed: {key.describe()}{hint}")
     if key.range is not None and not all(v in key.range for v in items):
         _fail(f"{bad} is out of range; allowed: {key.describe()}")
+    if not all(key.admits(v) for v in items):
+        _fail(f"{bad} is not a power of two; allowed: {key.describe()}")
     if key.increasing and any(b <= a for a, b in zip(items, items[1:])):
         _fail(f"{bad} is not increasing; allowed: {key.describe()}")
     if key.kind == "list":
@@ -403,6 +413,15 @@ def _validate_table(path: str, table: Table, raw: dict, fname: str) -> dict:
             _fail(f"missing key [{path}] {key} in {fname}; required when {condition} = "
                   f"{_show(raw[condition])} is not 0; allowed: {table.key(key).describe()}")
     return out
+
+
+def check_value(what: str, path: str, name: str, value):
+    """``value`` if the key ``[path] name`` of :data:`SCHEMA` admits it, else a StudyError naming ``what`` (e.g. a
+    command-line option), the value and the key's range: one source for a size given in a file or on the line."""
+    key = SCHEMA[path].key(name)
+    if not key.admits(value):
+        _fail(f"{what} {_show(value)} is out of range; allowed: {key.describe()}")
+    return value
 
 
 # -- building the model inputs ----------------------------------------------------------------

@@ -24,6 +24,7 @@ from scipy.stats import qmc
 
 from topomod import streams
 from topomod.progress import reporter
+from topomod.study.studyfile.schema import check_value
 
 from .executors import InProcess
 from .montecarlo import CHUNK, OUTPUT_NAMES, ChunkSpec, crank_phases, evaluate_draws, model_for, run_chunk
@@ -156,7 +157,9 @@ def _contributions(study, x, y) -> pd.DataFrame:
 
 
 def sobol_study(study, n: int, phases: np.ndarray, seed: int, clearance_model=None, progress=None) -> pd.DataFrame:
-    """First- and total-order Sobol indices of every output for every tolerance group."""
+    """First- and total-order Sobol indices of every output for every tolerance group (``n`` rows: a power of
+    two in the range of ``[monte_carlo] sobol_samples``)."""
+    check_value("sobol_samples", "monte_carlo", "sobol_samples", n)
     tol = study.tolerances
     d = tol.dimension
     engine = qmc.Sobol(d=2 * d, scramble=True, seed=streams.generator(seed, "sobol_design"))

@@ -114,6 +114,16 @@ def test_evaluate_text_output(capsys):
     (["simulate", str(SEED), "--kind", "lost-motion", "--seed", "1", "--noise", "nan", "--out", "never.csv"],
      "--noise nan"),
     (["tolerance", str(SEED), "--scheduler-timeout", "0"], "--scheduler-timeout"),
+    # sizes: the ranges of the study keys (one source, the schema), on the command line and in the file
+    (["tolerance", str(SEED), "--sobol-samples", "8"], "--sobol-samples 8 is out of range; allowed: a power of two >= 16"),
+    (["tolerance", str(SEED), "--sobol-samples", "100"], "allowed: a power of two >= 16"),
+    (["tolerance", str(SEED), "--set", "monte_carlo.sobol_samples=100"], "sobol_samples = 100"),
+    (["tolerance", str(SEED), "--set", "monte_carlo.sobol_samples=8"], "sobol_samples = 8"),
+    (["tolerance", str(SEED), "--samples", "0", "--qmc"], "--samples 0 is out of range; allowed: >= 1"),
+    (["tolerance", str(SEED), "--phases", "1025"], "allowed: 1 <= phases <= 1024"),
+    (["evaluate", str(SEED), "--phase-deg", "nan"], "--phase-deg 'nan' must be a finite number"),
+    (["evaluate", str(SEED), "--phase-deg", "inf"], "--phase-deg 'inf'"),
+    (["evaluate", str(SEED), "--phase-deg", "ten"], "--phase-deg 'ten'"),
 ])
 def test_bad_input_exits_2_with_one_line(capsys, argv, fragment):
     status, out, err = run_cli(capsys, *argv)
@@ -289,7 +299,62 @@ def test_a_short_chain_still_writes_fit_json_with_nulls(capsys, tmp_path):
         assert None in record["diagnostics"]["tau"] and record["diagnostics"]["n_steps"] == 2
 
 
+# -- evaluate --phase-deg -------------------------------------------------------------------------
+
+def test_evaluate_at_a_crank_phase_records_it_and_one_mesh_period_renumbers_the_pins(capsys):
+    """psi = 360/z_p deg (9 deg for 40 pins) moves every pin onto its neighbour's place: the same stage with the
+    pins renumbered by one.  psi + 360 is psi (taken modulo one crank turn, recorded reduced)."""
+    zero, period = evaluate_json(capsys), evaluate_json(capsys, "--phase-deg", "9")
+    assert zero["phase_deg"] == 0.0 and period["phase_deg"] == 9.0
+    assert period["pins"] == [p - 1 for p in zero["pins"]]
+    assert (period["first_pin"], period["last_pin"]) == (zero["first_pin"] - 1, zero["last_pin"] - 1)
+    assert period["pin_angles_deg"] == pytest.approx(zero["pin_angles_deg"], abs=1e-9)
+    # the take-up solves to ~1e-11 mm of clearance: equal to ~1e-9 relative, not bit for bit
+    for key in ("max_contact_force_N", "dead_band_arcmin", "lost_motion_arcmin", "max_contact_stress_MPa"):
+        assert period[key] == pytest.approx(zero[key], rel=1e-8), key
+    assert period["teeth_in_contact"] == zero["teeth_in_contact"]
+    half = evaluate_json(capsys, "--phase-deg", "4.5")
+    assert half["teeth_in_contact"] != zero["teeth_in_contact"]  # mid-period: another contact set (13, not 14)
+    assert evaluate_json(capsys, "--phase-deg", "364.5") == half
+    negative = evaluate_json(capsys, "--phase-deg", "-355.5")
+    assert negative["phase_deg"] == pytest.approx(4.5, abs=1e-12)
+    assert negative["max_contact_force_N"] == pytest.approx(half["max_contact_force_N"], rel=1e-12)
+
+
+def test_evaluate_text_names_the_crank_phase(capsys):
+    status, out, err = run_cli(capsys, "evaluate", str(SEED), "--phase-deg", "4.5")
+    assert status == 0 and err == ""
+    assert "crank phase 4.5 deg" in out.splitlines()[0] and "teeth in contact  13 (pins 3..15)" in out
+
+
+# -- tolerance: the Sobol table of the text output ---------------------------------------------------
+
 TINY_TOLERANCE = ("tolerance", str(SEED), "--samples", "16", "--sobol-samples", "16", "--phases", "1")
+
+
+def test_tolerance_text_shows_the_sobol_table_of_the_json(capsys):
+    status, out, _ = run_cli(capsys, *TINY_TOLERANCE, "--json", "--quiet")
+    assert status == 0
+    sobol = json.loads(out)["sobol"]
+    status, text, _ = run_cli(capsys, *TINY_TOLERANCE, "--quiet")
+    assert status == 0
+    lines = text.splitlines()
+    start = next(i for i, line in enumerate(lines) if line.startswith("  Sobol indices (16 rows"))
+    rows = iter(lines[start + 2:])
+    cell = lambda v: "-" if v is None else f"{v:.3f}"
+    for output, groups in sobol.items():
+        assert next(rows).strip() == output
+        for group, v in groups.items():
+            numbers = next(rows).replace("[", " ").replace("]", " ").replace(",", " ").split()
+            assert numbers == [group] + [cell(v[k]) for k in ("total_order", "total_low", "total_high",
+                                                              "first_order", "first_low", "first_high")]
+    assert next(rows, None) is None
+
+
+def test_tolerance_qmc_text_says_the_count_was_rounded_up(capsys):
+    status, out, _ = run_cli(capsys, "tolerance", str(SEED), "--samples", "20", "--qmc", "--no-sobol", "--phases",
+                             "1", "--quiet")
+    assert status == 0 and "32 samples (20 requested, rounded up to a power of two)" in out
 
 
 # -- progress on stderr ---------------------------------------------------------------------------
