@@ -93,9 +93,10 @@ def fit_study(study, data_paths, *, kind=None, walkers=None, steps=None, seed=No
               resume=False, progress=None, map_starts=None) -> FitOutcome:
     """Fit the study's modification to the data files (see the module docstring).
 
-    ``progress``: a :class:`topomod.progress.Reporter`; stages "fit: MAP search" (posterior evaluations,
-    at most ``starts x MAP_EVALUATIONS`` plus the start draws) and "fit: emcee" (steps, with each
-    convergence check).  None: silent.
+    ``progress``: a :class:`topomod.progress.Reporter`; stages "fit: MAP search" (posterior evaluations out
+    of a nominal ``starts x (MAP_EVALUATIONS + 4)``: each start's budget and the 4 x starts start draws; a
+    start that falls back to Nelder-Mead may exceed it) and "fit: emcee" (steps, with each convergence
+    check).  None: silent.
     """
     opts = study.inference
     walkers = walkers or opts.walkers

@@ -101,8 +101,7 @@ def cmd_run(args) -> int:
     with make_executor(args.workers, args.scheduler, args.scheduler_timeout) as executor:
         records = build_records(study, fast=args.fast, seed=seed, executor=executor, progress=args.progress)
     manifest = mf.build_manifest(study, seed=seed, command=mf.command_line(args.argv), run=run, fast=args.fast)
-    with args.progress.stage("report: figures and files"):
-        path = write_report(records, out, manifest)
+    path = write_report(records, out, manifest, progress=args.progress)
     print(f"report: {path / 'index.html'}")
     print(f"        {path / 'report.md'}")
     return EXIT_OK

@@ -135,7 +135,8 @@ class Stage:
                 self._bar.refresh()
             self._bar.close()
         elif exc_type is None:
-            r.line(f"{self.label}: done, {self._count(of_total=not self.cap)} in {r.clock() - self._start:.1f} s")
+            count = f"{self._count(of_total=not self.cap)} " if self.total is not None or self.done else ""
+            r.line(f"{self.label}: done, {count}in {r.clock() - self._start:.1f} s")
 
 
 #: A reporter that reports nothing (the default of every library function).

@@ -430,6 +430,11 @@ def figures_for(records) -> dict:
     return FIGURES | extra
 
 
-def make_figures(records) -> dict[str, bytes]:
-    """Every figure of :func:`figures_for` as PNG bytes, by file name."""
-    return {name: _png(draw(records)) for name, (_, draw) in figures_for(records).items()}
+def make_figures(records, on_figure=None) -> dict[str, bytes]:
+    """Every figure of :func:`figures_for` as PNG bytes, by file name; ``on_figure()`` after each (progress)."""
+    out = {}
+    for name, (_, draw) in figures_for(records).items():
+        out[name] = _png(draw(records))
+        if on_figure is not None:
+            on_figure()
+    return out

@@ -350,6 +350,11 @@ def inference_figures(records) -> dict:
     return INFERENCE_FIGURES if getattr(records, "fit", None) is not None else {}
 
 
-def make_inference_figures(records) -> dict[str, bytes]:
-    """Every figure of :func:`inference_figures` as PNG bytes, by file name."""
-    return {name: _png(draw(records)) for name, (_, draw) in inference_figures(records).items()}
+def make_inference_figures(records, on_figure=None) -> dict[str, bytes]:
+    """Every figure of :func:`inference_figures` as PNG bytes, by file name; ``on_figure()`` after each."""
+    out = {}
+    for name, (_, draw) in inference_figures(records).items():
+        out[name] = _png(draw(records))
+        if on_figure is not None:
+            on_figure()
+    return out

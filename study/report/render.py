@@ -22,6 +22,7 @@ from pathlib import Path
 
 
 from topomod.files import folder_mode, to_json
+from topomod.progress import reporter
 from topomod.study.report.figures import figures_for, make_figures
 from topomod.study.report.figures_inference import inference_figures, make_inference_figures
 from topomod.study.report.inference import inference_blocks
@@ -109,16 +110,19 @@ def _refuse_nonempty(out_dir: Path) -> None:
         raise FileExistsError(f"report directory {out_dir} exists and is not empty; choose a new run id")
 
 
-def write_report(records, out_dir: Path, manifest: dict) -> Path:
+def write_report(records, out_dir: Path, manifest: dict, progress=None) -> Path:
     """Write the report directory ``out_dir`` atomically and return it.
 
     Everything is rendered in memory, written to a hidden temporary directory beside ``out_dir``
     and renamed to ``out_dir``; on any failure the temporary directory is removed and nothing is
-    left.  Raises FileExistsError when ``out_dir`` exists and is not empty.
+    left.  Raises FileExistsError when ``out_dir`` exists and is not empty.  ``progress``: a
+    :class:`topomod.progress.Reporter` (stage "report: figures").
     """
     out_dir = Path(out_dir)
     _refuse_nonempty(out_dir)
-    figures = make_figures(records) | make_inference_figures(records)
+    count = len(figures_for(records)) + len(inference_figures(records))
+    with reporter(progress).stage("report: figures", count, unit="figures") as stage:
+        figures = make_figures(records, stage.update) | make_inference_figures(records, stage.update)
     dump = lambda obj, **kw: to_json(obj, **kw).encode("utf-8")
     files = {"report.md": render_markdown(records).encode("utf-8"),
              "index.html": render_html(records, figures).encode("utf-8"),

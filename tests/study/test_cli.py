@@ -147,6 +147,14 @@ def test_run_writes_report(capsys, tmp_path):
     status, stdout, err = run_cli(capsys, "run", str(SEED), "--fast", "--out", str(out), "--seed", "7")
     assert status == 0, err
     assert str(out / "index.html") in stdout
+    # every stage of the run reports on stderr (not a terminal here: lines), in order, and only there
+    started = [line.removeprefix("topomod: ").removesuffix(": started").split(": started (")[0]
+               for line in err.splitlines() if ": started" in line]
+    assert started == ["nominal design", "tolerance: Monte Carlo", "tolerance: Sobol indices",
+                       "tolerance: quasi Monte Carlo", "allocation: optimisation", "allocation: verification",
+                       "fit: MAP search", "fit: emcee", "report: figures"]
+    assert all(line.startswith("topomod: ") for line in err.splitlines()) and "topomod:" not in stdout
+    assert sum(": done, " in line for line in err.splitlines()) == len(started)
     for name in ("index.html", "report.md", "summary.json", "manifest.json"):
         assert (out / name).is_file(), name
     assert list((out / "figures").glob("*.png")) and list((out / "tables").glob("*.csv"))
