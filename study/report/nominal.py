@@ -20,6 +20,7 @@ _SUFFIXES = (("_arcmin", "arcmin", ".4f"), ("_um", "um", ".3f"), ("_MPa", "MPa",
 _MEANING = dict(
     study="study name", clearance_model="clearance model of the results", hertz="Hertz half-width constant",
     approach="contact approach formula", k1_definition="K1 definition", K1="shortening coefficient a*z_p/r_p",
+    phase_deg="crank phase psi of the evaluation",
     rotation_rad="rotation modification Delta-delta", relief_m1_mm="relief coefficient m1 (tip term)",
     relief_m2_mm="relief coefficient m2 (root term)", pins="right-flank pins",
     pin_angles_deg="mesh angles of the right-flank pins", teeth_in_contact="pins in contact",
