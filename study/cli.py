@@ -21,6 +21,7 @@ from pathlib import Path
 from topomod.files import to_json
 from topomod.locks import output_lock
 from topomod.model.errors import ModelInputError
+from topomod.progress import Reporter
 from topomod.study.tolerance.executors import SCHEDULER_TIMEOUT
 
 __all__ = ["main", "COMMANDS", "EXIT_STATUS"]
@@ -52,7 +53,7 @@ def _format_text(s: dict) -> str:
     """Human-readable summary of ``evaluate``."""
     fmt = lambda v, spec: "null" if v is None else format(v, spec)
     lines = [f"study {s['study']}: clearance model {s['clearance_model']}, Hertz {s['hertz']}, "
-             f"approach {s['approach']}, K1 = {s['K1']:.6f}",
+             f"approach {s['approach']}, K1 = {s['K1']:.6f}, crank phase {s['phase_deg']:g} deg",
              f"  free angle per side (right, left)  {fmt(s['free_angle_per_side_arcmin'], '.4f')}'  "
              f"{fmt(s['free_angle_left_arcmin'], '.4f')}'",
              f"  dead band / backlash / lost motion  {fmt(s['dead_band_arcmin'], '.4f')}'  "
@@ -77,7 +78,9 @@ def cmd_evaluate(args) -> int:
     from topomod.study.studyfile.schema import load_study
 
     study = load_study(args.study, args.overrides)
-    record = summary(study, evaluate_study(study))
+    phase_deg = args.phase_deg % 360.0  # modulo one crank turn, after which every pin is back where it was
+    phase_deg = 0.0 if phase_deg == 360.0 else phase_deg  # (-1e-20) % 360.0 rounds to 360.0
+    record = summary(study, evaluate_study(study, phase=math.radians(phase_deg)), phase_deg=phase_deg)
     if args.json:
         print(to_json(record), end="")
     else:
@@ -102,9 +105,9 @@ def cmd_run(args) -> int:
         from topomod.study.tolerance.executors import make_executor
 
         with make_executor(args.workers, args.scheduler, args.scheduler_timeout) as executor:
-            records = build_records(study, fast=args.fast, seed=seed, executor=executor)
+            records = build_records(study, fast=args.fast, seed=seed, executor=executor, progress=args.progress)
         manifest = mf.build_manifest(study, seed=seed, command=mf.command_line(args.argv), run=run, fast=args.fast)
-        path = write_report(records, out, manifest)
+        path = write_report(records, out, manifest, progress=args.progress)
     print(f"report: {path / 'index.html'}")
     print(f"        {path / 'report.md'}")
     return EXIT_OK
@@ -129,12 +132,15 @@ def cmd_tolerance(args) -> int:
         result = run_tolerance(study, samples=args.samples or mc.samples, method="qmc" if args.qmc else mc.method,
                                phases=args.phases or mc.phases, seed=mc.seed if args.seed is None else args.seed,
                                executor=executor, stop_halfwidth=args.stop_halfwidth or mc.stop_halfwidth,
-                               sobol_samples=args.sobol_samples or mc.sobol_samples, sobol=not args.no_sobol)
+                               sobol_samples=args.sobol_samples or mc.sobol_samples, sobol=not args.no_sobol,
+                               progress=args.progress)
     s = result.summary
     if args.json:
         print(to_json(s), end="")
         return EXIT_OK
-    print(f"study {s['study']}: {s['samples']} samples x {s['phases']} crank phases ({s['method']}, "
+    rounded = (f" ({s['samples_requested']} requested, rounded up to a power of two)"
+               if s["method"] == "qmc" and s["samples"] != s["samples_requested"] else "")
+    print(f"study {s['study']}: {s['samples']} samples{rounded} x {s['phases']} crank phases ({s['method']}, "
           f"{s['clearance_model']} clearance), interval {s['interval']}")
     print(f"  interference  p = {s['interference']['p']:.5f}  {_interval(s['interference'])}")
     for name, r in s["requirements"].items():
@@ -145,7 +151,23 @@ def cmd_tolerance(args) -> int:
         cells = "".join(f"{o[k]:10.4g}" if o.get(k) is not None else f"{'-':>10}" for k in
                         ("mean", "sd", "p01", "p50", "p99"))
         print(f"  {name:26s}{cells}")
+    if "sobol" in s:
+        print("\n".join(_sobol_text(s["sobol"], s["sobol_samples"])))
     return EXIT_OK
+
+
+def _sobol_text(sobol: dict, rows: int) -> list[str]:
+    """The Sobol table of ``tolerance``: per output and group the total and first order with their intervals."""
+    cell = lambda v: f"{v:7.3f}" if v is not None else f"{'-':>7}"
+    pair = lambda lo, hi: f"[{cell(lo)}, {cell(hi)}]"
+    lines = [f"  Sobol indices ({rows} rows, 95 % bootstrap intervals; first order is noise where its interval "
+             f"holds 0)", f"  {'output / group':32s}{'total':>7}  {'interval':18s}  {'first':>7}  interval"]
+    for output, groups in sobol.items():
+        lines.append(f"  {output}")
+        for group, v in groups.items():
+            lines.append(f"    {group:30s}{cell(v['total_order'])}  {pair(v['total_low'], v['total_high'])}  "
+                         f"{cell(v['first_order'])}  {pair(v['first_low'], v['first_high'])}")
+    return lines
 
 
 def _interval(record) -> str:
@@ -165,7 +187,7 @@ def cmd_allocate(args) -> int:
     lock = contextlib.nullcontext() if args.out is None else output_lock(args.out, command="topomod allocate")
     with lock:  # one writer per --out file, from the start of the computing to the write
         with make_executor(args.workers, args.scheduler, args.scheduler_timeout) as executor:
-            result = allocate(study, seed=seed, executor=executor)
+            result = allocate(study, seed=seed, executor=executor, progress=args.progress)
         record = result.to_dict()
         text = mf.dumps(record)
         if args.out is not None:
@@ -181,16 +203,35 @@ def cmd_allocate(args) -> int:
         for r in record["requirements"]:
             print(f"  {r['output']:24s} target {r['target']:.4g}: fresh {record['verify_samples']} samples "
                   f"p = {r['verified']:.5f} (upper95 {r['verified_upper95']:.5f})")
-        print(f"  verification {'passed' if result.passed else 'FAILED'}; binding requirement: {result.binding}")
+        print(f"  verification {'passed' if result.passed else 'FAILED'}; binding requirement: "
+              f"{_binding_text(study, record)}")
     if not result.feasible:
-        print(f"topomod: the allocation is infeasible: {result.binding} cannot meet its target within the "
-              f"width bounds; the best allocation found is marked infeasible", file=sys.stderr)
+        print(f"topomod: the allocation is infeasible: {_binding_text(study, record)}; the best allocation found is "
+              f"marked infeasible", file=sys.stderr)
         return EXIT_INFEASIBLE
     if not result.passed:
         print("topomod: the allocation met its smoothed constraints but the fresh verification run misses a "
               "target; it is written with passed = false", file=sys.stderr)
         return EXIT_INFEASIBLE
     return EXIT_OK
+
+
+def _binding_text(study, record) -> str:
+    """The binding requirement and why, e.g. 'backlash_arcmin (violated at the nominal design: 3.04 > 2.8)'."""
+    name, reason = record["binding"], record["binding_reason"]
+    if name is None:
+        return f"none ({reason})"
+    if reason == "violated at the nominal design":
+        reqs = {r.output: r for r in study.requirements}
+        shown = [f"{n} = {_number(record['nominal'][n])} {'>' if reqs[n].sense == 'max' else '<'} {reqs[n].limit:g}"
+                 for n in record["violated_at_nominal"]]
+        return f"{name} (violated at the nominal design, every error at its centre: {'; '.join(shown)})"
+    others = [n for n in record["active"] if n != name]
+    return f"{name} ({reason}{'; also active: ' + ', '.join(others) if others else ''})"
+
+
+def _number(value) -> str:
+    return "null (interference)" if value is None or not math.isfinite(value) else f"{value:.4g}"
 
 
 def cmd_simulate(args) -> int:
@@ -238,7 +279,7 @@ def cmd_fit(args) -> int:
         if chain.exists() and not args.resume:
             raise ModelInputError(f"{chain} holds a previous chain; use --resume to continue it or choose --out")
         outcome = fit_study(study, paths, kind=args.kind, walkers=args.walkers, steps=args.steps, seed=args.seed,
-                            out_dir=out, resume=args.resume, progress=sys.stderr.isatty())
+                            out_dir=out, resume=args.resume, progress=args.progress)
         mf.write_text_atomic(out / "fit.json", mf.dumps(outcome.record))
     if args.json:
         print(to_json(outcome.record), end="")
@@ -276,8 +317,40 @@ _seed = _integer(0, "a non-negative integer (--seed)")
 _positive = _integer(1, "a positive integer")
 
 
+def _finite(option: str):
+    """argparse type: a finite number; the error names ``option``."""
+    def parse(text: str) -> float:
+        try:
+            value = float(text)
+        except ValueError:
+            value = math.nan
+        if not math.isfinite(value):
+            raise argparse.ArgumentTypeError(f"{option} {text!r} must be a finite number")
+        return value
+    return parse
+
+
+def _study_size(option: str, path: str, name: str):
+    """argparse type: an integer that the study key ``[path] name`` admits (one source of the range: the schema)."""
+    def parse(text: str) -> int:
+        from topomod.study.studyfile.schema import SCHEMA, check_value
+
+        try:
+            value = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{option} {text!r} must be an integer, "
+                                             f"{SCHEMA[path].key(name).describe()}") from None
+        try:
+            return check_value(option, path, name, value)
+        except ModelInputError as exc:
+            raise argparse.ArgumentTypeError(str(exc)) from None
+    return parse
+
+
 def _setup_evaluate(p):
     _add_study(p)
+    p.add_argument("--phase-deg", type=_finite("--phase-deg"), default=0.0, metavar="PSI",
+                   help="crank phase psi [deg], any finite number, taken modulo 360 (default 0)")
     p.add_argument("--json", action="store_true", help="print one JSON object")
 
 
@@ -321,10 +394,13 @@ def _setup_scale_out(p):
 
 def _setup_tolerance(p):
     _add_study(p)
-    p.add_argument("--samples", type=_positive, default=None, help="samples of the errors (default [monte_carlo])")
+    p.add_argument("--samples", type=_study_size("--samples", "monte_carlo", "samples"), default=None,
+                   help="samples of the errors (default [monte_carlo]; with --qmc rounded up to a power of two)")
     p.add_argument("--qmc", action="store_true", help="scrambled Sobol points instead of plain Monte Carlo")
-    p.add_argument("--phases", type=_positive, default=None, help="crank phases per sample (default [monte_carlo])")
-    p.add_argument("--sobol-samples", type=_positive, default=None, help="rows of the Sobol-index design")
+    p.add_argument("--phases", type=_study_size("--phases", "monte_carlo", "phases"), default=None,
+                   help="crank phases per sample, 1..1024 (default [monte_carlo])")
+    p.add_argument("--sobol-samples", type=_study_size("--sobol-samples", "monte_carlo", "sobol_samples"),
+                   default=None, help="rows of the Sobol-index design, a power of two >= 16")
     p.add_argument("--no-sobol", action="store_true", help="skip the Sobol indices")
     p.add_argument("--stop-halfwidth", type=_halfwidth, default=None,
                    help="stop once the 95 %% interval of P(any violation) is narrower than +-H")
@@ -364,7 +440,7 @@ def _setup_fit(p):
 
 #: Subcommands: name -> (help, argument setup, handler).
 COMMANDS = {
-    "evaluate": ("evaluate the nominal design at crank phase 0", _setup_evaluate, cmd_evaluate),
+    "evaluate": ("evaluate the nominal design at a crank phase (default 0)", _setup_evaluate, cmd_evaluate),
     "run": ("run the study and write the report", _setup_run, cmd_run),
     "tolerance": ("propagate the tolerances by Monte Carlo: distributions, violations, Sobol indices",
                   _setup_tolerance, cmd_tolerance),
@@ -388,6 +464,7 @@ def build_parser() -> argparse.ArgumentParser:
     for name, (text, setup, handler) in COMMANDS.items():
         p = sub.add_parser(name, help=text, description=text)
         setup(p)
+        p.add_argument("--quiet", "-q", action="store_true", help="no progress on stderr (errors are still printed)")
         p.set_defaults(handler=handler)
     return parser
 
@@ -420,6 +497,7 @@ def main(argv=None) -> int:
     try:
         args = build_parser().parse_args([a for a in argv if a != "--debug"])
         args.argv = argv
+        args.progress = Reporter(sys.stderr, quiet=args.quiet)
         return args.handler(args)
     except ModelInputError as exc:
         print(f"topomod: error: {exc}", file=sys.stderr)
