@@ -24,11 +24,16 @@ $(TESTSTAMP): $(STAMP)
 study: $(STAMP)
 	$(VENV)/bin/topomod run study/seed.toml
 
+# The suite runs on every core (pytest-xdist): one worker per CPU, each test file on one worker, so that a
+# module's fixtures (the seed records, the rendered figures) are built once.  TEST_WORKERS=0 runs it serially.
+TEST_WORKERS ?= auto
+PYTEST := $(VPY) -m pytest -n $(TEST_WORKERS) --dist loadfile
+
 test: $(TESTSTAMP)
-	$(VPY) -m pytest
+	$(PYTEST)
 
 test-fast: $(TESTSTAMP)
-	$(VPY) -m pytest -m "not slow"
+	$(PYTEST) -m "not slow"
 
 bench: $(STAMP)
 	@set -e; for f in benchmarks/*.py; do \

@@ -20,6 +20,7 @@ dependencies:
   - numba>=0.60
   # test
   - pytest>=8.0
+  - pytest-xdist>=3.5
   - hypothesis>=6.100
   - dask>=2024.8
   - distributed>=2024.8

@@ -80,8 +80,9 @@ def seed_pngs(records):
 def rendered_once(monkeypatch, seed_pngs):
     """write_report takes the module's one rendering of the seed figures instead of drawing them again: for the
     tests of the report directory (files, atomicity), not of the figures (those are tested on seed_pngs)."""
-    monkeypatch.setattr(report, "make_figures", lambda records: dict(seed_pngs["figures"]))
-    monkeypatch.setattr(report, "make_inference_figures", lambda records: dict(seed_pngs["inference"]))
+    cached = lambda part: lambda records, on_figure=None: dict(seed_pngs[part])
+    monkeypatch.setattr(report, "make_figures", cached("figures"))
+    monkeypatch.setattr(report, "make_inference_figures", cached("inference"))
 
 
 @pytest.fixture(scope="module")
