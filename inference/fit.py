@@ -35,7 +35,7 @@ from .io import read_data
 from .posterior import OBSERVATION_MODEL_REVISION, PARAMETERS, build_posterior
 from .priors import prior_from_spec
 from .sampler import check_resume, map_estimate, run_emcee
-from topomod.model.units import ARCMIN_PER_RAD
+from topomod.model.units import ARCMIN_PER_RAD, ARCSEC_PER_RAD, DEG_PER_RAD, NM_PER_NMM, UM_PER_MM
 
 __all__ = ["FitOutcome", "fit_study", "posterior_fingerprint", "DERIVED_DRAWS", "PRIOR_ONLY_RATIO",
            "PRIOR_SUMMARY_DRAWS", "RUN_KEYS", "TEXT_TABLES"]
@@ -127,6 +127,40 @@ def posterior_fingerprint(study, posterior) -> dict:
     return fp
 
 
+#: A data point whose residual at the posterior median exceeds this many robust noise scales is listed as suspect
+#: (issue 9: an outlier that the gaussian noise model would otherwise absorb by inflating the noise).
+SUSPECT_RESIDUAL = 5.0
+#: 1 / Phi^-1(3/4): the median absolute deviation times this estimates a gaussian sd.
+MAD_TO_SD = 1.482602218505602
+
+
+def _suspects(posterior, flat) -> list[dict]:
+    """The data points more than SUSPECT_RESIDUAL robust scales from the posterior median prediction.
+
+    The residual of each point is standardised by MAD_TO_SD times the median absolute deviation of its file's
+    residuals, not by the fitted noise scale: the outliers inflate a gaussian noise scale (two outliers of 8 and 6 um
+    in 60 points of 0.5 um noise take it to about 1.4 um) and would hide behind it.  Each entry: file tag, data row
+    (1-based, in file order), the point, the residual in the data's unit and standardised."""
+    full = posterior.priors.full(np.median(flat, axis=0)[None, :])
+    found = []
+    for data in posterior.datasets:
+        r, scale, _ = posterior.residuals(full, data)
+        residual = r[0] * scale[0]
+        robust = MAD_TO_SD * np.median(np.abs(residual - np.median(residual)))
+        if not robust > 0:
+            continue
+        standardised = residual / robust
+        for i in np.flatnonzero(np.abs(standardised) > SUSPECT_RESIDUAL):
+            if data.kind == "profile":
+                point = {"tooth": int(data.tooth[i]), "flank": "right" if data.flank[i] > 0 else "left",
+                         "phi_deg": float(data.phi[i]) * DEG_PER_RAD, "residual_um": float(residual[i]) * UM_PER_MM}
+            else:
+                point = {"torque_Nm": float(data.torque[i]) * NM_PER_NMM,
+                         "residual_arcsec": float(residual[i]) * ARCSEC_PER_RAD}
+            found.append({"data": data.tag, "row": int(i) + 1, **point, "standardised": float(standardised[i])})
+    return found
+
+
 #: Evaluation cap of each local MAP run (BOBYQA from a prior draw): the seed posterior needs ~2500
 #: to reach its mode from a prior draw (600 stopped 200 log units short, and the chain then spent its
 #: burn-in walking to the mode).
@@ -203,13 +237,21 @@ def fit_study(study, data_paths, *, kind=None, walkers=None, steps=None, seed=No
                      "priors; the relief (root and tip clearances, exponent) does not enter the lost-motion model.")
     flat = result.samples if result.samples.size else result.chain.reshape(-1, len(names))
     derived = _derived(posterior, flat, streams.generator(seed, "derived_draws"))
+    suspects = _suspects(posterior, flat)
+    if suspects:
+        where = "; ".join(f"{s['data']} row {s['row']}" for s in suspects[:5]) + (" ..." if len(suspects) > 5 else "")
+        remedy = ("the gaussian noise model absorbs them by inflating the noise scale: check these points, or fit "
+                  "with inference.noise = \"student-t\"") if opts.noise == "gaussian" else "the student-t model " \
+                 "down-weights them"
+        notes.append(f"{len(suspects)} data point(s) lie more than {SUSPECT_RESIDUAL:g} robust noise scales from the "
+                     f"posterior median prediction ({where}); {remedy}.")
     record = {
         "study": study.name, "data": [{"path": str(d.path), "kind": d.kind, "points": int(np.size(
             d.deviation if d.kind == "profile" else d.angle)), "tag": d.tag} for d in posterior.datasets],
         "noise_model": opts.noise, "student_dof": opts.student_dof if opts.noise == "student-t" else None,
         "parameters": parameters, "diagnostics": result.diagnostics(), "map": dict(zip(names, map(float, theta_map))),
         "map_log_posterior": float(value), "map_starts": details.get("starts") and len(details["starts"]),
-        "derived": derived, "notes": notes, "seed": seed,
+        "derived": derived, "suspects": suspects, "notes": notes, "seed": seed,
         "checkpoint": None if backend is None else str(backend), "fingerprint": fingerprint,
     }
     return FitOutcome(record=record, posterior=posterior, result=result, datasets=posterior.datasets,

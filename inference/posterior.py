@@ -138,14 +138,19 @@ class Posterior:
             other_compliance=self._column(full, "other_compliance_arcmin_per_kNm" + tag),
             friction=self._column(full, "friction_Nm" + tag), offset=self._column(full, "angle_offset_arcsec" + tag))
 
+    def residuals(self, full, data):
+        """Standardised residuals (observed - predicted) / noise scale of one data set ``(W, n)``, the noise
+        scales ``(W,)`` and the predictions ``(W, n)``, in internal units (mm or rad)."""
+        pred = self.predict(full, data)
+        noise = "noise_um" if data.kind == "profile" else "angle_noise_arcsec"
+        scale = self._column(full, noise + ":" + data.tag)
+        observed = data.deviation if data.kind == "profile" else data.angle
+        return (observed - pred) / scale[:, None], scale, pred
+
     def log_likelihood(self, full) -> np.ndarray:
         total = np.zeros(full.shape[0])
         for data in self.datasets:
-            pred = self.predict(full, data)
-            noise = "noise_um" if data.kind == "profile" else "angle_noise_arcsec"
-            scale = self._column(full, noise + ":" + data.tag)
-            observed = data.deviation if data.kind == "profile" else data.angle
-            r = (observed - pred) / scale[:, None]
+            r, scale, pred = self.residuals(full, data)
             value = NOISE_MODELS[self.noise](r, scale, self.dof)
             total = total + np.where(np.all(np.isfinite(pred), axis=-1), value, -np.inf)
         return total

@@ -8,6 +8,7 @@ one lucky seed.
 from __future__ import annotations
 
 import json
+import dataclasses
 import math
 import signal
 import subprocess
@@ -305,3 +306,30 @@ def test_resume_refuses_a_chain_of_another_posterior_naming_what_differs(tmp_pat
     assert main([*base, "--steps", "200", "--resume", "--data", str(moved)]) == 0  # map_starts: not the posterior
     with h5py.File(out / "chain.h5", "r") as f:
         assert int(f["mcmc"].attrs["iteration"]) == 200
+
+
+@pytest.mark.parametrize("noise", ["gaussian", "student-t"])
+def test_planted_outliers_are_listed_as_suspect_points(tmp_path, noise):
+    """Two data rows moved by +8 um and -6 um (16 and 12 noise sd): fit.json lists exactly those two rows, with the
+    residual near the planted offset, and a note says what to do; no other of the 60 points is listed.  (With the
+    gaussian model the fitted noise scale grows to about 1.4 um, behind which the -6 um point would hide: the
+    listing standardises by a robust scale.)"""
+    study = small_study()
+    study = dataclasses.replace(study, inference=dataclasses.replace(study.inference, noise=noise))
+    clean = small_data(study, DATA_SEEDS["recovery"], tmp_path, noise_um=0.5)
+    lines = clean.read_text().splitlines()
+    first = next(i for i, line in enumerate(lines) if line.startswith("tooth,"))
+    planted = {7: 8.0, 41: -6.0}  # data row (1-based) -> offset [um]
+    for row, offset in planted.items():
+        k, f, p, d = lines[first + row].split(",")
+        lines[first + row] = f"{k},{f},{p},{float(d) + offset:.6f}"
+    path = tmp_path / "planted.csv"
+    path.write_text("\n".join(lines) + "\n")
+    outcome = fit_study(study, [path], walkers=16, steps=400, seed=2, map_starts=1)
+    suspects = outcome.record["suspects"]
+    assert sorted(s["row"] for s in suspects) == sorted(planted)
+    for s in suspects:
+        assert s["data"] == "planted" and abs(s["residual_um"] - planted[s["row"]]) < 1.5
+        assert abs(s["standardised"]) > 5
+    note = next(n for n in outcome.record["notes"] if "robust noise scales from the posterior median" in n)
+    assert "planted row 7" in note and ("student-t" in note)
