@@ -544,8 +544,12 @@ def parse_override(text: str) -> tuple[tuple[str, ...], Any]:
     if not isinstance(text, str) or "=" not in text:
         _fail(f"override {text!r} must read section.key=value, e.g. options.clearance_model=paper")
     dotted, raw = (part.strip() for part in text.split("=", 1))
+    if dotted == "correlations" or dotted.startswith("correlations."):
+        _fail(f"override {text!r}: [[correlations]] is an array of tables, which --set cannot reach; edit the "
+              f"study file")
     paths = _paths()
-    free = [t for t in EXTENSION_TABLES if dotted.startswith(t + ".") and dotted.count(".") >= 1]
+    # [[correlations]] is an array of tables: no key of it can be named by a dotted path
+    free = [t for t in EXTENSION_TABLES if dotted.startswith(t + ".") and t != "correlations"]
     if free:  # keys of the extension tables are checked when the tables are parsed
         paths[dotted] = tuple(dotted.split("."))
     if dotted not in paths:

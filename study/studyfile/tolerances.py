@@ -38,7 +38,7 @@ from topomod.model.deviations import Deviations
 from topomod.model.errors import ModelInputError
 from topomod.model.units import ARCMIN_PER_RAD, RAD_PER_ARCMIN, RAD_PER_ARCSEC, RAD_PER_DEG
 
-__all__ = ["ERRORS", "UNITS", "REQUIREMENT_OUTPUTS", "Tolerance", "Requirement", "ToleranceModel",
+__all__ = ["ERRORS", "UNITS", "MAX_ERROR", "REQUIREMENT_OUTPUTS", "Tolerance", "Requirement", "ToleranceModel",
            "parse_tolerances", "parse_requirements"]
 
 
@@ -52,6 +52,12 @@ UNITS = {
     "angle": {"arcsec": RAD_PER_ARCSEC, "arcmin": RAD_PER_ARCMIN, "deg": RAD_PER_DEG, "rad": 1.0},
     "per_rad": {"per_rad": 1.0},
 }
+
+#: Largest magnitude of a tolerance value by kind of unit, internal units (1 mm, 1 degree, 100 per rad): a
+#: mean, min or max, a ``tolerance`` (3 sigma) or 3 x ``sigma`` beyond it is refused as a unit mistake (SPEC
+#: section 5's widths are a few micrometres or arcseconds; 1 mm is also the bound of a measured deviation,
+#: topomod.inference.io.MAX_POINT_DEVIATION).
+MAX_ERROR = {"length": 1.0, "angle": RAD_PER_DEG, "per_rad": 100.0}
 
 #: Errors by name: (kind of unit, allowed `per`, default `per`, components, bounds of the nominal + value).
 ERRORS = {
@@ -85,10 +91,17 @@ REQUIREMENT_OUTPUTS = {
     "max_contact_stress_MPa": ("max", "max_contact_stress", 1.0),
 }
 DISTRIBUTIONS = ("normal", "uniform", "truncnormal")
+_BOUND_TEXT = {"length": "1 mm", "angle": "1 degree", "per_rad": "100 per rad"}
 
 
 def _fail(message):
     raise ToleranceError(message)
+
+
+def _shown(value) -> str:
+    """A value for a message, one short line: a table is 'a table', anything else its repr cut to 60 characters."""
+    text = "a table" if isinstance(value, dict) else repr(value)
+    return text if len(text) <= 60 else text[:57] + "..."
 
 
 def _suggest(name, options):
@@ -175,6 +188,11 @@ def _tolerance(name: str, raw: dict, nominal: dict, where: str) -> Tolerance:
             _fail(f"{table} in {where} mixes units {unit} and {suffix}; use one unit per error")
         unit = suffix
         values[stem] = float(value) * units[suffix]
+        bound = MAX_ERROR[kind] / units[suffix] / (3.0 if stem == "sigma" else 1.0)
+        if abs(value) > bound * (1 + 1e-12):  # the unit factors round: 3600 arcsec is 1 degree
+            _fail(f"{table} {key} = {value!r} in {where} is beyond the range of a manufacturing error; allowed: "
+                  f"|{key}| <= {bound:g} ({'3 sigma ' if stem in ('sigma', 'tolerance') else ''}at most "
+                  f"{_BOUND_TEXT[kind]}); check the unit")
     factor = units[unit] if unit else 1.0
     need = {"normal": (), "uniform": ("min", "max"), "truncnormal": ("min", "max")}[dist]
     for stem in need:
@@ -244,6 +262,9 @@ def _check_support(tol: Tolerance, nominal, bounds, where):
 def parse_requirements(raw, where: str, default_target=None) -> tuple[Requirement, ...]:
     """The ``[requirements]`` table."""
     out = []
+    if raw is not None and not isinstance(raw, dict):
+        _fail(f"[requirements] in {where} must be a table of OUTPUT = {{ max = X }} or {{ min = X }}, got "
+              f"{_shown(raw)}")
     for name, spec in (raw or {}).items():
         if name not in REQUIREMENT_OUTPUTS:
             _fail(f"unknown requirement [requirements] {name} in {where}: the model cannot evaluate it"
@@ -381,12 +402,16 @@ class ToleranceModel:
 
 def parse_tolerances(raw_tolerances, raw_correlations, study_parts: dict, where: str) -> ToleranceModel | None:
     """The ``[tolerances.*]`` tables and ``[[correlations]]``; None when the study has no tolerances."""
+    if raw_correlations is not None and (not isinstance(raw_correlations, list)
+                                         or not all(isinstance(item, dict) for item in raw_correlations)):
+        _fail(f"[[correlations]] in {where} must be an array of tables, each errors = [A, B] and coefficient = rho, "
+              f"got correlations = {_shown(raw_correlations)}")
+    if raw_tolerances is not None and not isinstance(raw_tolerances, dict):
+        _fail(f"[tolerances] in {where} must hold tables [tolerances.NAME], got tolerances = {_shown(raw_tolerances)}")
     if not raw_tolerances:
         if raw_correlations:
             _fail(f"[[correlations]] in {where} without [tolerances]")
         return None
-    if not isinstance(raw_tolerances, dict):
-        _fail(f"[tolerances] in {where} must hold tables [tolerances.NAME]")
     gear, mod, load = study_parts["gear"], study_parts["modification"], study_parts["load"]
     relief = mod.relief
     nominal = {"rotation": float(mod.rotation), "crank_bearing_clearance": load.crank_bearing_clearance}
@@ -404,8 +429,11 @@ def parse_tolerances(raw_tolerances, raw_correlations, study_parts: dict, where:
     pairs = []
     for k, item in enumerate(raw_correlations or []):
         errs, rho = item.get("errors"), item.get("coefficient")
-        if (not isinstance(errs, list) or len(errs) != 2 or errs[0] == errs[1]
-                or any(e not in names for e in errs)):
+        if set(item) - {"errors", "coefficient"}:
+            _fail(f"[[correlations]] entry {k + 1} in {where}: unknown key {sorted(set(item) - {'errors', 'coefficient'})[0]}"
+                  f"; allowed: errors, coefficient")
+        if (not isinstance(errs, list) or len(errs) != 2 or not all(isinstance(e, str) for e in errs)
+                or errs[0] == errs[1] or any(e not in names for e in errs)):
             _fail(f"[[correlations]] entry {k + 1} in {where}: errors = {errs!r} must name two different "
                   f"errors of [tolerances]")
         if isinstance(rho, bool) or not isinstance(rho, (int, float)) or not -1 <= rho <= 1:
