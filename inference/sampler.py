@@ -3,8 +3,8 @@
 ``log_post`` is any vectorised ``(W, P) -> (W,)`` function, ``-inf`` outside the support (NaN is
 taken as ``-inf``).  Resume: the chain lives in an in-memory emcee ``Backend``; every ``check_every``
 steps it is written in ``emcee.backends.HDFBackend``'s layout (group ``mcmc``; the sampler's
-``RandomState`` as attributes ``random_state_0..4``, as emcee stores it) to a uniquely named temporary
-file beside ``backend`` (:func:`topomod.files.replacing`), fsync'ed and moved over ``backend``: a killed
+``RandomState`` as attributes ``random_state_0..4``, as emcee stores it) in memory, then through a uniquely named
+temporary file beside ``backend`` (:func:`topomod.files.write_atomic`), fsync'ed and moved over ``backend``: a killed
 process leaves the last complete checkpoint, never a torn HDF5 file (cost: one O(chain size) rewrite per
 checkpoint).  Resuming loads chain, counts and random state and continues from the last state as
 ``run_mcmc(None, n)`` does; checks fall on multiples of ``check_every`` and depend on the stored chain only:
@@ -14,6 +14,7 @@ the chain is bit-identical.  The checkpoint also stores the caller's *fingerprin
 
 from __future__ import annotations
 
+import io
 import json
 import re
 from dataclasses import dataclass
@@ -25,7 +26,7 @@ import nlopt
 import numpy as np
 
 from topomod import streams
-from topomod.files import replacing
+from topomod.files import write_atomic
 from topomod.model.errors import ModelInputError
 from topomod.progress import reporter
 
@@ -203,18 +204,22 @@ class FitResult:
 
 
 def _write_checkpoint(path: Path, mem: emcee.backends.Backend, seed_key: str, fingerprint: dict | None) -> None:
+    """The checkpoint as an HDF5 file in memory (h5py on a BytesIO: the HDF5 library never writes to disk, so a full
+    disk cannot fail inside it; a failing HDF5 write used to end in a segfault), then written by Python
+    (:func:`topomod.files.write_atomic`: a full disk is an OSError naming ``path``, no temporary file left)."""
     it = mem.iteration
-    with replacing(path) as tmp:
-        h5py.File(tmp, "w").close()  # the empty temporary file becomes an empty HDF5 file
-        hdf = emcee.backends.HDFBackend(str(tmp))
-        hdf.reset(mem.nwalkers, mem.ndim)  # emcee's own layout: HDFBackend(path) reads the file
-        hdf.grow(it, None)
-        with hdf.open("a") as f:
-            g = f[hdf.name]
-            g["chain"][...], g["log_prob"][...], g["accepted"][...] = mem.chain[:it], mem.log_prob[:it], mem.accepted
-            g.attrs.update({"iteration": it, "topomod_seed": seed_key,
-                            **({} if fingerprint is None else {"topomod_fingerprint": json.dumps(fingerprint)}),
-                            **{f"random_state_{i}": value for i, value in enumerate(mem.random_state)}})
+    image = io.BytesIO()
+    h5py.File(image, "w").close()  # an empty HDF5 file in memory
+    hdf = emcee.backends.HDFBackend(image)  # emcee's own layout: HDFBackend(path) reads the file
+    hdf.reset(mem.nwalkers, mem.ndim)
+    hdf.grow(it, None)
+    with hdf.open("a") as f:
+        g = f[hdf.name]
+        g["chain"][...], g["log_prob"][...], g["accepted"][...] = mem.chain[:it], mem.log_prob[:it], mem.accepted
+        g.attrs.update({"iteration": it, "topomod_seed": seed_key,
+                        **({} if fingerprint is None else {"topomod_fingerprint": json.dumps(fingerprint)}),
+                        **{f"random_state_{i}": value for i, value in enumerate(mem.random_state)}})
+    write_atomic(path, image.getvalue())
 
 
 def _seed_key(seed) -> str:

@@ -14,12 +14,14 @@ from __future__ import annotations
 import argparse
 import contextlib
 import json
+import io
 import math
+import os
 import sys
 from pathlib import Path
 
 from topomod.files import to_json
-from topomod.locks import output_lock
+from topomod.locks import output_lock, remove_orphans
 from topomod.model.errors import ModelInputError
 from topomod.progress import Reporter
 from topomod.study.tolerance.executors import SCHEDULER_TIMEOUT
@@ -82,13 +84,14 @@ def cmd_evaluate(args) -> int:
     phase_deg = 0.0 if phase_deg == 360.0 else phase_deg  # (-1e-20) % 360.0 rounds to 360.0
     record = summary(study, evaluate_study(study, phase=math.radians(phase_deg)), phase_deg=phase_deg)
     if args.json:
-        print(to_json(record), end="")
+        args.stdout.write(to_json(record))
     else:
         print(_format_text(record))
     return EXIT_OK
 
 
 def cmd_run(args) -> int:
+    from topomod.study.tolerance.montecarlo import check_design_limits
     from topomod.study.report import manifest as mf
     from topomod.study.run import build_records
     from topomod.study.report.render import write_report
@@ -98,16 +101,21 @@ def cmd_run(args) -> int:
     seed = study.monte_carlo.seed if args.seed is None else args.seed
     run = mf.run_id(study, seed)
     out = args.out if args.out is not None else Path("reports") / study.name / run
+    _check_output(out, "--out" if args.out is not None else "the report folder", folder=True, empty=True)
+    check_design_limits(study, qmc=True, sobol=True, command="run")
     with output_lock(out, command="topomod run"):  # one writer per report folder
-        if out.exists() and (not out.is_dir() or any(out.iterdir())):
-            raise ModelInputError(f"--out {out} exists and is {'not a folder' if not out.is_dir() else 'not empty'}; "
-                                  f"choose a new folder")
+        _check_output(out, "--out" if args.out is not None else "the report folder", folder=True, empty=True)
+        remove_orphans(out.parent, kind="folder")  # report folders of killed runs (none is written without a lock)
         from topomod.study.tolerance.executors import make_executor
 
         with make_executor(args.workers, args.scheduler, args.scheduler_timeout) as executor:
             records = build_records(study, fast=args.fast, seed=seed, executor=executor, progress=args.progress)
         manifest = mf.build_manifest(study, seed=seed, command=mf.command_line(args.argv), run=run, fast=args.fast)
-        path = write_report(records, out, manifest, progress=args.progress)
+        try:
+            path = write_report(records, out, manifest, progress=args.progress)
+        except OSError as exc:  # the report is written in a temporary folder: name the folder the user gave
+            raise OSError(exc.errno, f"{exc.strerror or exc} (writing the report; nothing was left)", str(out)) \
+                from exc
     print(f"report: {path / 'index.html'}")
     print(f"        {path / 'report.md'}")
     return EXIT_OK
@@ -123,11 +131,13 @@ def _with_tolerances(args):
 
 
 def cmd_tolerance(args) -> int:
+    from topomod.study.tolerance.montecarlo import check_design_limits
     from topomod.study.tolerance.executors import make_executor
     from topomod.study.tolerance.propagation import run_tolerance
 
     study = _with_tolerances(args)
     mc = study.monte_carlo
+    check_design_limits(study, qmc=args.qmc or mc.method == "qmc", sobol=not args.no_sobol, command="tolerance")
     with make_executor(args.workers, args.scheduler, args.scheduler_timeout) as executor:
         result = run_tolerance(study, samples=args.samples or mc.samples, method="qmc" if args.qmc else mc.method,
                                phases=args.phases or mc.phases, seed=mc.seed if args.seed is None else args.seed,
@@ -136,7 +146,7 @@ def cmd_tolerance(args) -> int:
                                progress=args.progress)
     s = result.summary
     if args.json:
-        print(to_json(s), end="")
+        args.stdout.write(to_json(s))
         return EXIT_OK
     rounded = (f" ({s['samples_requested']} requested, rounded up to a power of two)"
                if s["method"] == "qmc" and s["samples"] != s["samples_requested"] else "")
@@ -176,6 +186,7 @@ def _interval(record) -> str:
 
 
 def cmd_allocate(args) -> int:
+    from topomod.study.tolerance.montecarlo import check_design_limits
     from topomod.study.report import manifest as mf
     from topomod.study.tolerance.allocation import allocate
     from topomod.study.tolerance.executors import make_executor
@@ -184,8 +195,13 @@ def cmd_allocate(args) -> int:
     if not study.requirements:
         raise ModelInputError(f"{args.study} has no [requirements]; the allocation needs at least one")
     seed = study.monte_carlo.seed if args.seed is None else args.seed
+    check_design_limits(study, qmc=True, sobol=False, command="allocate")
+    if args.out is not None:
+        _check_output(args.out, "--out", folder=False)
     lock = contextlib.nullcontext() if args.out is None else output_lock(args.out, command="topomod allocate")
     with lock:  # one writer per --out file, from the start of the computing to the write
+        if args.out is not None:
+            remove_orphans(args.out.parent, kind="file", target=args.out.name)
         with make_executor(args.workers, args.scheduler, args.scheduler_timeout) as executor:
             result = allocate(study, seed=seed, executor=executor, progress=args.progress)
         record = result.to_dict()
@@ -193,7 +209,7 @@ def cmd_allocate(args) -> int:
         if args.out is not None:
             mf.write_text_atomic(args.out, text)
     if args.json:
-        print(text, end="")
+        args.stdout.write(text)
     else:
         print(f"allocation ({record['optimiser']}, {record['evaluations']} evaluations of {record['samples']} "
               f"samples): cost {record['cost_before']:.4g} -> {record['cost_after']:.4g}, "
@@ -241,6 +257,7 @@ def cmd_simulate(args) -> int:
     from topomod.study.studyfile.schema import load_study
 
     study = load_study(args.study, args.overrides)
+    _check_output(args.out, "--out", folder=False)
     options = {}
     if args.noise is not None:
         if not 0.0 <= args.noise < math.inf:
@@ -259,6 +276,7 @@ def cmd_simulate(args) -> int:
     meta["command"] = " ".join(mf.command_line(args.argv))
     meta["code"] = json.dumps(mf.git_commit())
     with output_lock(args.out, command="topomod simulate"):
+        remove_orphans(args.out.parent, kind="file", target=args.out.name)
         (write_profile_csv if args.kind == "profile" else write_lost_motion_csv)(args.out, data, meta)
     print(f"wrote {args.out}")
     return EXIT_OK
@@ -273,16 +291,29 @@ def cmd_fit(args) -> int:
     paths = args.data or list(study.inference.data)
     if not paths:
         raise ModelInputError("fit needs --data FILE.csv (or [inference.data] files = [...] in the study)")
+    for path in args.data:  # the files of the study are checked when it is loaded
+        _check_input(path, "--data")
     out = args.out if args.out is not None else Path("reports") / study.name / "fit"
+    option = "--out" if args.out is not None else "the fit folder"
+    _check_output(out, option, folder=True)
     chain = out / "chain.h5"
     with output_lock(out, command="topomod fit"):  # one writer per chain: checked, sampled and recorded under it
+        _check_output(out, option, folder=True)
         if chain.exists() and not args.resume:
             raise ModelInputError(f"{chain} holds a previous chain; use --resume to continue it or choose --out")
-        outcome = fit_study(study, paths, kind=args.kind, walkers=args.walkers, steps=args.steps, seed=args.seed,
-                            out_dir=out, resume=args.resume, progress=args.progress)
-        mf.write_text_atomic(out / "fit.json", mf.dumps(outcome.record))
+        created = not out.exists()
+        remove_orphans(out, kind="file")  # the temporary checkpoints of a killed fit (ours: we hold the lock)
+        try:
+            outcome = fit_study(study, paths, kind=args.kind, walkers=args.walkers, steps=args.steps,
+                                seed=args.seed, out_dir=out, resume=args.resume, progress=args.progress)
+            mf.write_text_atomic(out / "fit.json", mf.dumps(outcome.record))
+        except BaseException:
+            if created:  # a fit that wrote no checkpoint leaves no folder (one that did keeps it, for --resume)
+                with contextlib.suppress(OSError):
+                    out.rmdir()
+            raise
     if args.json:
-        print(to_json(outcome.record), end="")
+        args.stdout.write(to_json(outcome.record))
         return EXIT_OK
     d = outcome.record["diagnostics"]
     print(f"fit of {study.name} to {', '.join(x['path'] for x in outcome.record['data'])}: status {d['status']}, "
@@ -298,6 +329,40 @@ def cmd_fit(args) -> int:
         print(f"  note: {note}")
     print(f"  results: {out / 'fit.json'}")
     return EXIT_OK
+
+
+def _check_input(path: Path, option: str) -> None:
+    """A file named on the command line is there and readable, checked before any computing."""
+    if not path.is_file():
+        what = "a folder" if path.is_dir() else "not there"
+        raise ModelInputError(f"{option} {path} is {what}; a readable data file (CSV) is needed")
+    if not os.access(path, os.R_OK):
+        raise ModelInputError(f"{option} {path} cannot be read (no permission)")
+
+
+def _check_output(path: Path, option: str, *, folder: bool, empty: bool = False) -> None:
+    """The output ``path`` can be written, checked before any computing: a folder (``folder``) must not be a
+    file (``empty``: nor a folder with something in it), a file must not be a folder; the nearest existing
+    folder above it must be a folder that this user may write in.  One line naming ``option`` and ``path``."""
+    need = "a folder" if folder else "a file"
+    if path.is_symlink() and not path.exists():
+        raise ModelInputError(f"{option} {path} is a broken symbolic link; {need} is needed")
+    if path.exists():
+        if folder and not path.is_dir():
+            raise ModelInputError(f"{option} {path} exists and is not a folder; choose a new folder")
+        if folder and empty and any(path.iterdir()):
+            raise ModelInputError(f"{option} {path} exists and is not empty; choose a new folder")
+        if not folder and path.is_dir():
+            raise ModelInputError(f"{option} {path} is a folder; a file name is needed")
+        if not folder and not path.is_file():
+            raise ModelInputError(f"{option} {path} exists and is not a regular file; choose a file name")
+    parent = path.absolute().parent
+    while not parent.exists() and not parent.is_symlink() and parent != parent.parent:
+        parent = parent.parent
+    if not parent.is_dir():
+        raise ModelInputError(f"{option} {path}: {parent} is not a folder, so {path} cannot be created")
+    if not os.access(parent, os.W_OK | os.X_OK):
+        raise ModelInputError(f"{option} {path}: no permission to write in {parent}")
 
 
 def _integer(minimum: int, what: str):
@@ -490,6 +555,42 @@ def _internal_error(exc: BaseException, debug: bool) -> int:
     return EXIT_INTERNAL
 
 
+@contextlib.contextmanager
+def _library_output_to_stderr():
+    """While a ``--json`` command runs, whatever is printed to stdout goes to stderr: Python's ``sys.stdout``
+    (emcee prints its error block there, a warning or progress of a library) and, when stdout is a file
+    descriptor of its own, descriptor 1 itself (what a compiled library, nlopt or numba, writes from C).  stdout
+    then holds the one JSON object alone."""
+    sys.stdout.flush()
+    saved = None
+    try:
+        if os.path.sameopenfile(1, 2):
+            raise OSError("stdout is stderr")  # nothing to separate
+        saved = os.dup(1)
+        os.dup2(2, 1)
+    except (OSError, ValueError):
+        saved = None
+    real, sys.stdout = sys.stdout, sys.stderr
+    try:
+        yield
+    finally:
+        sys.stdout = real
+        if saved is not None:
+            _flush_c_stdout()
+            os.dup2(saved, 1)
+            os.close(saved)
+
+
+def _flush_c_stdout() -> None:
+    """Flush the C library's stdout buffer (a compiled library's printf), so that it goes where fd 1 points now."""
+    try:
+        import ctypes
+
+        ctypes.CDLL(None).fflush(None)
+    except (OSError, AttributeError, TypeError):  # pragma: no cover - no C library to ask (Windows)
+        pass
+
+
 def main(argv=None) -> int:
     """Entry point of ``topomod``; returns the exit status (EXIT_STATUS), one line on stderr for each failure."""
     argv = sys.argv[1:] if argv is None else list(argv)
@@ -498,7 +599,15 @@ def main(argv=None) -> int:
         args = build_parser().parse_args([a for a in argv if a != "--debug"])
         args.argv = argv
         args.progress = Reporter(sys.stderr, quiet=args.quiet)
-        return args.handler(args)
+        if not getattr(args, "json", False):
+            args.stdout = sys.stdout
+            return args.handler(args)
+        args.stdout = io.StringIO()  # the one JSON object, printed once the command has succeeded
+        with _library_output_to_stderr():
+            status = args.handler(args)
+        sys.stdout.write(args.stdout.getvalue())
+        sys.stdout.flush()
+        return status
     except ModelInputError as exc:
         print(f"topomod: error: {exc}", file=sys.stderr)
         return EXIT_BAD_INPUT

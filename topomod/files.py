@@ -40,10 +40,14 @@ def folder_mode() -> int:
 def replacing(path):
     """Yield a uniquely named temporary path beside ``path`` (an empty file: ``.<name>.<random>.tmp``); when the
     block ends cleanly the file is fsync'ed, given the mode of an ordinary file and renamed over ``path``; on any
-    exception (also Ctrl-C) it is removed and ``path`` is left as it was."""
+    exception (also Ctrl-C) it is removed and ``path`` is left as it was.  An OSError (a full disk, a file-size
+    limit, no permission) is raised again naming ``path``, never the temporary name."""
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, name = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        fd, name = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    except OSError as exc:
+        raise _named(exc, path) from None
     os.close(fd)
     tmp = Path(name)
     try:
@@ -52,9 +56,20 @@ def replacing(path):
             os.fsync(fh.fileno())
         os.chmod(tmp, file_mode())
         os.replace(tmp, path)
+    except OSError as exc:  # a full disk, a file-size limit, no permission: named by the target, never the tmp
+        tmp.unlink(missing_ok=True)
+        raise _named(exc, path) from exc
     except BaseException:
         tmp.unlink(missing_ok=True)
         raise
+
+
+def _named(exc: OSError, path: Path) -> OSError:
+    """``exc`` as an OSError of the same class naming ``path`` (the file the caller asked for), not the temporary
+    file the error happened on; a library's error without errno (h5py) keeps its text."""
+    if exc.errno is None:
+        return OSError(None, str(exc), str(path))
+    return type(exc)(exc.errno, exc.strerror, str(path)) if isinstance(exc.errno, int) else exc
 
 
 def write_atomic(path, data: bytes | str) -> Path:

@@ -13,6 +13,9 @@ cannot be checked from here): the message names the lock file to remove by hand.
 The lock sits beside the target, not inside it, so that one rule serves folders and files: ``run`` creates its
 report folder by renaming a finished temporary folder (which needs the target absent or empty), and a
 refused ``fit`` creates no output folder.  Folders created only to hold the lock are removed again with it.
+
+A writer killed without clean-up also leaves its temporary file or folder (``.<name>.<8 characters>.tmp``);
+:func:`remove_orphans`, called by the next writer under its lock, removes those whose target no live writer holds.
 """
 
 from __future__ import annotations
@@ -21,6 +24,7 @@ import contextlib
 import datetime as _dt
 import json
 import os
+import re
 import socket
 import sys
 import uuid
@@ -28,7 +32,7 @@ from pathlib import Path
 
 from topomod.model.errors import ModelInputError
 
-__all__ = ["OutputLocked", "output_lock", "lock_path"]
+__all__ = ["OutputLocked", "output_lock", "lock_path", "remove_orphans"]
 
 
 class OutputLocked(ModelInputError):
@@ -201,3 +205,46 @@ def _remove_empty(folders: list[Path]) -> None:
             folder.rmdir()
         except OSError:  # not empty (the output is in it), or gone
             break
+
+
+#: The temporary names of the writers: ``.<target>.<8 characters>.tmp`` (tempfile's mkstemp and mkdtemp beside the
+#: target: :func:`topomod.files.replacing` for files, the report writer for its folder).
+_TEMPORARY = re.compile(r"^\.(?P<target>.+)\.[a-z0-9_]{8}\.tmp$")
+
+
+def remove_orphans(folder, *, kind: str, target: str | None = None, note=None) -> list[Path]:
+    """Remove the temporary files or folders (``kind`` "file" or "folder") that a killed writer (SIGKILL, power
+    loss: no clean-up ran) left in ``folder``; returns them.
+
+    A temporary ``.<name>.<8 characters>.tmp`` is an orphan when no live writer holds the lock of its target
+    ``<name>`` in ``folder``: the lock file ``.<name>.lock`` is absent, is held by this process (which has not
+    started writing), or was left on this host by a PID that no longer runs (every topomod writer holds that lock while its temporary exists).  One held by a live process,
+    by another host or by a lock that cannot be read is kept.  ``target``: consider that one name only.  Call it
+    while holding the lock of the output that is about to be written (:func:`output_lock`).  ``note``: called
+    with one line per removal (default: ``topomod: note: ...`` on stderr).
+    """
+    import shutil
+
+    folder = Path(folder).resolve()  # where lock_path puts the locks
+    try:
+        entries = list(folder.iterdir())
+    except OSError:  # absent, or not a folder: nothing to clean (the write itself will report the problem)
+        return []
+    host, removed = socket.gethostname(), []
+    for entry in sorted(entries):
+        match = _TEMPORARY.match(entry.name)
+        if match is None or (target is not None and match["target"] != target):
+            continue
+        if (entry.is_dir() and not entry.is_symlink()) != (kind == "folder"):
+            continue
+        holder = _read(folder / f".{match['target']}.lock")
+        ours = holder is not None and holder.get("host") == host and holder.get("pid") == os.getpid()
+        if holder is not None and not ours and (not holder or holder.get("host") != host or _alive(holder["pid"])):
+            continue  # a live writer's, another host's, or one that cannot be checked
+        try:
+            shutil.rmtree(entry) if kind == "folder" else entry.unlink()
+        except OSError:
+            continue
+        removed.append(entry)
+        (note or _print_note)(f"removed {entry}, left by a writer that no longer runs")
+    return removed
