@@ -23,7 +23,7 @@ from pathlib import Path
 from topomod.files import to_json
 from topomod.locks import output_lock, remove_orphans
 from topomod.model.errors import ModelInputError
-from topomod.progress import Reporter
+from topomod.progress import Reporter, interrupts_kept
 from topomod.study.tolerance.executors import SCHEDULER_TIMEOUT
 
 __all__ = ["main", "COMMANDS", "EXIT_STATUS"]
@@ -268,15 +268,15 @@ def cmd_simulate(args) -> int:
         if args.kind != "profile" or not 0 <= args.outliers < 0.5:
             raise ModelInputError(f"--outliers {args.outliers} is for --kind profile only, with 0 <= fraction < 0.5")
         options["outlier_fraction"] = args.outliers
-    if args.kind == "profile":
-        data, meta = simulate_profile(study, seed=args.seed, **options)
-    else:
-        data, meta = simulate_lost_motion(study, seed=args.seed, **options)
-    meta = {k: (v if isinstance(v, str) else json.dumps(v)) for k, v in meta.items()}
-    meta["command"] = " ".join(mf.command_line(args.argv))
-    meta["code"] = json.dumps(mf.git_commit())
-    with output_lock(args.out, command="topomod simulate"):
+    with output_lock(args.out, command="topomod simulate"):  # one writer per --out, from before the simulation
         remove_orphans(args.out.parent, kind="file", target=args.out.name)
+        if args.kind == "profile":
+            data, meta = simulate_profile(study, seed=args.seed, **options)
+        else:
+            data, meta = simulate_lost_motion(study, seed=args.seed, **options)
+        meta = {k: (v if isinstance(v, str) else json.dumps(v)) for k, v in meta.items()}
+        meta["command"] = " ".join(mf.command_line(args.argv))
+        meta["code"] = json.dumps(mf.git_commit())
         (write_profile_csv if args.kind == "profile" else write_lost_motion_csv)(args.out, data, meta)
     print(f"wrote {args.out}")
     return EXIT_OK
@@ -601,9 +601,10 @@ def main(argv=None) -> int:
         args.progress = Reporter(sys.stderr, quiet=args.quiet)
         if not getattr(args, "json", False):
             args.stdout = sys.stdout
-            return args.handler(args)
+            with interrupts_kept():  # Ctrl-C is 130 even when it lands in a C callback (numba's compiler)
+                return args.handler(args)
         args.stdout = io.StringIO()  # the one JSON object, printed once the command has succeeded
-        with _library_output_to_stderr():
+        with _library_output_to_stderr(), interrupts_kept():
             status = args.handler(args)
         sys.stdout.write(args.stdout.getvalue())
         sys.stdout.flush()

@@ -18,10 +18,45 @@ injectable, so tests need no sleeping.
 
 from __future__ import annotations
 
+import contextlib
+import signal
 import sys
+import threading
 import time
 
-__all__ = ["LINE_INTERVAL", "Reporter", "Stage", "SILENT", "reporter"]
+__all__ = ["LINE_INTERVAL", "Reporter", "Stage", "SILENT", "reporter", "interrupts_kept"]
+
+_interrupted = threading.Event()
+
+
+@contextlib.contextmanager
+def interrupts_kept():
+    """Ctrl-C that a C callback cannot swallow.  While the block runs (in the main thread), SIGINT raises
+    KeyboardInterrupt as Python's own handler does and is also remembered: every later :meth:`Stage.update`,
+    :meth:`Stage.note` and stage start raises it again, and so does the end of the block.  (A KeyboardInterrupt
+    raised inside a ctypes callback, e.g. numba's compiler through llvmlite, is printed as "Exception ignored"
+    and dropped: the command carried on to exit 0.)"""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+
+    def handler(signum, frame):
+        _interrupted.set()
+        raise KeyboardInterrupt
+
+    _interrupted.clear()
+    previous = signal.signal(signal.SIGINT, handler)
+    try:
+        yield
+        _raise_if_interrupted()
+    finally:
+        signal.signal(signal.SIGINT, previous)
+        _interrupted.clear()
+
+
+def _raise_if_interrupted() -> None:
+    if _interrupted.is_set():
+        raise KeyboardInterrupt
 
 #: Seconds between two progress lines of a running stage when stderr is not a terminal.
 LINE_INTERVAL = 10.0
@@ -85,6 +120,7 @@ class Stage:
         return f"{self.done}/{self.total}{unit}" if self.total is not None and of_total else f"{self.done}{unit}"
 
     def __enter__(self):
+        _raise_if_interrupted()
         r = self.reporter
         self._start = self._last = r.clock()
         if r.quiet:
@@ -102,6 +138,7 @@ class Stage:
 
     def update(self, n: int = 1) -> None:
         """``n`` more done; in line mode a line when :attr:`Reporter.interval` has passed since the last."""
+        _raise_if_interrupted()
         self.done += int(n)
         r = self.reporter
         if r.quiet:
@@ -116,6 +153,7 @@ class Stage:
 
     def note(self, text: str) -> None:
         """The stage's state so far (e.g. a convergence check): the bar's postfix, or one line."""
+        _raise_if_interrupted()
         r = self.reporter
         if r.quiet:
             return
