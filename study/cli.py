@@ -93,8 +93,6 @@ def cmd_evaluate(args) -> int:
 def cmd_run(args) -> int:
     from topomod.study.tolerance.montecarlo import check_design_limits
     from topomod.study.report import manifest as mf
-    from topomod.study.run import build_records
-    from topomod.study.report.render import write_report
     from topomod.study.studyfile.schema import load_study
 
     study = load_study(args.study, args.overrides)
@@ -106,6 +104,8 @@ def cmd_run(args) -> int:
     with output_lock(out, command="topomod run"):  # one writer per report folder
         _check_output(out, "--out" if args.out is not None else "the report folder", folder=True, empty=True)
         remove_orphans(out.parent, kind="folder")  # report folders of killed runs (none is written without a lock)
+        from topomod.study.report.render import write_report  # matplotlib: imported once the inputs are checked
+        from topomod.study.run import build_records
         from topomod.study.tolerance.executors import make_executor
 
         with make_executor(args.workers, args.scheduler, args.scheduler_timeout) as executor:
