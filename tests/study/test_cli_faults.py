@@ -530,3 +530,32 @@ def test_a_full_disk_in_run_is_exit_2_naming_the_report_folder(tmp_path):
     (line,) = stderr.strip().splitlines()
     assert line.startswith(f"topomod: error: {out}: File too large (writing the report")
     assert list(tmp_path.iterdir()) == []
+
+
+def test_a_full_disk_in_allocate_is_exit_2_naming_the_file(tmp_path):
+    """allocate --out under a 1000-byte file-size limit: the computing runs, the write fails, one line names the
+    --out file; no file, no temporary, no lock is left."""
+    target = tmp_path / "allocation.json"
+    proc = _topomod("allocate", SEED, *ALLOCATE, "--set", "allocation.target=0.3", "--quiet", "--out", target,
+                    preexec_fn=_file_size_limit(1000))
+    stdout, stderr = proc.communicate(timeout=DEADLINE)
+    assert proc.returncode == 2, stderr
+    assert stderr.strip().splitlines() == [f"topomod: error: {target}: File too large"] and stdout == ""
+    assert list(tmp_path.iterdir()) == []
+
+
+@pytest.mark.skipif(os.name != "posix" or os.geteuid() == 0, reason="root writes into a read-only folder")
+def test_an_unwritable_out_is_refused_before_computing(capsys, tmp_path, no_computing):
+    folder = tmp_path / "read_only"
+    folder.mkdir()
+    folder.chmod(0o555)
+    try:
+        for argv in (["simulate", str(SEED), "--kind", "profile", "--seed", "1", "--out", str(folder / "x.csv")],
+                     ["run", str(SEED), "--fast", "--out", str(folder / "report")],
+                     ["fit", str(SEED), "--out", str(folder / "fit"), *FIT]):
+            assert main(argv) == 2
+            err = capsys.readouterr().err
+            assert f"no permission to write in {folder}" in err and len(err.strip().splitlines()) == 1
+        assert list(folder.iterdir()) == []
+    finally:
+        folder.chmod(0o755)
