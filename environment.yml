@@ -18,6 +18,7 @@ dependencies:
   - h5py>=3.11
   - tqdm>=4.66
   - numba>=0.60
+  - corner>=2.2
   # test
   - pytest>=8.0
   - hypothesis>=6.100

@@ -18,10 +18,11 @@ import numpy as np
 from matplotlib import ticker
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
+from matplotlib.text import Text
 
 __all__ = ["FIGURES", "TOLERANCE_FIGURES", "DPI", "magnification", "plot_profile", "plot_clearance",
            "plot_forces", "plot_torque_angle", "plot_phase", "tolerance_outputs", "output_label",
-           "plot_histogram", "plot_sobol", "plot_convergence", "figures_for", "make_figures"]
+           "plot_histogram", "resolved", "plot_sobol", "plot_allocation", "plot_allocation_cost", "plot_convergence", "figures_for", "make_figures", "plain_text"]
 
 #: Resolution of the PNG files [dots per inch].
 DPI = 110
@@ -286,23 +287,39 @@ def plot_histogram(name, histogram, stats, requirement=None, probability=None, n
     return ax
 
 
-def plot_sobol(sobol, output, ax=None):
-    """First- and total-order Sobol indices of one output, one row per tolerance group.
+def resolved(low, high) -> np.ndarray:
+    """True where an index's interval excludes 0 (low > 0 or high < 0): the estimate is told apart from noise."""
+    low, high = np.asarray(low, float), np.asarray(high, float)
+    return (low > 0.0) | (high < 0.0)
 
-    ``sobol``: records.tolerance.sobol (output, group, first_/total_order with _low/_high).  Total
-    order: wide light bar, first order: narrow dark bar inside it, each with its interval as a
-    line.  The axis is :data:`SOBOL_RANGE`; an estimate outside it is drawn as an arrow at the edge.
+
+def plot_sobol(sobol, output, ax=None):
+    """Total-order Sobol indices of one output with their bootstrap intervals, one row per tolerance group;
+    the first-order index only where it is resolved (its interval excludes 0, :func:`resolved`).
+
+    ``sobol``: records.tolerance.sobol (output, group, first_/total_order with _low/_high).  Total order: a bar
+    with its interval as an error bar; a resolved first order: a dark diamond with its interval, below it.
+    The axis is :data:`SOBOL_RANGE`; an estimate outside it is drawn as an arrow at the edge.
     """
     ax = _axes(ax, (5.0, 3.6))
     rows = sobol[sobol.output == output].reset_index(drop=True)
     y = np.arange(len(rows))[::-1]
     lo, hi = SOBOL_RANGE
-    for kind, height, color, dy in (("total", 0.7, "C0", 0.12), ("first", 0.3, "C1", -0.12)):
-        est = rows[f"{kind}_order"].to_numpy(float)
-        ax.barh(y, np.clip(est, lo, hi), height=height, color=color, alpha=0.45 if kind == "total" else 0.9,
-                label=f"{kind} order with its interval")
-        ax.hlines(y + dy, rows[f"{kind}_low"], rows[f"{kind}_high"], color=color, lw=1.6)
-        for side, marker in ((est < lo, "<"), (est > hi, ">")):
+    total = rows.total_order.to_numpy(float)
+    t_lo, t_hi = rows.total_low.to_numpy(float), rows.total_high.to_numpy(float)
+    ax.barh(y, np.clip(total, lo, hi), height=0.6, color="C0", alpha=0.55, label="total order")
+    ax.hlines(y, np.clip(t_lo, lo, hi), np.clip(t_hi, lo, hi), color="C0", lw=2.0,
+              label="total order, 95 % bootstrap interval")
+    first = rows.first_order.to_numpy(float)
+    f_lo, f_hi = rows.first_low.to_numpy(float), rows.first_high.to_numpy(float)
+    shown = resolved(f_lo, f_hi)
+    if shown.any():
+        yf = y[shown] - 0.22
+        ax.hlines(yf, np.clip(f_lo[shown], lo, hi), np.clip(f_hi[shown], lo, hi), color="C1", lw=1.4)
+        ax.plot(np.clip(first[shown], lo, hi), yf, ls="none", marker="D", ms=5, color="C1",
+                label="first order (only where its interval excludes 0)")
+    for est, dy, mask in ((total, 0.0, np.ones(len(rows), bool)), (first, -0.22, shown)):
+        for side, marker in ((mask & (est < lo), "<"), (mask & (est > hi), ">")):
             if side.any():
                 ax.plot(np.where(est[side] < lo, lo, hi), y[side] + dy, ls="none", marker=marker, ms=7,
                         color="k", clip_on=False, zorder=5)
@@ -311,8 +328,10 @@ def plot_sobol(sobol, output, ax=None):
     ax.axvline(0.0, color="0.3", lw=0.8)
     ax.axvline(1.0, color="0.3", lw=0.8, ls=":")
     words, unit = output_label(output)
-    ax.set_title(f"{words} ({output})", fontsize="medium")
-    ax.set_xlabel("Sobol index [-]", fontsize="small")
+    hidden = int((~shown).sum())
+    ax.set_title(f"{words} ({output})" + (f"\n{hidden} of {len(rows)} first-order indices not resolved"
+                                          if hidden else ""), fontsize="medium")
+    ax.set_xlabel("Sobol index [-] (share of the output variance)", fontsize="small")
     ax.grid(alpha=0.3, axis="x")
     return ax
 
@@ -351,6 +370,52 @@ def plot_convergence(history, history_qmc=None, ax=None):
     return ax
 
 
+def plot_allocation(allocation, lower=None, upper=None, ax=None):
+    """Stated and allocated width of every tolerance, as factors of the stated width, with both widths in their
+    unit written beside the bars.
+
+    ``allocation``: the allocation record (``AllocationResult.to_dict()``: tolerances with name, unit, stated,
+    scale, allocated); ``lower``, ``upper``: the bounds of the factor s_k (dotted lines), or None.
+    """
+    ax = _axes(ax, (6.5, 3.8))
+    rows = allocation["tolerances"]
+    y = np.arange(len(rows))[::-1]
+    scale = np.array([t["scale"] for t in rows], float)
+    ax.barh(y + 0.18, np.ones(len(rows)), height=0.34, color="0.7", label="stated width (factor 1)")
+    ax.barh(y - 0.18, scale, height=0.34, color="C2", label="allocated width (factor s_k)")
+    top = max(_top(scale), 1.0, upper or 0.0)
+    for yi, t, k in zip(y, rows, scale):
+        ax.text(max(k, 1.0) + 0.02 * top, yi, f"{t['stated']:.3g} -> {t['allocated']:.3g} {t['unit']}",
+                va="center", fontsize="x-small")
+    for bound, words in ((lower, "lower"), (upper, "upper")):
+        if bound is not None:
+            ax.axvline(bound, color="0.4", ls=":", lw=1.0)
+    ax.set_yticks(y, [t["name"] for t in rows])
+    ax.set_xlim(0.0, 1.45 * top)  # room for the widths written beside the bars
+    ax.set_xlabel("width / stated width [-]" + ("" if lower is None or upper is None else
+                                                 f" (bounds {lower:g} .. {upper:g} dotted)"), fontsize="small")
+    ax.set_title("Tolerance widths, stated and allocated", fontsize="medium")
+    ax.legend(fontsize="x-small", loc="lower right")
+    ax.grid(alpha=0.3, axis="x")
+    return ax
+
+
+def plot_allocation_cost(allocation, ax=None):
+    """Cost sum c_k / s_k^p at the stated and at the allocated widths (bars, values written on them)."""
+    ax = _axes(ax, (3.0, 3.8))
+    values = [allocation["cost_before"], allocation["cost_after"]]
+    bars = ax.bar([0, 1], values, color=["0.7", "C2"], width=0.6)
+    for bar, v in zip(bars, values):
+        ax.text(bar.get_x() + bar.get_width() / 2, v, f"{v:.3f}", ha="center", va="bottom", fontsize="small")
+    ax.set_xticks([0, 1], ["stated", "allocated"])
+    ax.set_ylim(0.0, 1.25 * (_top(values) or 1.0))
+    ax.set_ylabel("cost sum c_k / s_k^p [-]")
+    change = (values[1] / values[0] - 1.0) * 100 if values[0] else float("nan")
+    ax.set_title(f"Cost ({change:+.1f} %)", fontsize="medium")
+    ax.grid(alpha=0.3, axis="y")
+    return ax
+
+
 def _grid(count: int, cols: int, size=(4.0, 3.0), **kwargs):
     """A new Figure with ``count`` panels on ``cols`` columns; the unused ones are removed."""
     rows = max(1, math.ceil(count / cols))
@@ -381,29 +446,61 @@ def _sobol_panels(records):
     fig, axes = _grid(len(outputs), 2, (5.2, 3.4), sharey=True)
     for name, ax in zip(outputs, axes):
         plot_sobol(records.tolerance.sobol, name, ax=ax)
-    axes[0].legend(fontsize="x-small", loc="lower right")
+    handles = {h.get_label(): h for ax in axes for h in ax.get_legend_handles_labels()[0]}
+    fig.legend(list(handles.values()), list(handles), loc="outside lower center", ncols=3, fontsize="small")
     lo, hi = SOBOL_RANGE
-    fig.suptitle(f"Sobol indices, {records.tolerance.summary['sobol_samples']} rows of the pick-freeze design "
-                 f"(axis {lo:g} .. {hi:g}; arrows: estimates beyond it)")
+    fig.suptitle(f"Total-order Sobol indices, {records.tolerance.summary['sobol_samples']} rows of the pick-freeze "
+                 f"design (axis {lo:g} .. {hi:g}; arrows: estimates beyond it)")
     return axes[0]
+
+
+def _allocation_panels(records):
+    a, opts = records.allocation.to_dict(), records.study.allocation
+    fig = Figure(figsize=(9.5, 0.5 * len(a["tolerances"]) + 2.6), layout="constrained")
+    FigureCanvasAgg(fig)
+    left, right = fig.subplots(1, 2, width_ratios=(3, 1))
+    plot_allocation(a, opts.lower, opts.upper, ax=left)
+    plot_allocation_cost(a, ax=right)
+    verdict = ("feasible" if a["feasible"] else "infeasible") + ", verification " + (
+        "passed" if a["passed"] else "FAILED")
+    fig.suptitle(f"Tolerance allocation ({verdict}; binding requirement: {a['binding'] or '-'})")
+    return left
 
 
 #: name -> (caption, drawing function of the records); the report lists them in this order.
 FIGURES = {
-    "profile.png": ("Standard and modified profile of one tooth, deviation magnified along the normal",
+    "profile.png": ("Standard and modified profile of one tooth period, the deviation magnified along the normal: "
+                    "the shaded band is the material the modification removes (relief towards root and tip, "
+                    "the rotation on the working segment)",
                     lambda r: plot_profile(r.profile)),
-    "clearance.png": ("Relief Delta-r_rp(phi) and the clearance per pin of the three clearance models",
+    "clearance.png": ("Relief Delta-r_rp(phi) and the clearance per pin after take-up, three clearance models: pins "
+                      "at zero clearance carry the load; where the models' markers part, the choice of model "
+                      "matters",
                       lambda r: plot_clearance(r.relief, r.pins)),
-    "forces.png": ("Contact force per pin with the reference force F_max",
+    "forces.png": ("Contact force per pin at crank phase 0 with the reference force F_max: read how many pins share "
+                   "the load and which pin carries the most",
                    lambda r: plot_forces(r.pins, r.summary["max_contact_force_N"])),
-    "torque_angle.png": ("Torque-angle curve with the lost motion at the band and the backlash",
+    "torque_angle.png": ("Torque-angle curve, input locked: the flat step at zero torque is the backlash, the "
+                         "angle between the two band points is the lost motion, the slope the torsional "
+                         "stiffness",
                          lambda r: plot_torque_angle(r.torque_angle, r.lost_motion, r.summary)),
-    "phase.png": ("F_max and teeth in contact against the crank phase over one mesh period",
+    "phase.png": ("F_max and teeth in contact against the crank phase over one mesh period: the ripple of F_max and "
+                  "the phases with the fewest teeth in contact are the worst mesh positions",
                   lambda r: plot_phase(r.phase_sweep)),
 }
 
 
+def plain_text(fig) -> None:
+    """Every text of ``fig`` drawn as typed, never as mathtext: labels are data (file names such as
+    ``prof_$\\foo$.csv`` name data sets, parameters and panels), so a '$' is a dollar sign, not markup.  Tick
+    labels are made at drawing time and keep matplotlib's own formatting."""
+    for text in fig.findobj(Text):
+        text.set_parse_math(False)
+        text.set_usetex(False)
+
+
 def _png(ax) -> bytes:
+    plain_text(ax.figure)
     buffer = io.BytesIO()
     # no timestamp or software tag, so the bytes depend only on the drawing
     ax.figure.savefig(buffer, format="png", dpi=DPI, metadata={"Software": None})
@@ -413,11 +510,20 @@ def _png(ax) -> bytes:
 
 #: The figures of a tolerance study (records.tolerance not None), after :data:`FIGURES`.
 TOLERANCE_FIGURES = {
-    "tolerance_histograms.png": ("Monte Carlo distribution of the outputs with their requirement limits",
+    "tolerance_histograms.png": ("Monte Carlo distribution of the outputs (worst case over the crank phases) with "
+                                 "their requirement limits: the mass beyond a red dashed limit is the violation "
+                                 "probability; the dotted line is the nominal design",
                                  _tolerance_histograms),
-    "sobol.png": ("First- and total-order Sobol indices of the requirement outputs with their intervals",
+    "sobol.png": ("Total-order Sobol indices of the requirement outputs with their 95 % bootstrap intervals, the "
+                  "first order only where its interval excludes 0: a long bar marks a tolerance that drives the "
+                  "output (tighten it first), one whose interval reaches 0 may be widened",
                   _sobol_panels),
-    "convergence.png": ("P(any violation) and its interval against the sample count, plain and quasi Monte Carlo",
+    "allocation.png": ("The allocation: each tolerance's width before (stated) and after (allocated) as a factor "
+                       "of the stated width, and the cost. A factor above 1 widens (cheapens) a tolerance, below 1 "
+                       "tightens it; the tightened ones are where the requirements bind",
+                       _allocation_panels),
+    "convergence.png": ("P(any violation) and its 95 % interval against the sample count, plain and quasi Monte "
+                        "Carlo: the estimate has settled when the intervals narrow around a steady value",
                         lambda r: plot_convergence(r.tolerance.history, getattr(r.tolerance_qmc, "history", None))),
 }
 
@@ -427,6 +533,8 @@ def figures_for(records) -> dict:
     extra = TOLERANCE_FIGURES if records.tolerance is not None else {}
     if records.tolerance is not None and records.tolerance.sobol is None:
         extra = {k: v for k, v in extra.items() if k != "sobol.png"}
+    if getattr(records, "allocation", None) is None:
+        extra = {k: v for k, v in extra.items() if k != "allocation.png"}
     return FIGURES | extra
 
 

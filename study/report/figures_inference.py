@@ -17,6 +17,10 @@ import textwrap
 import numpy as np
 from matplotlib import ticker
 
+from matplotlib.backends.backend_agg import FigureCanvasAgg
+from matplotlib.figure import Figure
+from matplotlib.lines import Line2D
+
 from topomod.study.report.figures import _axes, _grid, _png
 from topomod import streams
 from topomod.model.units import ARCMIN_PER_RAD
@@ -249,35 +253,63 @@ def _traces(records):
     return axes[0]
 
 
+#: Probability mass inside the 1- and 2-sigma contours of a 2-D normal: 1 - exp(-k^2 / 2).
+SIGMA_LEVELS = (1.0 - math.exp(-0.5), 1.0 - math.exp(-2.0))
+
+
 def _corner(records):
+    """Corner plot (the ``corner`` package) of the sampled parameters: 1- and 2-sigma contours over the points,
+    the prior's density on the diagonal (grey), the MAP point (red) and, for simulated data, the truth (green)."""
+    import corner
+
+    from topomod.study.report.inference import truth_of
+
     fit = records.fit
     s, names, chosen = fit.result.samples, fit.posterior.names, fit.record["map"]
-    pts = s[_draws(fit, 2).choice(len(s), min(CORNER_POINTS, len(s)), False)]
     p, bases = len(names), [n.split(":")[0] for n in names]
     labels = bases if len(set(bases)) == p else names  # the file suffix only where a name needs it
-    fig, axes = _grid(p * p, p, (1.5, 1.5))
     powers = [_scale(s[:, k]) for k in range(p)]
-    lims = [_limits(s[:, k] * 10.0 ** -powers[k]) for k in range(p)]
-    for i in range(p):
-        for j in range(p):
-            ax = axes[i * p + j]
-            if j > i:
-                ax.set_visible(False)
-                continue
-            if i == j:
-                plot_marginal(s[:, i], labels[i], chosen.get(names[i]), powers[i], lims[i], ax=ax)
-            else:
-                m = (chosen[names[j]], chosen[names[i]]) if names[i] in chosen and names[j] in chosen else None
-                plot_pair(pts[:, j], pts[:, i], (labels[j], labels[i]), m, (powers[j], powers[i]),
-                          (lims[j], lims[i]), ax=ax)
-            for axis in (ax.xaxis, ax.yaxis)[:1 + (i != j)]:
-                _plain_ticks(axis, 3)
-            ax.tick_params(labelsize=6, labelrotation=45, labelbottom=i == p - 1, labelleft=j == 0 and i != j)
-            ax.set_xlabel(ax.get_xlabel() if i == p - 1 else "")
-            ax.set_ylabel(ax.get_ylabel() if j == 0 and i != j else "")
-    fig.suptitle(f"Posterior of the {p} sampled parameters, {len(s)} samples after burn-in and thinning "
-                 f"(MAP point in red)")
-    return axes[0]
+    f = np.array([10.0 ** -w for w in powers])
+    lims = [_limits(s[:, k] * f[k]) for k in range(p)]
+    truths = [None if (t := truth_of(fit, n)) is None else t * f[k] for k, n in enumerate(names)]
+    fig = Figure(figsize=(1.45 * p + 1.0, 1.45 * p + 1.0))
+    FigureCanvasAgg(fig)
+    fig.subplots(p, p)
+    bins = 30
+    corner.corner(s * f, bins=bins, range=lims, fig=fig, labels=[_label(l, w) for l, w in zip(labels, powers)],
+                  levels=SIGMA_LEVELS, plot_density=False, plot_datapoints=True, fill_contours=False,
+                  smooth=1.0, max_n_ticks=3, truths=truths if any(t is not None for t in truths) else None,
+                  truth_color="C2", color="C0", label_kwargs={"fontsize": 8},
+                  data_kwargs={"alpha": 0.15, "ms": 1.2}, hist_kwargs={"color": "C0", "lw": 1.0})
+    axes = np.asarray(fig.axes).reshape(p, p)
+    for k in range(p):
+        ax = axes[k, k]
+        lo, hi = lims[k]
+        draws = fit.prior_draws[:, k] * f[k]
+        inside = draws[(draws >= lo) & (draws <= hi)]
+        if inside.size:  # the prior's density on the posterior's bins: counts as if the samples followed it
+            counts, edges = np.histogram(inside, bins=bins, range=(lo, hi))
+            ax.stairs(counts * len(s) / len(draws), edges, color="0.35", lw=1.2, ls="--")
+        m = chosen.get(names[k])
+        if m is not None and lo <= m * f[k] <= hi:
+            ax.axvline(m * f[k], color="C3", lw=1.0)
+        for j in range(k):
+            mx, my = chosen.get(names[j]), chosen.get(names[k])
+            if mx is not None and my is not None:
+                axes[k, j].plot(mx * f[j], my * f[k], marker="+", ms=8, mew=1.4, color="C3")
+    for ax in fig.axes:
+        ax.tick_params(labelsize=6.5)
+    keys = [Line2D([], [], color="C0", lw=1.2, label="1- and 2-sigma contours (39 %, 86 % of the samples)"),
+            Line2D([], [], color="0.35", lw=1.2, ls="--", label="prior density (on the diagonal)"),
+            Line2D([], [], color="C3", marker="+", ms=8, mew=1.4, label="MAP point (start of the walkers)")]
+    if any(t is not None for t in truths):
+        keys.append(Line2D([], [], color="C2", marker="s", ms=5, label="truth of the simulated data"))
+    fig.legend(handles=keys, loc="upper right", bbox_to_anchor=(0.97, 0.88), fontsize="medium", frameon=False)
+    fig.subplots_adjust(left=0.9 / fig.get_figwidth() + 0.03, bottom=0.9 / fig.get_figheight() + 0.03,
+                        right=0.98, top=1.0 - 0.6 / fig.get_figheight(), wspace=0.08, hspace=0.08)
+    fig.suptitle(f"Posterior of the {p} sampled parameters, {len(s)} samples after burn-in and thinning",
+                 fontsize="large")
+    return fig.axes[0]
 
 
 def _prior_panels(records):
@@ -336,12 +368,20 @@ def _data_figure(records, residuals: bool):
 
 #: name -> (caption, drawing function of the records): the figures of a fit, after the others.
 INFERENCE_FIGURES = {
-    "fit_traces.png": ("Chains of every sampled parameter and the log posterior against the step, burn-in shaded",
+    "fit_traces.png": ("Chains of every sampled parameter and the log posterior against the step, burn-in shaded: "
+                       "after the burn-in the walkers should mix around a steady level, without a trend",
                        _traces),
-    "fit_corner.png": ("Corner plot of the posterior samples with the MAP point", _corner),
-    "fit_priors.png": ("Prior draws against posterior samples of every parameter", _prior_panels),
-    "fit_predictive.png": ("Posterior predictive band and median over the data", lambda r: _data_figure(r, False)),
-    "fit_residuals.png": ("Data minus the posterior median prediction", lambda r: _data_figure(r, True)),
+    "fit_corner.png": ("Corner plot of the posterior samples with 1- and 2-sigma contours, the prior density "
+                       "(dashed grey), the MAP point (red) and, for simulated data, the truth (green): tilted "
+                       "contours are correlated parameters, a diagonal close to the prior means the data taught "
+                       "little", _corner),
+    "fit_priors.png": ("Prior draws against posterior samples of every parameter: a posterior much narrower than its "
+                       "prior is identified by the data; a red title marks one that is not", _prior_panels),
+    "fit_predictive.png": ("Posterior predictive 5-95 % band and median over the data: the points should lie in the "
+                           "band", lambda r: _data_figure(r, False)),
+    "fit_residuals.png": ("Data minus the posterior median prediction with +-2 noise scales: residuals without a "
+                          "trend, mostly inside the dashed lines, mean the model fits",
+                          lambda r: _data_figure(r, True)),
 }
 
 

@@ -19,9 +19,9 @@ import numpy as np
 from topomod.inference.fit import DERIVED_DRAWS, PRIOR_ONLY_RATIO, PRIOR_SUMMARY_DRAWS
 from topomod.inference.sampler import ACCEPTANCE, CONVERGED_TAUS, TAU_CHANGE, TENTATIVE_TAUS
 from topomod.study.run import FAST_FIT_STEPS
-from topomod.study.report.numbers import choice, estimate, num, se_mean, se_proportion, se_quantile, se_sd, toml_value
+from topomod.study.report.numbers import choice, estimate, set_choice, num, se_mean, se_proportion, se_quantile, se_sd, toml_value
 
-__all__ = ["inference_blocks", "param_spec", "truth_of"]
+__all__ = ["inference_blocks", "chain_statuses", "param_spec", "truth_of"]
 
 #: Parameter name suffix -> number format (the first match wins: '_per_rad' before '_rad').
 _SPECS = (("_per_kNm", ".4f"), ("_per_rad", ".4f"), ("_arcmin", ".4f"), ("_arcsec", ".2f"), ("_rad", ".4e"),
@@ -79,21 +79,6 @@ def _se_tau(tau, n_steps: int, walkers: int) -> float:
     return tau * math.sqrt(2.0 * (10.0 * tau + 1.0) / (n_steps * walkers))
 
 
-def _set_choice(sentence, certain: list, borderline: list, order: list) -> str:
-    """``sentence(members)`` for the members decided now, with the sentences for every subset of the
-    ``borderline`` names flipped as alternatives (at most 2^4; more borderline names flip all at once)."""
-    now = [n for n in order if n in set(certain)]
-    flips = borderline if len(borderline) <= 4 else [tuple(borderline)]
-    options = set()
-    for mask in range(2 ** len(flips)):
-        chosen = set(now)
-        for i, name in enumerate(flips):
-            if mask >> i & 1:
-                chosen ^= set(name) if isinstance(name, tuple) else {name}
-        options.add(sentence([n for n in order if n in chosen]))
-    return choice(sentence(now), options)
-
-
 def _describe_data(d) -> str:
     if d.kind == "profile":
         teeth = sorted({int(t) for t in np.asarray(d.tooth).tolist()})
@@ -115,12 +100,30 @@ def _data_blocks(rec) -> list:
         ("p", f"The modification as ground, identified from measured data (issue 4): the posterior of its "
               f"parameters given the data files below, with a {noise} noise model, by a multi-start MAP search "
               f"(nlopt, {r.get('map_starts') or '-'} starts) and emcee's ensemble sampler started in a small "
-              f"ball around the MAP point. Each file brings its own nuisances, named NAME:FILE. Figures "
-              f"fit_traces.png (chains), fit_corner.png (pairs of parameters), fit_priors.png (prior against "
-              f"posterior), fit_predictive.png (posterior predictive band over the data) and fit_residuals.png "
-              f"(data minus the posterior median prediction)."),
+              f"ball around the MAP point. Each file brings its own nuisances, named NAME:FILE. The chains are "
+              f"drawn under Sampler and diagnostics, the pairs of parameters and the priors against the posteriors "
+              f"under Parameters, the posterior predictive band and the residuals under Fit to the data."),
         ("table", ["file", "kind", "points", "tag", "holds"], rows),
     ]
+
+
+def _length_in_tau(d) -> tuple[float, float]:
+    """(chain length / tau_max, its standard error) of the fit record's diagnostics ``d``."""
+    tau = np.asarray(d["tau"], float)
+    if not np.isfinite(tau).any():
+        return math.nan, math.nan
+    top = float(np.nanmax(tau))
+    if top <= 0:
+        return math.nan, math.nan
+    ratio = d["n_steps"] / top
+    return ratio, ratio * _se_tau(top, d["n_steps"], d["n_walkers"]) / top
+
+
+def chain_statuses(rec) -> tuple[str, set[str]]:
+    """The fit's status (converged, tentative, unreliable) and every status a rerun may reach (the alternatives
+    of :func:`choice`, for the report's verdict line)."""
+    d = rec.fit.record["diagnostics"]
+    return d["status"], _statuses(d["status"], *_length_in_tau(d))
 
 
 def _statuses(status: str, ratio: float, ratio_se: float) -> set[str]:
@@ -167,8 +170,7 @@ def _sampler_blocks(rec) -> list:
     tau_se = np.array([_se_tau(t, n, walkers) for t in tau])
     k = int(np.nanargmax(tau)) if np.isfinite(tau).any() else 0
     j = int(np.nanargmin(tau)) if np.isfinite(tau).any() else 0
-    ratio = n / tau[k] if np.isfinite(tau[k]) and tau[k] > 0 else float("nan")
-    ratio_se = ratio * tau_se[k] / tau[k] if np.isfinite(ratio) else float("nan")
+    ratio, ratio_se = _length_in_tau(d)
     best = float(np.max(fit.result.log_prob))
     # burn = int(2 tau_max) (at most n/2), thin = int(tau_min / 2), samples = walkers (n - burn) / thin
     burn_se = 0.0 if d["burn"] >= n // 2 else 2.0 * tau_se[k]
@@ -208,12 +210,12 @@ def _sampler_blocks(rec) -> list:
                             f"{estimate(best - r['map_log_posterior'], BEST_LOG_POSTERIOR_SE, '.2f')} above the MAP "
                             f"point's: the MAP search did not find the mode. The MAP column below is not the "
                             f"posterior mode, and the walkers started away from it (the log-posterior panel of "
-                            f"fit_traces.png)."))
+                            f"the chains' figure)."))
     blocks.append(("table", ["parameter", "tau [steps]", "chain / tau", "effective samples"],
                    [[name, estimate(t, se, ".1f"), estimate(n / t if t > 0 else None, n * se / t ** 2 if t > 0 else None,
                                                     ".1f"), estimate(e, e * se / t if t > 0 else None, ".0f")]
                     for name, t, se, e in zip(names, tau, tau_se, ess)]))
-    return blocks
+    return blocks + [("figure", "fit_traces.png")]
 
 
 def _informed(p) -> str:
@@ -277,7 +279,7 @@ def _parameter_blocks(rec) -> list:
                 f"prior sd): read their rows as the prior." if names else
                 f"The data inform every sampled parameter (posterior sd < {PRIOR_ONLY_RATIO:g} prior sd).")
 
-    blocks.append(("p", _set_choice(taught, blind, near, free)))
+    blocks.append(("p", set_choice(taught, blind, near, free)))
     prior_only = [n for n, p in params.items() if p.get("from")]
     if prior_only:
         why = sorted({params[n]["from"] for n in prior_only})
@@ -299,8 +301,8 @@ def _parameter_blocks(rec) -> list:
                     f"{len(names)} of {len(checked)} sampled parameters have their truth inside the 5 .. 95 % "
                     f"interval" + (f"; outside: {_names(outside)}." if outside else "."))
 
-        blocks.append(("p", _set_choice(covered, inside, edge, checked)))
-    return blocks
+        blocks.append(("p", set_choice(covered, inside, edge, checked)))
+    return blocks + [("figure", "fit_corner.png"), ("figure", "fit_priors.png")]
 
 
 def _near_threshold(value, se, threshold) -> bool:
@@ -355,4 +357,16 @@ def inference_blocks(rec) -> list:
     """The identification section (blocks of :func:`topomod.study.report.render._blocks`); [] without a fit."""
     if getattr(rec, "fit", None) is None:
         return []
-    return _data_blocks(rec) + _sampler_blocks(rec) + _parameter_blocks(rec) + _derived_blocks(rec)
+    return (_data_blocks(rec) + _sampler_blocks(rec) + _parameter_blocks(rec) + _fit_to_data_blocks(rec)
+            + _derived_blocks(rec))
+
+
+def _fit_to_data_blocks(rec) -> list:
+    return [
+        ("h", 3, "Fit to the data"),
+        ("p", "The posterior predictive band over every data file and flank, and the data minus the posterior "
+              "median prediction: a model that fits leaves residuals without a trend in phi (or torque), mostly "
+              "within the +-2 noise-scale lines."),
+        ("figure", "fit_predictive.png"),
+        ("figure", "fit_residuals.png"),
+    ]

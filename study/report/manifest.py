@@ -20,7 +20,7 @@ from topomod.files import to_json, write_atomic
 
 __all__ = ["git_commit", "package_versions", "build_manifest", "run_id", "write_text_atomic"]
 
-PACKAGES = ("topomod", "numpy", "scipy", "pandas", "matplotlib", "emcee", "nlopt", "h5py")
+PACKAGES = ("topomod", "numpy", "scipy", "pandas", "matplotlib", "emcee", "nlopt", "h5py", "corner")
 
 
 def git_commit() -> dict:

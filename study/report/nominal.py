@@ -12,7 +12,7 @@ from topomod.model.units import ARCMIN_PER_RAD
 from topomod.study.nominal.seed_paper import SEED_PUBLISHED
 from topomod.study.report.numbers import num, toml_value
 
-__all__ = ["nominal_blocks"]
+__all__ = ["nominal_blocks", "input_blocks"]
 
 _SUFFIXES = (("_arcmin", "arcmin", ".4f"), ("_um", "um", ".3f"), ("_MPa", "MPa", ".1f"), ("_N", "N", ".2f"),
              ("_mm", "mm", ".5g"), ("_rad", "rad", ".4e"), ("_deg", "deg", ".3f"))
@@ -82,10 +82,7 @@ def _study_blocks(rec) -> list:
     """Title, study, inputs and the key results (every summary key)."""
     st, opts = rec.study, rec.study.options
     description, source = st.document.get("study", {}).get("description", ""), getattr(st.path, "name", "(text)")
-    inputs = [[k, v] for k, v in _flatten({k: v for k, v in st.document.items() if k != "study"})]
     return [
-        ("h", 1, st.title),
-        ("p", f"Topomod report of the study '{st.name}'."),
         ("h", 2, "Study"),
         ("table", ["item", "value"], [
             ["name", st.name], ["title", st.title], ["description", description or "-"], ["study file", source],
@@ -96,13 +93,24 @@ def _study_blocks(rec) -> list:
             ["option approach", opts.approach], ["option k1", opts.k1],
             ["option lost_motion_band", f"{toml_value(opts.lost_motion_band)} "
                                         f"(+-{100 * opts.lost_motion_band:g} % of the rated output torque)"]]),
-        ("p", "Inputs as read from the study file, after the overrides, in the file's units:"),
-        ("table", ["key", "value"], inputs),
+        ("p", "Every input as read from the study file, after the overrides, is in the appendix."),
         ("h", 2, "Key results"),
         ("p", f"Nominal design at crank phase psi = 0. The results use the '{opts.clearance_model}' clearance "
               f"model, the '{opts.hertz}' Hertz constant, the '{opts.approach}' contact approach and "
               f"K1 = {opts.k1}. Every key of summary.json:"),
         ("table", ["key", "value", "unit", "meaning"], [_summary_row(k, v) for k, v in rec.summary.items()]),
+        ("figure", "profile.png"),
+    ]
+
+
+def input_blocks(rec) -> list:
+    """The appendix: every input of the study file after the overrides, in the file's units."""
+    st = rec.study
+    inputs = [[k, v] for k, v in _flatten({k: v for k, v in st.document.items() if k != "study"})]
+    return [
+        ("h", 2, "Appendix: inputs"),
+        ("p", "Inputs as read from the study file, after the overrides, in the file's units:"),
+        ("table", ["key", "value"], inputs),
     ]
 
 
@@ -148,6 +156,7 @@ def _pin_blocks(rec) -> list:
               f"factor, SPEC E8). Force and stress use the '{model}' model."),
         ("table", ["pin", "phi [deg]", "relief [um]", "exact [um]", "consistent [um]", "paper [um]",
                    "force [N]", "stress [MPa]", "contact"], rows),
+        ("figure", "clearance.png"),
     ]
 
 
@@ -175,6 +184,7 @@ def _load_blocks(rec) -> list:
             ["max contact stress", _q(s["max_contact_stress_MPa"], ".1f", "MPa", _pin_of(p, "stress_MPa"))],
             ["torque balance sum F_i*l_i", _q(balance, ".2f", "N*m")],
             ["unmodified profile, 4*T_c/(z_p*r'_c) (SPEC V1)", _q(4 * tc / (zp * rc), ".2f", "N")]]),
+        ("figure", "forces.png"),
     ]
 
 
@@ -199,6 +209,7 @@ def _backlash_blocks(rec) -> list:
             ["angle at +band", _q(lm["angle_plus_arcmin"], "+.4f", "arcmin")],
             ["angle at -band", _q(lm["angle_minus_arcmin"], "+.4f", "arcmin")],
             [f"lost motion at {band}", _q(lm["lost_motion_arcmin"], ".4f", "arcmin")]]),
+        ("figure", "torque_angle.png"),
     ]
 
 
@@ -219,6 +230,7 @@ def _phase_blocks(rec) -> list:
               f"{'every phase converged' if bool(ph.converged.all()) else 'NOT every phase converged'}."),
         ("table", ["psi [deg]", "F_max [N]", "max F_i [N]", "teeth", "pins", "dead band [arcmin]",
                    "max stress [MPa]", "converged"], rows),
+        ("figure", "phase.png"),
     ]
 
 

@@ -16,7 +16,7 @@ import json
 import math
 import statistics
 
-__all__ = ["num", "estimate", "choice", "marked_estimates", "toml_value", "MARK_OPEN", "MARK_SEP", "MARK_CLOSE",
+__all__ = ["num", "estimate", "choice", "set_choice", "marked_estimates", "toml_value", "MARK_OPEN", "MARK_SEP", "MARK_CLOSE",
            "se_mean", "se_sd", "se_quantile", "se_proportion", "se_decimal"]
 
 
@@ -91,6 +91,22 @@ def choice(text: str, alternatives) -> str:
         return text
     code = base64.b64encode(json.dumps([text, *others]).encode("utf-8")).decode("ascii")
     return f"{MARK_OPEN}{text}{MARK_SEP}choice:{code}{MARK_CLOSE}"
+
+
+
+def set_choice(sentence, certain: list, borderline: list, order: list) -> str:
+    """``sentence(members)`` for the members decided now, with the sentences for every subset of the
+    ``borderline`` names flipped as alternatives (at most 2^4; more borderline names flip all at once)."""
+    now = [n for n in order if n in set(certain)]
+    flips = borderline if len(borderline) <= 4 else [tuple(borderline)]
+    options = set()
+    for mask in range(2 ** len(flips)):
+        chosen = set(now)
+        for i, name in enumerate(flips):
+            if mask >> i & 1:
+                chosen ^= set(name) if isinstance(name, tuple) else {name}
+        options.add(sentence([n for n in order if n in chosen]))
+    return choice(sentence(now), options)
 
 
 # Standard errors of the estimates the report prints (n: independent or effective samples).

@@ -182,10 +182,11 @@ def _distribution_blocks(rec) -> list:
               f"left out). Percentiles 'exact' are numpy's linear interpolation of every value; 'histogram' ones "
               f"come from the streaming histogram, within the stated bin width. 'nominal' is the design without "
               f"errors at psi = 0 with the '{rec.study.options.clearance_model}' clearance model (Key results), "
-              f"not a worst case over phases. Figure tolerance_histograms.png shows the distributions with the "
+              f"not a worst case over phases. The figure below shows the distributions with the "
               f"requirement limits."),
         ("table", ["output", "unit", "requirement", "nominal", "mean", "sd", "p01", "p50", "p99", "n",
                    "percentiles"], rows),
+        ("figure", "tolerance_histograms.png"),
     ]
 
 
@@ -233,7 +234,8 @@ def _sobol_blocks(rec) -> list:
               f"pick-freeze on {tol.summary['sobol_samples']} rows (samples with interference dropped: n used), "
               f"with percentile-bootstrap intervals, for "
               + ("the outputs with a requirement" if rec.study.requirements else "the main outputs")
-              + "; every output is in tables/sobol.csv. Figure sobol.png draws them."),
+              + "; every output is in tables/sobol.csv. The figure below draws the total order with its interval, and the "
+              "first order only where its interval excludes 0."),
         ("table", ["output", "tolerance", "first order", "first-order interval", "total order",
                    "total-order interval", "n used"], rows),
     ]
@@ -241,7 +243,7 @@ def _sobol_blocks(rec) -> list:
         blocks.append(("p", f"With {tol.summary['sobol_samples']} rows the first-order indices are not resolved: "
                             f"{_noisy(wide)} of {len(table)} first-order intervals are wider than 1 and {_noisy(outside)} estimates "
                             f"fall outside [0, 1]. Read the total-order indices, or raise sobol_samples."))
-    return blocks
+    return blocks + [("figure", "sobol.png")]
 
 
 def _contribution_blocks(rec) -> list:
@@ -330,6 +332,7 @@ def _allocation_blocks(rec) -> list:
         ("table", ["requirement", "limit", "target", "smoothed 95 % bound at the optimum", "fresh estimate",
                    "fresh 95 % upper bound", "fresh meets target"], checks),
         ("p", verdict),
+        ("figure", "allocation.png"),
     ]
 
 
@@ -341,9 +344,10 @@ def _convergence_blocks(rec) -> list:
     blocks = [
         ("h", 3, "Estimate against sample count"),
         ("p", f"P(any violation) and its {rec.tolerance.summary['interval']} interval after each chunk of "
-              f"{rec.tolerance.summary['chunk']} samples, plain and quasi Monte Carlo (figure convergence.png, "
+              f"{rec.tolerance.summary['chunk']} samples, plain and quasi Monte Carlo (the figure below, "
               f"log sample axis)."),
         ("table", ["run", "chunk", "samples", "violations", "p", "interval"], rows),
+        ("figure", "convergence.png"),
     ]
     if all(h is None or len(h) <= 1 for _, h in runs):
         blocks.append(("p", f"Each run is one chunk, so each curve is one point; a run of "

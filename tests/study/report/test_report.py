@@ -6,9 +6,11 @@ The golden file tests/reference/seed_report.md is the Markdown report of study/s
 ``fast=True``.  It is regenerated only on purpose, after reading the diff and checking that every
 changed number is intended::
 
-    TOPOMOD_UPDATE_GOLDEN=1 .venv/bin/python -m pytest tests/study/test_report.py -k golden
+    TOPOMOD_UPDATE_GOLDEN=1 .venv/bin/python -m pytest tests/study/report/test_report.py -k golden
 
-(the test then rewrites the file and skips; commit the new file with the change that caused it).
+(the test then rewrites the file and skips; commit the new file with the change that caused it).  It is rendered
+with GOLDEN_MANIFEST, a fixed manifest, so the provenance in its header (time, commit, run id) does not change
+per run.
 Files are located from this file and written to tmp_path, never the working directory.
 """
 
@@ -17,17 +19,24 @@ from __future__ import annotations
 import base64
 import dataclasses
 import difflib
+import html
+import io
 import json
 import math
 import os
 import re
+import shutil
+import subprocess
 import sys
 from pathlib import Path
 
+import matplotlib.image
+import matplotlib.text
 import numpy as np
 import pandas as pd
 import pytest
 from matplotlib.axes import Axes
+from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
 from topomod.study.report import figures
@@ -49,6 +58,7 @@ TOLERANCE_HEADINGS = ("## Tolerance study", "### Output distributions", "### Vio
                       "### Sobol indices", "### Contribution table", "### Tolerance allocation",
                       "### Estimate against sample count")
 FIT_HEADINGS = ("## Identification of the as-ground modification", "### Sampler and diagnostics", "### Parameters",
+                "### Fit to the data",
                 "### Notes of the fit", "### Derived outputs")
 TOLERANCE_TABLES_OF_THE_SEED = ("tolerances", "tolerance_outputs", "violations", "convergence", "sobol",
                                 "contributions", "allocation", "allocation_requirements")
@@ -80,8 +90,8 @@ def seed_pngs(records):
 def rendered_once(monkeypatch, seed_pngs):
     """write_report takes the module's one rendering of the seed figures instead of drawing them again: for the
     tests of the report directory (files, atomicity), not of the figures (those are tested on seed_pngs)."""
-    monkeypatch.setattr(report, "make_figures", lambda records: dict(seed_pngs["figures"]))
-    monkeypatch.setattr(report, "make_inference_figures", lambda records: dict(seed_pngs["inference"]))
+    monkeypatch.setattr(report, "make_figures", lambda records, on_figure=None: dict(seed_pngs["figures"]))
+    monkeypatch.setattr(report, "make_inference_figures", lambda records, on_figure=None: dict(seed_pngs["inference"]))
 
 
 @pytest.fixture(scope="module")
@@ -171,11 +181,19 @@ def golden_problems(marked: str, golden: str) -> list[str]:
     return problems
 
 
+#: The manifest the golden report is rendered with: the provenance that changes per run (time, commit, run id) is
+#: fixed here, so the golden file tests the header's format, not this run's clock or checkout.
+GOLDEN_MANIFEST = {"run_id": "20261221T120000Z-0123abcd", "created_utc": "2026-12-21T12:00:00+00:00", "seed": 0,
+                   "code": {"version": "0.1.0", "commit": "0123456789abcdef0123456789abcdef01234567", "dirty": False},
+                   "command": ["topomod", "run", "study/seed.toml", "--fast"],
+                   "study": {"sha256": None}}  # None: the header falls back on the records' sha256
+
+
 def test_markdown_matches_golden(records):
     """Deterministic text exactly; Monte Carlo and MCMC numbers within their standard error (see golden_problems)."""
     with numbers.marked_estimates():
-        marked = report.render_markdown(records)
-    text = report.render_markdown(records)
+        marked = report.render_markdown(records, GOLDEN_MANIFEST)
+    text = report.render_markdown(records, GOLDEN_MANIFEST)
     assert _strip_marks(marked) == text, "the marked rendering is the report with marks"
     if os.environ.get("TOPOMOD_UPDATE_GOLDEN") == "1":
         GOLDEN.parent.mkdir(exist_ok=True)
@@ -256,13 +274,13 @@ def test_html_is_self_contained(records, seed_pngs):
     pngs = seed_pngs["figures"] | seed_pngs["inference"]
     page = report.render_html(records, pngs)
     assert page.startswith("<!DOCTYPE html>")
-    links = re.findall(r'(?:src|href)\s*=\s*"([^"]*)"', page)
+    links = [link for link in re.findall(r'(?:src|href)\s*=\s*"([^"]*)"', page) if not link.startswith("#")]
     assert links and all(link.startswith("data:image/png;base64,") for link in links)
     assert not re.search(r"(src|href)\s*=\s*['\"]?https?://", page)
     assert "<link" not in page and "<script" not in page and "@import" not in page
     images = re.findall(r'<img src="data:image/png;base64,([^"]+)"', page)
     assert len(images) == len(figures.figures_for(records)) + len(figures_inference.inference_figures(records))
-    assert len(images) == len(figures.FIGURES) + 3 + len(figures_inference.INFERENCE_FIGURES)
+    assert len(images) == len(figures.FIGURES) + 4 + len(figures_inference.INFERENCE_FIGURES)
     assert all(base64.b64decode(data).startswith(PNG) for data in images)
     for key in records.summary:  # the same content as the Markdown
         assert f"<td>{key}</td>" in page
@@ -335,7 +353,8 @@ def test_write_report_creates_every_file(records, tmp_path, rendered_once):
     assert set(summary) == set(records.summary)
     assert summary["max_contact_force_N"] == pytest.approx(records.summary["max_contact_force_N"], rel=1e-15)
     assert json.loads((out / "manifest.json").read_text(encoding="utf-8")) == manifest
-    assert (out / "report.md").read_text(encoding="utf-8") == report.render_markdown(records)
+    assert (out / "report.md").read_text(encoding="utf-8") == report.render_markdown(records, manifest)
+    assert "| run id | run-1 |" in (out / "report.md").read_text(encoding="utf-8")
     for name in report.TABLES:
         table = pd.read_csv(out / "tables" / f"{name}.csv", keep_default_na=False)
         assert list(table.columns) == list(getattr(records, name).columns), name
@@ -526,7 +545,7 @@ def test_tolerance_study_without_requirements(records):
     assert "| interference | - |" in md
     assert "for the main outputs" in md
     assert figures.tolerance_outputs(free, required_only=True) == figures.ALWAYS_SHOWN
-    assert figures.make_figures(free).keys() == figures.figures_for(records).keys()
+    assert figures.make_figures(free).keys() == figures.figures_for(records).keys() - {"allocation.png"}
 
 
 def test_allocation_verdicts(records):
@@ -636,9 +655,15 @@ def test_no_identification_section_without_a_fit(records, nominal_records):
     assert not any(h in text for h in FIT_HEADINGS) and "fit_traces.png" not in text
     assert report_inference.inference_blocks(unfitted) == []
     assert figures_inference.inference_figures(unfitted) == {} == figures_inference.make_inference_figures(unfitted)
-    full = report.render_markdown(records)  # the rest of the report is unchanged
+    full = report.render_markdown(records)  # the rest of the report is unchanged, but for the verdict and contents
     stripped = full[:full.index(FIT_HEADINGS[0])] + full[full.index("## Notes\n"):]
-    assert "\n".join(line for line in stripped.split("\n") if "(figures/fit_" not in line) == text
+    fit_entries = [f"(#{report._slug(h.lstrip('# '))})" for h in FIT_HEADINGS]
+
+    def rest(md):
+        return [line for line in md.split("\n") if not line.startswith("Verdict: ")
+                and not any(entry in line for entry in fit_entries)]
+    assert rest(stripped) == rest(text)
+    assert "identification" in full.split("\n")[4] and "identification" not in text.split("\n")[4]
     assert nominal_records.fit is None and FIT_HEADINGS[0] not in report.render_markdown(nominal_records)
 
 
@@ -703,3 +728,249 @@ def test_inference_plot_functions_take_and_return_axes(records):
     assert "prior only" in ax.get_title()
     ax = fi.plot_trace(res.chain[:, :4, 0], name, res.burn)
     assert any(f"burn-in {res.burn} steps" in h.get_label() for h in ax.patches)
+
+
+# -- the header, the contents and the figures in their sections (issue 13, items 2 and 3) -----------
+
+def test_header_has_title_verdict_and_the_manifests_provenance(records):
+    manifest = {**GOLDEN_MANIFEST, "code": {**GOLDEN_MANIFEST["code"], "dirty": True},
+                "command": ["topomod", "run", "my study.toml", "--seed", "7"], "seed": 7}
+    lines = report.render_markdown(records, manifest).split("\n")
+    assert lines[0] == f"# {records.study.title}"
+    verdict = next(line for line in lines[:8] if line.startswith("Verdict: "))
+    a, status = records.allocation, records.fit.record["diagnostics"]["status"]
+    assert f"allocation {'feasible' if a.feasible else 'infeasible'} and verification " \
+           f"{'passed' if a.passed else 'FAILED'}" in verdict
+    assert ("identification converged" if status == "converged" else
+            f"identification NOT converged (status '{status}')") in verdict
+    assert ("meets every requirement" if not a.nominal_violated else "violates") in verdict
+    head = "\n".join(lines[:20])
+    code = GOLDEN_MANIFEST["code"]
+    assert f"| topomod version | {code['version']} |" in head
+    assert f"| git commit | {code['commit']} (work tree with uncommitted changes) |" in head
+    assert f"| run created (UTC) | {GOLDEN_MANIFEST['created_utc']} |" in head
+    assert f"| run id | {GOLDEN_MANIFEST['run_id']} |" in head and "| seed | 7 |" in head
+    assert "| command line | topomod run 'my study.toml' --seed 7 |" in head  # shell-quoted, as typed
+    assert f"| study file sha256 | {records.study.source_sha256} |" in head
+    bare = report.render_markdown(records)  # no manifest: said so, nothing per run printed
+    assert "Provenance: rendered without a run manifest" in bare and "| git commit |" not in bare
+    page = report.render_html(records, {}, manifest)
+    assert '<p class="verdict">Verdict: ' in page and "<td>run created (UTC)</td>" in page
+
+
+def test_verdict_follows_the_records(records):
+    alloc = records.allocation
+    failed = dataclasses.replace(alloc, feasible=False, passed=False, nominal_violated=("backlash_arcmin",))
+    d = records.fit.record["diagnostics"]
+    other = _with_record(dataclasses.replace(records, allocation=failed), diagnostics={**d, "status": "converged"})
+    verdict = report.verdict(other)
+    assert "violates backlash_arcmin" in verdict and "allocation infeasible and verification FAILED" in verdict
+    assert "identification converged" in verdict
+    reqs = records.tolerance.summary["requirements"]
+    name = records.study.requirements[0].output
+    above = {**records.tolerance.summary, "requirements": {**reqs, name: {**reqs[name], "p": 0.9}}}
+    worse = dataclasses.replace(records, tolerance=dataclasses.replace(records.tolerance, summary=above))
+    assert f"at the stated widths P(violation) is above its target for {name}" in report.verdict(worse)
+    assert report.verdict(dataclasses.replace(records, fit=None, allocation=None, tolerance=None)).count(";") == 0
+
+
+def test_contents_link_every_section_and_every_anchor_resolves(records, seed_pngs):
+    text = report.render_markdown(records, GOLDEN_MANIFEST)
+    headings = re.findall(r"^(#{2,3}) (.+)$", text, flags=re.M)
+    toc = re.findall(r"^( *)- \[(.+)\]\(#([^)]+)\)$", text, flags=re.M)
+    assert [(len(h) - 2, t) for h, t in headings] == [(len(indent) // 2, t) for indent, t, _ in toc]
+    assert [a for _, _, a in toc] == [report._slug(t) for _, t in headings]  # GitHub's anchors of the headings
+    assert len(set(a for _, _, a in toc)) == len(toc)
+    page = report.render_html(records, seed_pngs["figures"] | seed_pngs["inference"], GOLDEN_MANIFEST)
+    targets = re.findall(r'href="#([^"]+)"', page)
+    ids = re.findall(r'\bid="([^"]+)"', page)
+    assert len(targets) == len(headings) and len(ids) == len(set(ids))
+    assert set(targets) <= set(ids), set(targets) - set(ids)
+
+
+def test_anchors_are_unique_like_githubs():
+    items = [("h", 2, "Notes"), ("p", "x"), ("h", 3, "Notes"), ("h", 2, "Why 0.02 mm, not 0.005 rad?")]
+    assert report.anchors(items) == {0: "notes", 2: "notes-1", 3: "why-002-mm-not-0005-rad"}
+
+
+#: The section each figure is shown in (inline, after that heading and before the next one).
+FIGURE_SECTIONS = {"profile.png": "## Key results", "clearance.png": "## Clearance per pin",
+                   "forces.png": "## Load distribution", "torque_angle.png": "## Backlash and lost motion",
+                   "phase.png": "## Crank phase sweep", "tolerance_histograms.png": "### Output distributions",
+                   "sobol.png": "### Sobol indices", "allocation.png": "### Tolerance allocation",
+                   "convergence.png": "### Estimate against sample count",
+                   "fit_traces.png": "### Sampler and diagnostics", "fit_corner.png": "### Parameters",
+                   "fit_priors.png": "### Parameters", "fit_predictive.png": "### Fit to the data",
+                   "fit_residuals.png": "### Fit to the data"}
+
+
+def test_figures_are_inline_in_their_sections_with_captions(records):
+    text = report.render_markdown(records)
+    registry = figures.figures_for(records) | figures_inference.inference_figures(records)
+    assert set(registry) == set(FIGURE_SECTIONS)
+    images = re.findall(r"^!\[Figure (\d+): (.+)\]\(figures/([\w.]+)\)$", text, flags=re.M)
+    assert [name for _, _, name in images] == [n for n in FIGURE_SECTIONS if n in registry]
+    assert [int(k) for k, _, _ in images] == list(range(1, len(images) + 1))
+    for k, caption, name in images:
+        assert f"(figures/{name})" in _section(text, FIGURE_SECTIONS[name]), name
+        assert f"\nFigure {k} (figures/{name}): {report._md(registry[name][0])}\n" in text
+        assert ":" in registry[name][0], f"{name}: the caption says what to read from the figure"
+    assert "## Figures" not in text
+
+
+def test_input_echo_is_an_appendix_at_the_end(records):
+    text = report.render_markdown(records)
+    appendix = _section(text, "## Appendix: inputs")
+    assert re.findall(r"^## .*$", text, flags=re.M)[-1] == "## Appendix: inputs"
+    assert "| gear.pins | 40 |" in appendix and "| gear.pins |" not in text.replace(appendix, "")
+    assert "is in the appendix" in _section(text, "## Study")
+
+
+def test_report_md_of_a_run_shows_its_figures_inline(records, tmp_path, rendered_once):
+    out = report.write_report(records, tmp_path / "run", GOLDEN_MANIFEST)
+    text = (out / "report.md").read_text(encoding="utf-8")
+    for name in re.findall(r"^!\[[^\]]*\]\(figures/([\w.]+)\)$", text, flags=re.M):
+        assert (out / "figures" / name).read_bytes().startswith(PNG), name
+
+
+# -- the figures of issue 13, item 3, and issue 11, item 7 -------------------------------------------
+
+def test_sobol_figure_shows_total_order_and_only_resolved_first_order(records):
+    sobol = records.tolerance.sobol
+    output = records.study.requirements[0].output
+    rows = sobol[sobol.output == output]
+    forced = sobol.copy()  # one group resolved, the others not
+    mask = forced.output == output
+    forced.loc[mask, ["first_low", "first_high"]] = [-0.2, 0.3]
+    first = forced.index[mask][0]
+    forced.loc[first, ["first_order", "first_low", "first_high"]] = [0.5, 0.3, 0.7]
+    ax = figures.plot_sobol(forced, output)
+    bars = [p for p in ax.patches if p.get_height() == pytest.approx(0.6)]
+    assert len(bars) == len(rows)  # a total-order bar per group
+    assert [b.get_width() for b in bars] == pytest.approx(np.clip(rows.total_order, *figures.SOBOL_RANGE))
+    diamonds = [l for l in ax.get_lines() if l.get_marker() == "D"]
+    assert len(diamonds) == 1 and list(diamonds[0].get_xdata()) == [0.5]
+    assert f"{len(rows) - 1} of {len(rows)} first-order indices not resolved" in ax.get_title()
+    assert list(figures.resolved([0.1, -0.1, -0.3], [0.2, 0.1, -0.1])) == [True, False, True]
+
+
+def test_allocation_figure_shows_widths_before_and_after_and_the_cost(records):
+    d = records.allocation.to_dict()
+    ax = figures.plot_allocation(d, records.study.allocation.lower, records.study.allocation.upper)
+    widths = [p.get_width() for p in ax.patches]
+    n = len(d["tolerances"])
+    assert widths[:n] == [1.0] * n and widths[n:] == pytest.approx([t["scale"] for t in d["tolerances"]])
+    texts = [t.get_text() for t in ax.texts]
+    for t in d["tolerances"]:
+        assert f"{t['stated']:.3g} -> {t['allocated']:.3g} {t['unit']}" in texts
+    assert [t.get_text() for t in ax.get_yticklabels()] == [t["name"] for t in d["tolerances"]]
+    cost = figures.plot_allocation_cost(d)
+    assert [p.get_height() for p in cost.patches] == pytest.approx([d["cost_before"], d["cost_after"]])
+    assert f"{d['cost_after']:.3f}" in [t.get_text() for t in cost.texts]
+
+
+def test_corner_plot_has_sigma_contours_prior_map_and_truth(records):
+    from matplotlib.collections import LineCollection
+    from matplotlib.contour import ContourSet
+
+    ax = figures_inference._corner(records)
+    fig, p = ax.figure, len(records.fit.posterior.names)
+    assert len(fig.axes) == p * p
+    pair = fig.axes[p]  # row 1, column 0
+    contours = [c for c in pair.collections if isinstance(c, (ContourSet, LineCollection))]
+    assert contours, "no contours in a pair panel"
+    assert figures_inference.SIGMA_LEVELS == pytest.approx((0.3935, 0.8647), abs=1e-4)
+    legend = [t.get_text() for t in fig.legends[0].get_texts()]
+    assert any("1- and 2-sigma" in t for t in legend) and any("prior" in t for t in legend)
+    truths = [report_inference.truth_of(records.fit, n) for n in records.fit.posterior.names]
+    assert any(t is not None for t in truths), "the seed's data are simulated"
+    assert any("truth" in t for t in legend)
+    green = [l for l in fig.axes[0].get_lines() if l.get_color() == "C2"]
+    assert green, "a truth line on the first diagonal panel"
+    measured = [_tagged(d, dataclasses.replace(d._data, metadata={})) for d in records.fit.posterior.datasets]
+    posterior = dataclasses.replace(records.fit.posterior, datasets=measured)
+    plain = dataclasses.replace(records, fit=dataclasses.replace(records.fit, posterior=posterior))
+    fig = figures_inference._corner(plain).figure
+    assert not any("truth" in t.get_text() for t in fig.legends[0].get_texts())
+    assert not [l for l in fig.axes[0].get_lines() if l.get_color() == "C2"]
+
+
+def _tagged(d, data=None, **extra):
+    """A data set of the posterior (topomod.inference.posterior._Tagged) with its data or extra attributes
+    (tag, ...) replaced."""
+    return type(d)(d._data if data is None else data, {**d._extra, **extra})
+
+
+def test_file_derived_names_are_plain_text_in_figures(records):
+    """issue 11, item 7: a data file named like prof_$\\foo$.csv names data sets and parameters; mathtext would
+    fail on it (and did, after the whole computation)."""
+    name = r"prof_$\foo$"
+    fit, data = records.fit, records.fit.posterior.datasets[0]
+    hostile = _tagged(data, tag=name)
+    pred = figures_inference.predictive(fit, data)
+    for ax in (figures_inference.plot_predictive(hostile, pred, 1),
+               figures_inference.plot_residuals(hostile, pred, 1, 0.5),
+               figures_inference.plot_trace(fit.result.chain[:, :4, 0], f"noise_um:{name}", fit.result.burn)):
+        assert any(name in t.get_text() for t in ax.figure.findobj(matplotlib.text.Text))
+        assert figures._png(ax).startswith(PNG)
+    with pytest.raises(ValueError):  # the same text drawn as mathtext fails: the test can fail
+        ax = Figure().add_subplot()
+        FigureCanvasAgg(ax.figure)
+        ax.set_title(name)
+        ax.figure.savefig(io.BytesIO(), format="png")
+
+
+# -- the page in a browser -----------------------------------------------------------------------
+
+_BROWSERS = ("chromium", "chromium-browser", "google-chrome")
+_CHECK_SCRIPT = ('<script>window.addEventListener("load",function(){var r={images:Array.from(document.images).map('
+                 'function(i){return [i.complete,i.naturalWidth,i.naturalHeight];}),links:Array.from('
+                 'document.querySelectorAll(\'a[href^="#"]\')).map(function(a){var h=a.getAttribute("href");'
+                 'return [h,document.getElementById(h.slice(1))!==null];})};var pre=document.createElement("pre");'
+                 'pre.id="topomod-check";pre.textContent=JSON.stringify(r);document.body.appendChild(pre);});'
+                 '</script>')
+
+
+def _browser():
+    return next((path for name in _BROWSERS if (path := shutil.which(name))), None)
+
+
+@pytest.mark.skipif(_browser() is None, reason="no headless Chromium on PATH (Debian: apt-get install chromium)")
+def test_index_html_in_headless_chromium(records, tmp_path, rendered_once):
+    """index.html opened in headless Chromium: the screenshot is not blank, every figure loads (decoded, with its
+    size), every in-page link has its target.  The check script goes into a copy of the page only: the report
+    itself has no script."""
+    out = report.write_report(records, tmp_path / "run", GOLDEN_MANIFEST)
+    page = (out / "index.html").read_text(encoding="utf-8")
+    checked = tmp_path / "checked.html"
+    checked.write_text(page.replace("</body>", _CHECK_SCRIPT + "</body>"), encoding="utf-8")
+    common = [_browser(), "--headless", "--no-sandbox", "--disable-gpu", "--hide-scrollbars",
+              f"--user-data-dir={tmp_path / 'profile'}"]
+    dom = subprocess.run(common + ["--virtual-time-budget=10000", "--dump-dom", checked.as_uri()],
+                         capture_output=True, text=True, timeout=120, check=True).stdout
+    found = re.search(r'<pre id="topomod-check">(.*?)</pre>', dom, flags=re.S)
+    assert found, "the check script did not run"
+    result = json.loads(html.unescape(found.group(1)))
+    pngs = seed_pngs_sizes(out)
+    assert len(result["images"]) == len(pngs)
+    assert all(done and w > 0 and h > 0 for done, w, h in result["images"])
+    assert [(w, h) for _, w, h in result["images"]] == pngs  # each image is the PNG of its figure, decoded
+    assert result["links"] and all(ok for _, ok in result["links"]), [h for h, ok in result["links"] if not ok]
+    shot = tmp_path / "shot.png"
+    subprocess.run(common + ["--window-size=1200,1600", f"--screenshot={shot}", (out / "index.html").as_uri()],
+                   capture_output=True, timeout=120, check=True)
+    pixels = matplotlib.image.imread(shot)[..., :3]
+    assert pixels.shape[:2] == (1600, 1200)
+    assert float(np.ptp(pixels)) > 0.5 and (pixels.reshape(-1, 3).std(axis=0) > 0.05).all(), "a blank page"
+    dark = (pixels.mean(axis=2) < 0.5).mean()
+    assert 0.005 < dark < 0.5, f"{dark:.3%} dark pixels: not a page of text"
+
+
+def seed_pngs_sizes(out: Path) -> list[tuple[int, int]]:
+    """(width, height) of every figure of the page, in page order, read from the PNG headers."""
+    page = (out / "index.html").read_text(encoding="utf-8")
+    sizes = []
+    for data in re.findall(r'<img src="data:image/png;base64,([^"]+)"', page):
+        raw = base64.b64decode(data)
+        sizes.append((int.from_bytes(raw[16:20], "big"), int.from_bytes(raw[20:24], "big")))
+    return sizes
