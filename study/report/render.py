@@ -1,7 +1,9 @@
 """The report of a study: Markdown and self-contained HTML text, and the report directory.
 
-The text is a pure function of the result records (:class:`topomod.study.run.Records`): no date, run id
-or machine path appears in it (those belong to ``manifest.json``), and every number has a fixed
+The text is a pure function of the result records (:class:`topomod.study.run.Records`) and the run's manifest
+(:func:`topomod.study.report.manifest.build_manifest`): the date, run id, commit and command line appear only in
+the header's provenance table, read from the manifest (rendered without one, the report has none of them), no
+machine path appears in it, and every number has a fixed
 format per quantity (um 3 decimals, arcmin 4, forces 2 (1 per pin), MPa 1) or, for a Monte Carlo or MCMC
 estimate, the digits its standard error supports (:mod:`topomod.study.report.numbers`), so the Markdown is
 golden-tested.  Both renderers read one list of blocks built by :func:`blocks`, so Markdown and
