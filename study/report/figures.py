@@ -473,9 +473,9 @@ FIGURES = {
                     "the shaded band is the material the modification removes (relief towards root and tip, "
                     "the rotation on the working segment)",
                     lambda r: plot_profile(r.profile)),
-    "clearance.png": ("Relief Delta-r_rp(phi) and the clearance per pin after take-up, three clearance models: pins "
-                      "at zero clearance carry the load; where the models' markers part, the choice of model "
-                      "matters",
+    "clearance.png": ("Relief Delta-r_rp(phi) and the clearance per pin after take-up, three clearance models: the pins "
+                      "at or near zero clearance are the ones that take the load (the contact deformation closes "
+                      "small gaps); where the models' markers part, the choice of model matters",
                       lambda r: plot_clearance(r.relief, r.pins)),
     "forces.png": ("Contact force per pin at crank phase 0 with the reference force F_max: read how many pins share "
                    "the load and which pin carries the most",

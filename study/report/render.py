@@ -3,7 +3,7 @@
 The text is a pure function of the result records (:class:`topomod.study.run.Records`) and the run's manifest
 (:func:`topomod.study.report.manifest.build_manifest`): the date, run id, commit and command line appear only in
 the header's provenance table, read from the manifest (rendered without one, the report has none of them), no
-machine path appears in it, and every number has a fixed
+machine path appears in it but as typed in that table's command line, and every number has a fixed
 format per quantity (um 3 decimals, arcmin 4, forces 2 (1 per pin), MPa 1) or, for a Monte Carlo or MCMC
 estimate, the digits its standard error supports (:mod:`topomod.study.report.numbers`), so the Markdown is
 golden-tested.  Both renderers read one list of blocks built by :func:`blocks`, so Markdown and
@@ -132,7 +132,8 @@ def provenance_blocks(rec, manifest: dict | None) -> list:
     command = manifest.get("command")
     seed = manifest.get("seed")
     rows = [["topomod version", code.get("version") or "-"], ["git commit", commit],
-            ["run created (UTC)", manifest.get("created_utc") or "-"], ["run id", manifest.get("run_id") or "-"],
+            ["manifest written (UTC)", manifest.get("created_utc") or "-"],
+            ["run id (UTC start time and hash)", manifest.get("run_id") or "-"],
             ["seed", "-" if seed is None else str(seed)],
             ["command line", shlex.join(map(str, command)) if command else "-"],
             ["study file sha256", study.get("sha256") or rec.study.source_sha256]]

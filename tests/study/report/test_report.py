@@ -354,7 +354,7 @@ def test_write_report_creates_every_file(records, tmp_path, rendered_once):
     assert summary["max_contact_force_N"] == pytest.approx(records.summary["max_contact_force_N"], rel=1e-15)
     assert json.loads((out / "manifest.json").read_text(encoding="utf-8")) == manifest
     assert (out / "report.md").read_text(encoding="utf-8") == report.render_markdown(records, manifest)
-    assert "| run id | run-1 |" in (out / "report.md").read_text(encoding="utf-8")
+    assert "| run id (UTC start time and hash) | run-1 |" in (out / "report.md").read_text(encoding="utf-8")
     for name in report.TABLES:
         table = pd.read_csv(out / "tables" / f"{name}.csv", keep_default_na=False)
         assert list(table.columns) == list(getattr(records, name).columns), name
@@ -748,14 +748,14 @@ def test_header_has_title_verdict_and_the_manifests_provenance(records):
     code = GOLDEN_MANIFEST["code"]
     assert f"| topomod version | {code['version']} |" in head
     assert f"| git commit | {code['commit']} (work tree with uncommitted changes) |" in head
-    assert f"| run created (UTC) | {GOLDEN_MANIFEST['created_utc']} |" in head
-    assert f"| run id | {GOLDEN_MANIFEST['run_id']} |" in head and "| seed | 7 |" in head
+    assert f"| manifest written (UTC) | {GOLDEN_MANIFEST['created_utc']} |" in head
+    assert f"| run id (UTC start time and hash) | {GOLDEN_MANIFEST['run_id']} |" in head and "| seed | 7 |" in head
     assert "| command line | topomod run 'my study.toml' --seed 7 |" in head  # shell-quoted, as typed
     assert f"| study file sha256 | {records.study.source_sha256} |" in head
     bare = report.render_markdown(records)  # no manifest: said so, nothing per run printed
     assert "Provenance: rendered without a run manifest" in bare and "| git commit |" not in bare
     page = report.render_html(records, {}, manifest)
-    assert '<p class="verdict">Verdict: ' in page and "<td>run created (UTC)</td>" in page
+    assert '<p class="verdict">Verdict: ' in page and "<td>manifest written (UTC)</td>" in page
 
 
 def test_verdict_follows_the_records(records):
