@@ -16,7 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
-from topomod.inference.fit import DERIVED_DRAWS, PRIOR_ONLY_RATIO, PRIOR_SUMMARY_DRAWS
+from topomod.inference.fit import DERIVED_DRAWS, PRIOR_ONLY_RATIO, PRIOR_SUMMARY_DRAWS, SUSPECT_RESIDUAL
 from topomod.inference.sampler import ACCEPTANCE, CONVERGED_TAUS, TAU_CHANGE, TENTATIVE_TAUS
 from topomod.study.run import FAST_FIT_STEPS
 from topomod.study.report.numbers import choice, estimate, set_choice, num, se_mean, se_proportion, se_quantile, se_sd, toml_value
@@ -362,7 +362,7 @@ def inference_blocks(rec) -> list:
 
 
 def _fit_to_data_blocks(rec) -> list:
-    return [
+    blocks = [
         ("h", 3, "Fit to the data"),
         ("p", "The posterior predictive band over every data file and flank, and the data minus the posterior "
               "median prediction: a model that fits leaves residuals without a trend in phi (or torque), mostly "
@@ -370,3 +370,19 @@ def _fit_to_data_blocks(rec) -> list:
         ("figure", "fit_predictive.png"),
         ("figure", "fit_residuals.png"),
     ]
+    suspects = rec.fit.record.get("suspects") or []
+    if suspects:  # listed only when there are any: the shipped seed set has none
+        blocks += [
+            ("p", f"Suspect points: {len(suspects)} data point(s) more than {SUSPECT_RESIDUAL:g} robust noise scales "
+                  f"(1.4826 x the median absolute deviation of the file's residuals) from the posterior median "
+                  f"prediction. Check them on the machine; the {rec.fit.record['noise_model']} noise model "
+                  + ("inflates its noise scale to absorb them." if rec.fit.record["noise_model"] == "gaussian"
+                     else "down-weights them.")),
+            ("table", ["file", "row", "point", "residual", "standardised"],
+             [[s["data"], str(s["row"]),
+               (f"tooth {s['tooth']}, {s['flank']}, phi {s['phi_deg']:.2f} deg" if "tooth" in s
+                else f"torque {s['torque_Nm']:.4g} N*m"),
+               (f"{s['residual_um']:.2f} um" if "residual_um" in s else f"{s['residual_arcsec']:.2f} arcsec"),
+               f"{s['standardised']:.1f}"] for s in suspects]),
+        ]
+    return blocks

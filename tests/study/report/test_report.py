@@ -975,3 +975,14 @@ def seed_pngs_sizes(out: Path) -> list[tuple[int, int]]:
         raw = base64.b64decode(data)
         sizes.append((int.from_bytes(raw[16:20], "big"), int.from_bytes(raw[20:24], "big")))
     return sizes
+
+
+def test_suspect_points_are_listed_in_the_identification_section(records):
+    """A fit record with suspect points gets a table of them under 'Fit to the data'; the seed's has none."""
+    assert records.fit.record["suspects"] == [] and "Suspect points" not in report.render_markdown(records)
+    suspect = {"data": "profile_seed", "row": 17, "tooth": 1, "flank": "left", "phi_deg": 65.46, "residual_um": 8.03,
+               "standardised": 24.5}
+    fit = dataclasses.replace(records.fit, record={**records.fit.record, "suspects": [suspect]})
+    text = _section(report.render_markdown(dataclasses.replace(records, fit=fit)), "### Fit to the data")
+    assert "Suspect points: 1 data point(s) more than 5 robust noise scales" in text
+    assert "| profile_seed | 17 | tooth 1, left, phi 65.46 deg | 8.03 um | 24.5 |" in text
