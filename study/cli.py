@@ -496,8 +496,10 @@ def _setup_fit(p):
     p.add_argument("--data", action="append", type=Path, default=[], help="data file (repeatable)")
     p.add_argument("--kind", choices=("profile", "lost-motion"), default=None, help="confirm the kind of the data")
     p.add_argument("--out", type=Path, default=None, help="folder of the chain and fit.json (reports/<study>/fit)")
-    p.add_argument("--walkers", type=_positive, default=None, help="emcee walkers (default [inference])")
-    p.add_argument("--steps", type=_positive, default=None, help="step cap (default [inference])")
+    p.add_argument("--walkers", type=_study_size("--walkers", "inference", "walkers"), default=None,
+                   help="emcee walkers (default [inference])")
+    p.add_argument("--steps", type=_study_size("--steps", "inference", "steps"), default=None,
+                   help="step cap (default [inference])")
     p.add_argument("--seed", type=_seed, default=None, help="random seed (default [inference] seed)")
     p.add_argument("--resume", action="store_true", help="continue the chain in --out to the requested length")
     p.add_argument("--json", action="store_true", help="print one JSON object")

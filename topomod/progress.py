@@ -35,7 +35,8 @@ def interrupts_kept():
     KeyboardInterrupt as Python's own handler does and is also remembered: every later :meth:`Stage.update`,
     :meth:`Stage.note` and stage start raises it again, and so does the end of the block.  (A KeyboardInterrupt
     raised inside a ctypes callback, e.g. numba's compiler through llvmlite, is printed as "Exception ignored"
-    and dropped: the command carried on to exit 0.)"""
+    and dropped: the command carried on to exit 0.  While the block runs, ``sys.unraisablehook`` drops that
+    KeyboardInterrupt silently, since it is remembered and raised again; other unraisable errors print as before.)"""
     if threading.current_thread() is not threading.main_thread():
         yield
         return
@@ -44,13 +45,19 @@ def interrupts_kept():
         _interrupted.set()
         raise KeyboardInterrupt
 
+    def unraisable(info):  # the KeyboardInterrupt a C callback dropped is remembered: no "Exception ignored" block
+        if not isinstance(info.exc_value, KeyboardInterrupt):
+            previous_hook(info)
+
     _interrupted.clear()
-    previous = signal.signal(signal.SIGINT, handler)
+    previous, previous_hook = signal.signal(signal.SIGINT, handler), sys.unraisablehook
+    sys.unraisablehook = unraisable
     try:
         yield
         _raise_if_interrupted()
     finally:
         signal.signal(signal.SIGINT, previous)
+        sys.unraisablehook = previous_hook
         _interrupted.clear()
 
 

@@ -200,7 +200,8 @@ SCHEMA: dict[str, Table] = {
 
 SCHEMA["inference"] = Table((
     Key("walkers", "int", 32, Range(4, None, lo_open=False), field="walkers"),
-    Key("steps", "int", 6000, Range(100, None, lo_open=False), field="steps"),
+    # >= 1, as --steps: a short chain is legitimate (a smoke test; the status then says "unreliable")
+    Key("steps", "int", 6000, Range(1, None, lo_open=False), field="steps"),
     Key("seed", "int", 0, Range(0, None, lo_open=False), field="seed"),
     Key("noise", "str", "gaussian", choices={"gaussian": None, "student-t": None}, field="noise"),
     Key("student_dof", default=4.0, range=Range(1, None, lo_open=False), field="student_dof"),

@@ -193,8 +193,8 @@ CASES = [
           "--walkers 3", id="walkers-too-few"),
     # -- options
     _case(["run", "{study}", "--seed", "-1"], "--seed", id="seed-negative"),
-    _case(["fit", "{study}", "--steps", "0"], "positive integer", id="steps-0"),
-    _case(["fit", "{study}", "--walkers", "x"], "positive integer", id="walkers-x"),
+    _case(["fit", "{study}", "--steps", "0"], "--steps 0 is out of range; allowed: >= 1", id="steps-0"),
+    _case(["fit", "{study}", "--walkers", "x"], "must be an integer, >= 4", id="walkers-x"),
     _case(["tolerance", "{study}", "--phases", "2000"], "1 <= phases <= 1024", id="phases-2000"),
     _case(["tolerance", "{study}", "--sobol-samples", "1"], "a power of two >= 16", id="sobol-samples-1"),
     _case(["tolerance", "{study}", "--samples", "0"], "allowed: >= 1", id="samples-0"),
