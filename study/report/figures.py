@@ -288,14 +288,16 @@ def plot_histogram(name, histogram, stats, requirement=None, probability=None, n
 
 
 def resolved(low, high) -> np.ndarray:
-    """True where an index's interval excludes 0 (low > 0 or high < 0): the estimate is told apart from noise."""
+    """True where an index's interval lies above 0 (low > 0): the estimate is told apart from noise.  A Sobol index
+    is a share of the variance, >= 0: an interval wholly below 0 is the estimator's error (the pick-freeze first
+    order is not bounded below at a few hundred rows), not a resolved negative index, so it is not drawn."""
     low, high = np.asarray(low, float), np.asarray(high, float)
-    return (low > 0.0) | (high < 0.0)
+    return low > 0.0
 
 
 def plot_sobol(sobol, output, ax=None):
     """Total-order Sobol indices of one output with their bootstrap intervals, one row per tolerance group;
-    the first-order index only where it is resolved (its interval excludes 0, :func:`resolved`).
+    the first-order index only where it is resolved (its interval lies above 0, :func:`resolved`).
 
     ``sobol``: records.tolerance.sobol (output, group, first_/total_order with _low/_high).  Total order: a bar
     with its interval as an error bar; a resolved first order: a dark diamond with its interval, below it.
@@ -317,7 +319,7 @@ def plot_sobol(sobol, output, ax=None):
         yf = y[shown] - 0.22
         ax.hlines(yf, np.clip(f_lo[shown], lo, hi), np.clip(f_hi[shown], lo, hi), color="C1", lw=1.4)
         ax.plot(np.clip(first[shown], lo, hi), yf, ls="none", marker="D", ms=5, color="C1",
-                label="first order (only where its interval excludes 0)")
+                label="first order (only where its interval lies above 0)")
     for est, dy, mask in ((total, 0.0, np.ones(len(rows), bool)), (first, -0.22, shown)):
         for side, marker in ((mask & (est < lo), "<"), (mask & (est > hi), ">")):
             if side.any():
@@ -515,7 +517,7 @@ TOLERANCE_FIGURES = {
                                  "probability; the dotted line is the nominal design",
                                  _tolerance_histograms),
     "sobol.png": ("Total-order Sobol indices of the requirement outputs with their 95 % bootstrap intervals, the "
-                  "first order only where its interval excludes 0: a long bar marks a tolerance that drives the "
+                  "first order only where its interval lies above 0: a long bar marks a tolerance that drives the "
                   "output (tighten it first), one whose interval reaches 0 may be widened",
                   _sobol_panels),
     "allocation.png": ("The allocation: each tolerance's width before (stated) and after (allocated) as a factor "

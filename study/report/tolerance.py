@@ -235,7 +235,7 @@ def _sobol_blocks(rec) -> list:
               f"with percentile-bootstrap intervals, for "
               + ("the outputs with a requirement" if rec.study.requirements else "the main outputs")
               + "; every output is in tables/sobol.csv. The figure below draws the total order with its interval, and the "
-              "first order only where its interval excludes 0."),
+              "first order only where its interval lies above 0."),
         ("table", ["output", "tolerance", "first order", "first-order interval", "total order",
                    "total-order interval", "n used"], rows),
     ]

@@ -852,7 +852,8 @@ def test_sobol_figure_shows_total_order_and_only_resolved_first_order(records):
     diamonds = [l for l in ax.get_lines() if l.get_marker() == "D"]
     assert len(diamonds) == 1 and list(diamonds[0].get_xdata()) == [0.5]
     assert f"{len(rows) - 1} of {len(rows)} first-order indices not resolved" in ax.get_title()
-    assert list(figures.resolved([0.1, -0.1, -0.3], [0.2, 0.1, -0.1])) == [True, False, True]
+    # an interval wholly below 0 is estimator error (an index is >= 0): not resolved, not drawn
+    assert list(figures.resolved([0.1, -0.1, -0.3], [0.2, 0.1, -0.1])) == [True, False, False]
 
 
 def test_allocation_figure_shows_widths_before_and_after_and_the_cost(records):
