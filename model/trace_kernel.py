@@ -297,8 +297,8 @@ def deviation_kernel(gear, mod, tooth, flank, phi, standard, alignment, offset_x
     motion = _generating_motion(gear, mod, design)
     kappa, coef, phi1, phi2 = _relief_pieces(mod, design)
     standard = np.stack(np.broadcast_arrays(*standard), axis=-1).reshape(-1, phi.size, 8)  # G = 1 unless batched
-    columns = np.column_stack([motion["radius"], motion["ecc"], motion["k1"], np.full(motion["k1"].size, motion["ratio"]),
-                               motion["rotation"], motion["base"]])
+    columns = np.column_stack([motion["radius"], motion["ecc"], motion["k1"],
+                               np.full(motion["k1"].size, motion["ratio"]), motion["rotation"], motion["base"]])
     rows = np.arange(size) if motion["radius"].size == size else np.zeros(size, np.int64)
     per_call = [np.ascontiguousarray(flatten(v, batch)) for v in (alignment, offset_x, offset_y)]
     out, ok = np.empty((size, phi.size)), np.empty((size, phi.size), bool)

@@ -22,7 +22,7 @@ from matplotlib.text import Text
 
 __all__ = ["FIGURES", "TOLERANCE_FIGURES", "DPI", "magnification", "plot_profile", "plot_clearance",
            "plot_forces", "plot_torque_angle", "plot_phase", "tolerance_outputs", "output_label",
-           "plot_histogram", "resolved", "plot_sobol", "plot_allocation", "plot_allocation_cost", "plot_convergence", "figures_for", "make_figures", "plain_text"]
+           "plot_histogram", "resolved", "plot_sobol", "plot_allocation", "plot_allocation_cost", "plot_convergence", "figures_for", "make_figures", "render_figures", "plain_text"]
 
 #: Resolution of the PNG files [dots per inch].
 DPI = 110
@@ -540,11 +540,17 @@ def figures_for(records) -> dict:
     return FIGURES | extra
 
 
-def make_figures(records, on_figure=None) -> dict[str, bytes]:
-    """Every figure of :func:`figures_for` as PNG bytes, by file name; ``on_figure()`` after each (progress)."""
+def render_figures(registry: dict, records, on_figure=None) -> dict[str, bytes]:
+    """Every figure of a registry (name -> (caption, draw)) as PNG bytes, by file name; ``on_figure()`` after each
+    (progress)."""
     out = {}
-    for name, (_, draw) in figures_for(records).items():
+    for name, (_, draw) in registry.items():
         out[name] = _png(draw(records))
         if on_figure is not None:
             on_figure()
     return out
+
+
+def make_figures(records, on_figure=None) -> dict[str, bytes]:
+    """Every figure of :func:`figures_for` as PNG bytes, by file name; ``on_figure()`` after each (progress)."""
+    return render_figures(figures_for(records), records, on_figure)

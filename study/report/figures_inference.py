@@ -21,7 +21,7 @@ from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
 
-from topomod.study.report.figures import _axes, _grid, _png
+from topomod.study.report.figures import _axes, _grid, render_figures
 from topomod import streams
 from topomod.model.units import ARCMIN_PER_RAD
 
@@ -392,9 +392,4 @@ def inference_figures(records) -> dict:
 
 def make_inference_figures(records, on_figure=None) -> dict[str, bytes]:
     """Every figure of :func:`inference_figures` as PNG bytes, by file name; ``on_figure()`` after each."""
-    out = {}
-    for name, (_, draw) in inference_figures(records).items():
-        out[name] = _png(draw(records))
-        if on_figure is not None:
-            on_figure()
-    return out
+    return render_figures(inference_figures(records), records, on_figure)

@@ -70,8 +70,8 @@ def test_student_t_fit_recovers_an_oracle_trace_with_outliers(tmp_path, capsys):
     here with a margin of a few per cent, not more."""
     data = tmp_path / "oracle_trace.csv"
     planted = _oracle_trace(data)
-    status = main(["fit", str(ROOT / "study" / "seed.toml"), "--data", str(data), "--set", 'inference.noise="student-t"',
-                   "--out", str(tmp_path / "fit"), "--json", "--quiet"])
+    status = main(["fit", str(ROOT / "study" / "seed.toml"), "--data", str(data),
+                   "--set", 'inference.noise="student-t"', "--out", str(tmp_path / "fit"), "--json", "--quiet"])
     out = capsys.readouterr().out
     assert status == 0
     record = json.loads(out)
