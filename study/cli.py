@@ -91,11 +91,12 @@ def cmd_evaluate(args) -> int:
 
 
 def cmd_run(args) -> int:
-    from topomod.study.tolerance.montecarlo import check_design_limits
-    from topomod.study.report import manifest as mf
     from topomod.study.studyfile.schema import load_study
 
-    study = load_study(args.study, args.overrides)
+    study = load_study(args.study, args.overrides)  # refused before the Monte Carlo imports (scipy.stats: ~1.5 s)
+    from topomod.study.tolerance.montecarlo import check_design_limits
+    from topomod.study.report import manifest as mf
+
     seed = study.monte_carlo.seed if args.seed is None else args.seed
     run = mf.run_id(study, seed)
     out = args.out if args.out is not None else Path("reports") / study.name / run
@@ -131,11 +132,11 @@ def _with_tolerances(args):
 
 
 def cmd_tolerance(args) -> int:
+    study = _with_tolerances(args)  # a bad study is refused before the Monte Carlo imports (scipy.stats: ~1.5 s)
     from topomod.study.tolerance.montecarlo import check_design_limits
     from topomod.study.tolerance.executors import make_executor
     from topomod.study.tolerance.propagation import run_tolerance
 
-    study = _with_tolerances(args)
     mc = study.monte_carlo
     check_design_limits(study, qmc=args.qmc or mc.method == "qmc", sobol=not args.no_sobol, command="tolerance")
     with make_executor(args.workers, args.scheduler, args.scheduler_timeout) as executor:
@@ -186,12 +187,12 @@ def _interval(record) -> str:
 
 
 def cmd_allocate(args) -> int:
+    study = _with_tolerances(args)  # a bad study is refused before the Monte Carlo imports (scipy.stats: ~1.5 s)
     from topomod.study.tolerance.montecarlo import check_design_limits
     from topomod.study.report import manifest as mf
     from topomod.study.tolerance.allocation import allocate
     from topomod.study.tolerance.executors import make_executor
 
-    study = _with_tolerances(args)
     if not study.requirements:
         raise ModelInputError(f"{args.study} has no [requirements]; the allocation needs at least one")
     seed = study.monte_carlo.seed if args.seed is None else args.seed
