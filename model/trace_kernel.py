@@ -8,12 +8,15 @@ line folded onto that flank, its intersections with the pieces (bracketed Newton
 then with the mirror images across the root and tip axes where they can be nearer.  The
 numpy version pays a few milliseconds of array overhead per call whatever the batch; the
 sampler calls it with a handful of walkers at a time, thousands of times, so this kernel does
-the per-sample, per-point work in compiled loops (about 50 us for a 4-walker, 80-point call).
+the per-sample, per-point work in compiled loops (measured under cProfile on a loaded machine: 0.23 ms
+of kernel in a 4-walker, 80-point call whose numpy version took 5-10 ms).
 
-The generating motion and the relief coefficients are prepared in numpy by the functions
-:func:`topomod.model.exact.close_profile` uses (one definition of both); the kernel gets plain
-arrays.  Tolerances and iteration caps are those of the numpy code, so the two agree to
-rounding (tests/model/test_trace_kernel.py: 1e-9 mm on 10^4 random designs).
+The generating motion, the relief coefficients and the standard points are prepared in numpy by the
+functions :func:`topomod.model.exact.close_profile` and :func:`topomod.model.trace.normal_deviation`
+use (one definition of each); the kernel gets plain arrays.  :func:`_curve` and :func:`_piece` are
+scalar transcriptions of :func:`topomod.model.profile.curve` and ``exact._piece_point``, which numba
+cannot call.  Tolerances and iteration caps are those of the numpy code, so the two agree to rounding
+(tests/model/test_trace_kernel.py: 1.7e-14 mm on 11 200 random designs, asserted below 1e-9 mm).
 """
 
 from __future__ import annotations
@@ -179,7 +182,7 @@ def _nearest(qx, qy, mx, my, start, motion, kappa, coef, lo, hi, ends, segs, seg
                     a = x
                 else:
                     b = x
-                newton = x - f / df if df != 0.0 else (math.nan if f == 0.0 else math.copysign(math.inf, -f * df))
+                newton = x - f / df if df != 0.0 else math.nan  # no slope: bisect (numpy: inf or nan)
                 tiny = abs(newton - x) < param_tol
                 if math.isfinite(newton) and ((a < newton < b) or tiny):
                     new = min(max(newton, a), b)
