@@ -34,8 +34,11 @@ def git_commit() -> dict:
     record = {"version": topomod.__version__, "commit": None, "dirty": None}
 
     def git(*args):
-        return subprocess.run(["git", "-C", str(root), *args], capture_output=True, text=True, timeout=10,
-                              check=True).stdout.strip()
+        # --no-optional-locks: `git status` must not take .git/index.lock to refresh the index, or a run
+        # interrupted (Ctrl-C kills the child) or two runs at once would leave or meet a stale lock in the user's
+        # checkout (found by the suite: a fresh clone held .git/index.lock after `make test-fast`)
+        return subprocess.run(["git", "--no-optional-locks", "-C", str(root), *args], capture_output=True, text=True,
+                              timeout=10, check=True).stdout.strip()
 
     try:
         if Path(git("rev-parse", "--show-toplevel")).resolve() != root:
