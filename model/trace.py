@@ -39,7 +39,7 @@ import warnings
 
 import numpy as np
 
-from .batch import batch_shape, column
+from .batch import batch_shape, batch_size, column, flatten
 from .errors import ConvergenceWarning, ModelInputError, choose, describe
 from .exact import ClosedProfile, _piece_point, close_profile
 from .params import Gear, Modification
@@ -185,9 +185,9 @@ def normal_deviation(gear: Gear, mod: Modification, tooth, flank, phi, *, alignm
     offset_x, offset_y : ``()`` or ``(S,)``
         Mounting eccentricity (e_x, e_y) of the disc centre [mm].
     engine : ``"compiled"`` or ``"numpy"``
-        The numba kernel of :mod:`topomod.model.trace_kernel` (the same steps per sample and point,
-        about 100x faster on the sampler's small batches) or the numpy implementation of this module,
-        the reference it is tested against.
+        The numba kernel of :mod:`topomod.model.trace_kernel` (the same steps per sample and point; a
+        4-sample, 10-point call took 0.85 ms against 5.6 ms in numpy, loaded machine) or the numpy
+        implementation of this module, the reference it is tested against.
 
     Returns
     -------
@@ -230,13 +230,13 @@ def normal_deviation(gear: Gear, mod: Modification, tooth, flank, phi, *, alignm
 
 def _numpy_deviation(gear, mod, tooth, flank, phi, standard, alignment, offset_x, offset_y, batch):
     """The deviations and Newton flags ``(n, points)`` of :func:`normal_deviation` in numpy (the reference)."""
-    size = int(np.prod(batch)) if batch else 1
+    size = batch_size(batch)
     prof = close_profile(gear, mod)
     rows = np.arange(size) if prof.radius.size == size else np.zeros(size, int)
 
     # nominal point and normal (standard profile of the whole batch), in the measuring frame
     px, py, nx, ny, sx, sy, dsx, dsy = standard
-    col = lambda v: np.broadcast_to(np.asarray(v, float), batch).reshape(size, 1)
+    col = lambda v: flatten(v, batch)[:, None]
     full = lambda v: np.broadcast_to(v, (size, phi.size))
     px, py, nx, ny = (full(v.reshape(-1, phi.size) if np.ndim(v) > 1 else v) for v in (px, py, nx, ny))
     # 1. into the disc frame: subtract the offset, turn back by the alignment, then onto tooth 1

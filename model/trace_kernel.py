@@ -213,11 +213,11 @@ def _nearest(qx, qy, mx, my, start, motion, kappa, coef, lo, hi, ends, segs, seg
 
 
 @numba.njit(cache=True)
-def _kernel(motion, kappa, coef, phi1, phi2, has_relief, standard, rows, alignment, offset_x, offset_y, tooth,
+def _kernel(motion, ratio, kappa, coef, phi1, phi2, has_relief, standard, rows, alignment, offset_x, offset_y, tooth,
             flank, phi, teeth, param_tol, bracket_tol, max_iter, out, ok, geometry_ok):
     """Deviations ``out`` (S, n) and Newton flags ``ok`` (S, n) of S samples at n points.
 
-    ``motion`` (D, 6): radius, eccentricity, K1', i_H, rotation, base of the generating motion;
+    ``motion`` (D, 5): radius, eccentricity, K1', rotation, base of the generating motion, ``ratio`` its i_H;
     ``kappa``, ``phi1``, ``phi2`` (D,) and ``coef`` (D, 3, 3): the relief, for the D designs; sample s
     has design ``rows[s]`` and its own alignment and offsets (S,).  ``standard`` (G, n, 8), G = 1 or S:
     the standard point and outward normal of each trace point and the standard right flank of tooth 1
@@ -226,12 +226,11 @@ def _kernel(motion, kappa, coef, phi1, phi2, has_relief, standard, rows, alignme
     size, n = out.shape
     w = math.pi / teeth
     ux, uy = -math.sin(w), math.cos(w)
-    ratio = motion[0, 3]
     lo, hi = np.empty(3), np.empty(3)
     ends, segs, seg_ok = np.empty((3, 2, 4)), np.empty((4, 4)), np.empty(4, np.bool_)
     for s_ in range(size):
         r = rows[s_]
-        mot = (motion[r, 0], motion[r, 1], motion[r, 2], ratio, motion[r, 4], motion[r, 5])
+        mot = (motion[r, 0], motion[r, 1], motion[r, 2], ratio, motion[r, 3], motion[r, 4])
         geometry_ok[s_] = _close(mot, kappa[r], coef[r], phi1[r], phi2[r], has_relief, w, lo, hi, ends, segs,
                                  seg_ok)
         if not geometry_ok[s_]:
@@ -300,13 +299,12 @@ def deviation_kernel(gear, mod, tooth, flank, phi, standard, alignment, offset_x
     motion = _generating_motion(gear, mod, design)
     kappa, coef, phi1, phi2 = _relief_pieces(mod, design)
     standard = np.stack(np.broadcast_arrays(*standard), axis=-1).reshape(-1, phi.size, 8)  # G = 1 unless batched
-    columns = np.column_stack([motion["radius"], motion["ecc"], motion["k1"],
-                               np.full(motion["k1"].size, motion["ratio"]), motion["rotation"], motion["base"]])
+    columns = np.column_stack([motion[k] for k in ("radius", "ecc", "k1", "rotation", "base")])
     rows = np.arange(size) if motion["radius"].size == size else np.zeros(size, np.int64)
     per_call = [np.ascontiguousarray(flatten(v, batch)) for v in (alignment, offset_x, offset_y)]
     out, ok = np.empty((size, phi.size)), np.empty((size, phi.size), bool)
     geometry_ok = np.empty(size, bool)
-    _kernel(columns, kappa, np.ascontiguousarray(coef), phi1, phi2, mod.relief is not None,
+    _kernel(columns, float(motion["ratio"]), kappa, np.ascontiguousarray(coef), phi1, phi2, mod.relief is not None,
             np.ascontiguousarray(standard), rows, *per_call,
             np.asarray(tooth, np.int64), np.asarray(flank, np.int64), np.ascontiguousarray(phi, float),
             int(gear.teeth), float(param_tol), float(bracket_tol), int(max_iter), out, ok, geometry_ok)
