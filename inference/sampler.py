@@ -175,6 +175,11 @@ class FitResult:
     burn: int
     thin: int
 
+    @staticmethod
+    def burn_in(tau, n: int) -> int:
+        """Burn-in of a chain of ``n`` steps with autocorrelation times ``tau``: int(2 tau_max), at most n // 2."""
+        return min(int(2 * tau.max()), n // 2) if np.all(np.isfinite(tau)) else n // 2
+
     @classmethod
     def from_chain(cls, chain, log_prob, accepted, *, check_every: int = 100, tau_cache=None) -> FitResult:
         """Diagnose ``chain`` (N, W, P), ``log_prob`` (N, W) and accepted counts (W,) (see _assess)."""
@@ -183,7 +188,7 @@ class FitResult:
         acceptance = float(np.mean(accepted) / n)
         status, tau = _assess(chain, acceptance, check_every, {} if tau_cache is None else tau_cache)
         finite = np.all(np.isfinite(tau))
-        burn = min(int(2 * tau.max()), n // 2) if finite else n // 2
+        burn = cls.burn_in(tau, n)
         thin = max(1, int(0.5 * tau.min())) if finite else 1
         samples = chain[burn + thin - 1::thin].reshape(-1, ndim)
         return cls(chain, log_prob, samples, tau, (n - burn) * walkers / tau, acceptance, n, walkers, status,
@@ -313,7 +318,7 @@ def _checked(mem, it: int, check_every: int, taus: dict, stage) -> str:
     """The status of the convergence check at ``it`` steps, reported to ``stage`` (tau_max, smallest ESS, status)."""
     status, tau = _assess(mem.chain[:it], mem.accepted.mean() / it, check_every, taus)
     if np.all(np.isfinite(tau)):
-        ess = (it - min(int(2 * tau.max()), it // 2)) * mem.nwalkers / tau  # as FitResult.from_chain
+        ess = (it - FitResult.burn_in(tau, it)) * mem.nwalkers / tau  # as FitResult.from_chain
         stage.note(f"check: tau_max {tau.max():.1f}, ESS min {ess.min():.0f}, {status}")
     else:
         stage.note(f"check: tau not yet defined, {status}")
