@@ -240,9 +240,9 @@ def fit_study(study, data_paths, *, kind=None, walkers=None, steps=None, seed=No
     suspects = _suspects(posterior, flat)
     if suspects:
         where = "; ".join(f"{s['data']} row {s['row']}" for s in suspects[:5]) + (" ..." if len(suspects) > 5 else "")
-        remedy = ("the gaussian noise model absorbs them by inflating the noise scale: check these points, or fit "
-                  "with inference.noise = \"student-t\"") if opts.noise == "gaussian" else "the student-t model " \
-                 "down-weights them"
+        remedy = {"gaussian": "the gaussian noise model absorbs them by inflating the noise scale: check these "
+                              "points, or fit with inference.noise = \"student-t\"",
+                  "student-t": "the student-t model down-weights them"}[opts.noise]
         notes.append(f"{len(suspects)} data point(s) lie more than {SUSPECT_RESIDUAL:g} robust noise scales from the "
                      f"posterior median prediction ({where}); {remedy}.")
     record = {
