@@ -26,7 +26,7 @@ from topomod.files import write_atomic
 from topomod.model.errors import ModelInputError
 from topomod.model.params import Gear, choose
 from topomod.model.profile import curve
-from topomod.model.units import RAD_PER_ARCSEC
+from topomod.model.units import MM_PER_UM, NMM_PER_NM, RAD_PER_ARCSEC
 
 __all__ = ["DataError", "ProfileData", "LostMotionData", "LAYOUTS", "OPTIONAL", "KINDS", "MIN_ROWS", "MAX_ROWS",
            "MAX_FILE_BYTES", "MAX_LINE_BYTES", "MAX_METADATA", "CHUNK_ROWS", "MAX_POINT_DEVIATION",
@@ -62,7 +62,6 @@ MAX_LOST_MOTION_ANGLE = 3600.0
 
 _FLANKS = {"right": 1, "left": -1}
 _BRANCHES = {"loading": 1, "unloading": -1}
-_UM = 1e-3  # mm per um
 
 
 class DataError(ModelInputError):
@@ -159,8 +158,8 @@ def _phi(text: str) -> float:
 
 def _deviation_um(text: str) -> float:
     value = _number(text)
-    if abs(value) > MAX_POINT_DEVIATION / _UM:
-        raise _Bad(f"{text!r} is beyond the physical bound |deviation| <= {MAX_POINT_DEVIATION / _UM:g} um "
+    if abs(value) > MAX_POINT_DEVIATION / MM_PER_UM:
+        raise _Bad(f"{text!r} is beyond the physical bound |deviation| <= {MAX_POINT_DEVIATION / MM_PER_UM:g} um "
                    f"(MAX_POINT_DEVIATION = {MAX_POINT_DEVIATION:g} mm from the standard profile); check the unit "
                    f"(um), the gear and the reference")
     return value
@@ -241,7 +240,7 @@ def _columns(layout: str, gear) -> dict:
         return {"tooth": (_codes(tooth, np.int64), tooth), "flank": (_codes(_choice(_FLANKS), np.int8),
                                                                      _choice(_FLANKS)),
                 "phi_rad": (_floats(lambda v: (v >= 0.0) & (v <= math.pi)), _phi),
-                "deviation_um": (_floats(lambda v: np.abs(v) <= MAX_POINT_DEVIATION / _UM), _deviation_um)}
+                "deviation_um": (_floats(lambda v: np.abs(v) <= MAX_POINT_DEVIATION / MM_PER_UM), _deviation_um)}
     if layout == "points":
         return {"x_mm": (_floats(), _number), "y_mm": (_floats(), _number)}
     return {"torque_Nm": (_floats(), _number),
@@ -353,7 +352,7 @@ def read_data(path, *, gear: Gear | None = None, kind: str | None = None):
             lambda j: f"tooth {cols['tooth'][j]}, flank {'right' if cols['flank'][j] > 0 else 'left'}, "
                       f"phi_rad {float(cols['phi_rad'][j])!r}")
     return ProfileData(tooth=cols["tooth"], flank=cols["flank"], phi=cols["phi_rad"],
-                       deviation=cols["deviation_um"] * _UM, **common)
+                       deviation=cols["deviation_um"] * MM_PER_UM, **common)
 
 
 def _read_rows(path, rows, header, header_line, columns):
@@ -449,7 +448,7 @@ def _first_bad(path, column, bad, lines, message):
 
 
 def _lost_motion(path, cols, lines, common):
-    torque = cols["torque_Nm"] * 1e3
+    torque = cols["torque_Nm"] * NMM_PER_NM
     angle = cols["angle_arcsec"] * RAD_PER_ARCSEC
     for sign, name in ((1, "positive"), (-1, "negative")):
         if not np.any(sign * torque > 0):
@@ -518,7 +517,7 @@ def write_profile_csv(path, data: ProfileData, metadata: dict | None = None) -> 
     """Write ``data`` as a profile trace (deviation in um, 6 decimals), atomically; ``metadata`` defaults to
     ``data.metadata``.  Returns the path."""
     names = {1: "right", -1: "left"}
-    rows = [f"{k},{names[int(f)]},{float(p)!r},{d / _UM:.6f}"
+    rows = [f"{k},{names[int(f)]},{float(p)!r},{d / MM_PER_UM:.6f}"
             for k, f, p, d in zip(data.tooth, data.flank, data.phi, data.deviation)]
     return _write(path, data.metadata if metadata is None else metadata, LAYOUTS["trace"], rows)
 
@@ -530,7 +529,7 @@ def write_lost_motion_csv(path, data: LostMotionData, metadata: dict | None = No
     if given.any() and not given.all():
         raise ModelInputError("branch must be given on every row or on none to be written")
     names = {1: "loading", -1: "unloading"}
-    rows = [f"{t / 1e3:.6g},{a / RAD_PER_ARCSEC:.4f}" + (f",{names[int(b)]}" if given.all() else "")
+    rows = [f"{t / NMM_PER_NM:.6g},{a / RAD_PER_ARCSEC:.4f}" + (f",{names[int(b)]}" if given.all() else "")
             for t, a, b in zip(data.torque, data.angle, data.branch)]
     columns = LAYOUTS["lost-motion"] if given.all() else ["torque_Nm", "angle_arcsec"]
     return _write(path, data.metadata if metadata is None else metadata, columns, rows)

@@ -23,7 +23,7 @@ from .io import LostMotionData, ProfileData
 from .lost_motion_model import lost_motion_angle, windup_table
 from .profile_model import profile_deviation
 from topomod import __version__
-from topomod.model.units import RAD_PER_ARCMIN, RAD_PER_ARCSEC
+from topomod.model.units import MM_PER_UM, NMM_PER_NM, RAD_PER_ARCMIN, RAD_PER_ARCSEC
 
 #: Which observation model makes the profile traces (a metadata line of every simulated trace).
 PROFILE_MODEL = "topomod.model.trace.normal_deviation (exact, root to tip)"
@@ -63,14 +63,15 @@ def simulate_profile(study, *, seed: int, **options):
     phi = np.tile(phi_one, 2 * teeth.size)
     alignment = o["alignment_arcsec"] * RAD_PER_ARCSEC
     clean = profile_deviation(study.gear, study.modification, tooth, flank, phi, alignment=alignment,
-                              offset_x=o["offset_x_um"] * 1e-3, offset_y=o["offset_y_um"] * 1e-3)
-    noise = rng.normal(0.0, o["noise_um"] * 1e-3, phi.size)
+                              offset_x=o["offset_x_um"] * MM_PER_UM, offset_y=o["offset_y_um"] * MM_PER_UM)
+    noise = rng.normal(0.0, o["noise_um"] * MM_PER_UM, phi.size)
     outliers = rng.random(phi.size) < o["outlier_fraction"]
-    noise = noise + outliers * rng.choice([-1.0, 1.0], phi.size) * o["outlier_um"] * 1e-3
+    noise = noise + outliers * rng.choice([-1.0, 1.0], phi.size) * o["outlier_um"] * MM_PER_UM
     data = ProfileData(tooth=tooth, flank=flank, phi=phi, deviation=clean + noise)
     meta = {"kind": "profile", "simulated_by": "topomod simulate", "model": f"{PROFILE_MODEL}, topomod {__version__}",
-            "seed": seed, "study": study.name, **_truth(study), "truth_alignment_rad": alignment, "truth_offset_x_mm": o["offset_x_um"] * 1e-3,
-            "truth_offset_y_mm": o["offset_y_um"] * 1e-3, "noise_um": o["noise_um"],
+            "seed": seed, "study": study.name, **_truth(study), "truth_alignment_rad": alignment,
+            "truth_offset_x_mm": o["offset_x_um"] * MM_PER_UM, "truth_offset_y_mm": o["offset_y_um"] * MM_PER_UM,
+            "noise_um": o["noise_um"],
             "outlier_fraction": o["outlier_fraction"], "outlier_um": o["outlier_um"],
             "outliers_drawn": int(outliers.sum()), "teeth": teeth.tolist(), "units": "deviation_um: um, phi_rad: rad",
             "sign": "ISO: + = excess material over the standard profile"}
@@ -94,7 +95,7 @@ def simulate_lost_motion(study, *, seed: int, **options):
                               crank_play=o["crank_play_arcmin"] * RAD_PER_ARCMIN,
                               other_backlash=o["other_backlash_arcmin"] * RAD_PER_ARCMIN,
                               other_compliance=o["other_compliance_arcmin_per_kNm"] * RAD_PER_ARCMIN / 1e6,
-                              friction=o["friction_Nm"] * 1e3, offset=o["angle_offset_arcsec"] * RAD_PER_ARCSEC)
+                              friction=o["friction_Nm"] * NMM_PER_NM, offset=o["angle_offset_arcsec"] * RAD_PER_ARCSEC)
     angle = clean + rng.normal(0.0, o["noise_arcsec"] * RAD_PER_ARCSEC, torque.size)
     data = LostMotionData(torque=torque, angle=angle, branch=branch)
     meta = {"kind": "lost-motion", "simulated_by": "topomod simulate", "seed": seed, "study": study.name,
