@@ -1,10 +1,12 @@
 """One call from design to results: clearance, load for both senses, backlash and lost motion.
 
-:func:`evaluate_stage` is the forward model of the whole cycloid-pin stage at
-one crank phase, vectorized over a leading sample axis: every parameter may be
-``()`` or ``(S,)``, and the result fields have shape ``batch`` or
-``batch + (z_p,)``.  A design whose dead band is negative (interference) gets
-NaN load results and ``interference = True``; it is never clipped.
+One forward pipeline (:func:`_stage`) over the steps of the stage at one crank phase: the clearance (with the
+manufacturing errors as each clearance model takes them, :func:`clearance_with_errors`), the load of each sense
+at +-T_c, the elastic wind-up at +-B, backlash and lost motion.  Two entries call it, vectorized over a leading
+sample axis (every parameter ``()`` or ``(S,)``): :func:`evaluate_stage` keeps the per-pin arrays
+(:class:`StageResult`, fields ``batch`` or ``batch + (z_p,)``), :func:`stage_outputs` reduces them to per-sample
+scalars (the Monte Carlo forward model).  A design whose dead band is negative (interference) gets NaN load
+results and ``interference = True``; it is never clipped.
 """
 
 from __future__ import annotations
@@ -21,9 +23,16 @@ from .errors import ModelInputError
 from .load import LoadResult, elastic_approach, load_distribution
 from .batch import batch_shape, chunked
 from .params import Gear, Material, Modification
+from .stage import CLEARANCE_MODEL_NAMES, CONSISTENT, EXACT
 
-__all__ = ["StageResult", "evaluate_stage", "stage_outputs", "OUTPUTS", "flank_load", "flank_windup",
-           "STIFFNESS_RANGE", "torsional_stiffness"]
+__all__ = ["StageResult", "evaluate_stage", "stage_outputs", "OUTPUTS", "SENSES", "SENSE_SUFFIXES", "ERROR_PATHS",
+           "clearance_with_errors", "flank_load", "flank_windup", "STIFFNESS_RANGE", "flank_stiffness",
+           "torsional_stiffness"]
+
+#: The two senses of torque: +1 clockwise (closes the right flank), -1 counterclockwise (the left flank).
+SENSES = (1, -1)
+#: Suffix of the per-sample outputs of each sense in :data:`OUTPUTS` (clockwise unsuffixed, as in ``StageResult.load``).
+SENSE_SUFFIXES = ("", "_counterclockwise")
 
 @dataclass(frozen=True)
 class StageResult:
@@ -77,10 +86,53 @@ def flank_windup(gear: Gear, material: Material, clr: Clearance, torque, sense: 
     return delta / np.asarray(gear.pitch_radius)
 
 
+def _errors_as_geometry(gear: Gear, mod: Modification, deviations, phase):
+    """The errors as moved geometry of the exact path (:func:`topomod.model.deviations.exact_arguments`)."""
+    return exact_arguments(gear, mod, deviations, phase)
+
+
+def _errors_as_gap(gear: Gear, mod: Modification, deviations, phase):
+    """The errors as the SPEC section 5 first-order change of the gap before take-up."""
+    return mod, {"extra_gap": first_order_gap(gear, deviations, phase)}
+
+
+#: How each clearance model takes the manufacturing errors (SPEC section 5): name -> (gear, mod, deviations, phase)
+#: -> (modification, keyword arguments of its clearance function).  `paper` has no error terms.
+ERROR_PATHS = {EXACT: _errors_as_geometry, CONSISTENT: _errors_as_gap}
+
+
+def clearance_with_errors(gear: Gear, mod: Modification, phase, deviations, model: str, *,
+                          closing_angles: bool = False, **clearance_kwargs) -> Clearance:
+    """Clearance at ``phase`` with the errors ``deviations`` (None: none) as the model ``model`` takes them
+    (:data:`ERROR_PATHS`).  ``closing_angles``: the exact path also solves every pin's own closing angle
+    (``refine_closing``; without it only the pins that set the free angle have one, which is all the free angle,
+    the clearances and the loads need).  ``clearance_kwargs`` go to the clearance function."""
+    extra = ({"refine_closing": closing_angles} if model == EXACT else {}) | clearance_kwargs
+    if deviations is not None and model in ERROR_PATHS:
+        mod, terms = ERROR_PATHS[model](gear, mod, deviations, phase)
+        extra = terms | extra
+    elif deviations is not None and model in CLEARANCE_MODEL_NAMES:
+        raise ModelInputError(f"clearance_model = {model!r} has no manufacturing-error terms; allowed with "
+                              f"deviations: {', '.join(repr(m) for m in ERROR_PATHS)}")
+    return clearance(gear, mod, phase, model=model, **extra)
+
+
 #: Fractions of the rated output torque between which the torsional stiffness is the secant slope (the
 #: Nabtesco catalogue's torsional rigidity b/a: b = half the rated torque, a = the torsion angle from 50 % to
 #: 100 % of it).
 STIFFNESS_RANGE = (0.5, 1.0)
+
+
+def flank_stiffness(gear: Gear, material: Material, clr: Clearance, sense: int, *, rated_output_torque, disc_share,
+                    hertz, approach, engine: str = "compiled") -> np.ndarray:
+    """Output-side torsional stiffness of one sense, the secant slope of the torque-angle curve between the
+    fractions :data:`STIFFNESS_RANGE` of the rated output torque [N*mm/rad], ``batch`` (one disc carries
+    ``disc_share`` of the output torque; the free angle and the series play cancel in the slope)."""
+    share = np.asarray(disc_share, float)
+    low, high = (f * np.asarray(rated_output_torque, float) for f in STIFFNESS_RANGE)
+    windup = lambda output: flank_windup(gear, material, clr, output * share, sense, hertz=hertz, approach=approach,
+                                         engine=engine)
+    return bl.secant_stiffness(low, high, windup(low), windup(high))
 
 
 def torsional_stiffness(gear: Gear, material: Material, clr: Clearance, *, rated_output_torque, disc_share,
@@ -94,16 +146,14 @@ def torsional_stiffness(gear: Gear, material: Material, clr: Clearance, *, rated
     change either slope (they shift a whole branch).  NaN where the disc interferes.
     """
     share = np.asarray(disc_share, float)
-    rated = np.asarray(rated_output_torque, float)
-    low, high = (f * rated for f in STIFFNESS_RANGE)
-    band_torque = band * rated
+    band_torque = band * np.asarray(rated_output_torque, float)
     rated_slope, band_slope = [], []
-    for sense in (1, -1):
-        windup = lambda output: flank_windup(gear, material, clr, output * share, sense, hertz=hertz,
-                                             approach=approach)
-        rated_slope.append(bl.secant_stiffness(low, high, windup(low), windup(high)))
+    for sense in SENSES:
+        rated_slope.append(flank_stiffness(gear, material, clr, sense, rated_output_torque=rated_output_torque,
+                                           disc_share=disc_share, hertz=hertz, approach=approach))
         # from 0+ (the branch starts at the free angle, where beta_el(0) = 0) to the band
-        band_slope.append(bl.secant_stiffness(0.0, band_torque, 0.0, windup(band_torque)))
+        windup = flank_windup(gear, material, clr, band_torque * share, sense, hertz=hertz, approach=approach)
+        band_slope.append(bl.secant_stiffness(0.0, band_torque, 0.0, windup))
     bad = clr.interference[..., None]
     return (np.where(bad, np.nan, np.stack(rated_slope, axis=-1)),
             np.where(bad, np.nan, np.stack(band_slope, axis=-1)))
@@ -121,11 +171,25 @@ def _mask(result: LoadResult, bad) -> LoadResult:
                       iterations=result.iterations, converged=result.converged)
 
 
+def _entry(gear: Gear, material: Material, mod: Modification, **kwargs):
+    """The batched entry of :func:`_stage`: arrays once, then cache-sized chunks of samples (model/batch.py)."""
+    for name in ("disc_torque", "band_torque", "crank_bearing_clearance", "phase"):
+        kwargs[name] = np.asarray(kwargs[name], float)
+    if kwargs["crank_circle_radius"] is not None:
+        kwargs["crank_circle_radius"] = np.asarray(kwargs["crank_circle_radius"], float)
+    args = (gear, material, mod)
+    shape = batch_shape(*args, *(v for v in kwargs.values() if isinstance(v, np.ndarray) or
+                                 (dataclasses.is_dataclass(v) and not isinstance(v, type))))
+    if not shape:
+        return _stage(*args, **kwargs)
+    return chunked(_stage, shape[0], *args, **kwargs)
+
+
 def evaluate_stage(gear: Gear, material: Material, mod: Modification, *, disc_torque, band_torque,
                    crank_bearing_clearance=0.0, crank_circle_radius=None, phase=0.0,
-                   clearance_model: str = "exact", hertz: str = "corrected", approach: str = "puttock-thwaite",
+                   clearance_model: str = EXACT, hertz: str = "corrected", approach: str = "puttock-thwaite",
                    engine: str = "compiled", **clearance_kwargs) -> StageResult:
-    """Evaluate the stage: clearance, load at +-T_c, backlash, lost motion at +-B.
+    """Evaluate the stage: clearance, load at +-T_c, backlash, lost motion at +-B, with the per-pin arrays.
 
     Parameters
     ----------
@@ -137,94 +201,77 @@ def evaluate_stage(gear: Gear, material: Material, mod: Modification, *, disc_to
         Crank phase psi [rad].
     engine : ``"compiled"`` or ``"numpy"``
         Implementation of the load solves (topomod.model.load.ENGINES); the clearance is numpy in both.
+    clearance_kwargs
+        Options of the clearance model (the exact path's ``refine_closing`` is True here: every pin's closing angle).
 
     Large batches are evaluated in cache-sized chunks of samples (:mod:`topomod.model.batch`).
     """
-    args = (gear, material, mod)
-    kwargs = dict(disc_torque=np.asarray(disc_torque, float), band_torque=np.asarray(band_torque, float),
-                  crank_bearing_clearance=np.asarray(crank_bearing_clearance, float),
-                  crank_circle_radius=None if crank_circle_radius is None else np.asarray(crank_circle_radius, float),
-                  phase=np.asarray(phase, float), clearance_model=clearance_model, hertz=hertz, approach=approach,
-                  engine=engine, **clearance_kwargs)
-    shape = batch_shape(*args, *(v for v in kwargs.values() if isinstance(v, np.ndarray)))
-    if not shape:
-        return _evaluate(*args, **kwargs)
-    return chunked(_evaluate, shape[0], *args, **kwargs)
+    return _entry(gear, material, mod, per_pin=True, disc_torque=disc_torque, band_torque=band_torque,
+                  deviations=None, crank_bearing_clearance=crank_bearing_clearance,
+                  crank_circle_radius=crank_circle_radius, phase=phase, clearance_model=clearance_model, hertz=hertz,
+                  approach=approach, engine=engine, rated_output_torque=None, disc_share=None, **clearance_kwargs)
 
 
-def _evaluate(gear: Gear, material: Material, mod: Modification, *, disc_torque, band_torque,
-              crank_bearing_clearance=0.0, crank_circle_radius=None, phase=0.0,
-              clearance_model: str = "exact", hertz: str = "corrected", approach: str = "puttock-thwaite",
-              engine: str = "compiled", **clearance_kwargs) -> StageResult:
-    """:func:`evaluate_stage` on one chunk."""
-    clr = clearance(gear, mod, phase, model=clearance_model, **clearance_kwargs)
-    bad = clr.interference
-    play = bl.series_play(crank_bearing_clearance, crank_circle_radius)
-    load_pos = flank_load(gear, material, clr, disc_torque, 1, hertz=hertz, approach=approach, engine=engine)
-    load_neg = flank_load(gear, material, clr, disc_torque, -1, hertz=hertz, approach=approach, engine=engine)
-    windup = np.stack([flank_windup(gear, material, clr, band_torque, s, hertz=hertz, approach=approach,
-                                    engine=engine)
-                       for s in (1, -1)], axis=-1)
-    windup = np.where(bad[..., None], np.nan, windup)
-    lm = bl.lost_motion(clr.free_angle, windup[..., 0], windup[..., 1], play)
-    return StageResult(clearance=clr, load=_mask(load_pos, bad), load_negative=_mask(load_neg, bad),
-                       windup_band=windup, play=np.asarray(play), backlash=bl.backlash(clr.free_angle, play),
-                       lost_motion=lm)
-
-
-#: Scalar outputs of :func:`stage_outputs`, internal units (rad, N, MPa, count).
-OUTPUTS = ("free_angle_right", "free_angle_left", "dead_band", "backlash", "lost_motion", "teeth_in_contact",
-           "max_contact_force", "max_pin_force", "max_contact_stress", "interference", "converged")
+#: Scalar outputs of :func:`stage_outputs`, internal units (rad, N, MPa, count, N*mm/rad): the load outputs of the
+#: clockwise sense (+T_c, right flank) unsuffixed, those of the counterclockwise one with ``_counterclockwise``;
+#: the torsional stiffness only when the rated output torque and the disc share are given.
+OUTPUTS = ("free_angle_right", "free_angle_left", "dead_band", "backlash", "lost_motion",
+           *(name + suffix for suffix in SENSE_SUFFIXES
+             for name in ("teeth_in_contact", "max_contact_force", "max_pin_force", "max_contact_stress")),
+           "interference", "converged",
+           *("torsional_stiffness" + suffix for suffix in SENSE_SUFFIXES))
 
 
 def stage_outputs(gear: Gear, material: Material, mod: Modification, *, disc_torque, band_torque,
                   deviations=None, crank_bearing_clearance=0.0, crank_circle_radius=None, phase=0.0,
-                  clearance_model: str = "consistent", hertz: str = "corrected",
-                  approach: str = "puttock-thwaite", engine: str = "compiled") -> dict:
+                  clearance_model: str = CONSISTENT, hertz: str = "corrected",
+                  approach: str = "puttock-thwaite", engine: str = "compiled", rated_output_torque=None,
+                  disc_share=None) -> dict:
     """Per-sample scalar outputs of the stage (no per-pin arrays kept): the Monte Carlo forward model.
 
     ``deviations`` (:class:`topomod.model.deviations.Deviations`) enter as the SPEC
     section 5 first-order gap change with the `consistent` model and as moved
-    geometry with `exact`.  The load results are NaN and ``interference`` True
-    where the disc does not fit.  Returns a dict of ``batch`` arrays (keys
-    ``OUTPUTS``); evaluated in cache-sized chunks.  ``engine`` is the implementation of the load solves
+    geometry with `exact` (:data:`ERROR_PATHS`).  The load results of both senses are NaN and ``interference``
+    True where the disc does not fit; ``converged`` covers the clearance and both load solves.  With
+    ``rated_output_torque`` [N*mm] and ``disc_share`` [-] also the torsional stiffness of each sense
+    (:func:`flank_stiffness`, NaN where the disc interferes).  Returns a dict of ``batch`` arrays (keys
+    :data:`OUTPUTS`); evaluated in cache-sized chunks.  ``engine`` is the implementation of the load solves
     (topomod.model.load.ENGINES: the compiled kernel by default, or the numpy reference).
     """
-    if deviations is not None and clearance_model == "paper":
-        raise ModelInputError("clearance_model = 'paper' has no manufacturing-error terms; "
-                              "allowed with deviations: 'consistent', 'exact'")
-    args = (gear, material, mod)
-    kwargs = dict(disc_torque=np.asarray(disc_torque, float), band_torque=np.asarray(band_torque, float),
-                  deviations=deviations, crank_bearing_clearance=np.asarray(crank_bearing_clearance, float),
-                  crank_circle_radius=None if crank_circle_radius is None else np.asarray(crank_circle_radius, float),
-                  phase=np.asarray(phase, float), clearance_model=clearance_model, hertz=hertz, approach=approach,
-                  engine=engine)
-    shape = batch_shape(*args, *(v for v in kwargs.values() if isinstance(v, np.ndarray) or
-                                 dataclasses.is_dataclass(v)))
-    if not shape:
-        return _outputs(*args, **kwargs)
-    return chunked(_outputs, shape[0], *args, **kwargs)
+    return _entry(gear, material, mod, per_pin=False, disc_torque=disc_torque, band_torque=band_torque,
+                  deviations=deviations, crank_bearing_clearance=crank_bearing_clearance,
+                  crank_circle_radius=crank_circle_radius, phase=phase, clearance_model=clearance_model, hertz=hertz,
+                  approach=approach, engine=engine, rated_output_torque=rated_output_torque, disc_share=disc_share)
 
 
-def _outputs(gear, material, mod, *, disc_torque, band_torque, deviations, crank_bearing_clearance,
-             crank_circle_radius, phase, clearance_model, hertz, approach, engine) -> dict:
-    if deviations is None:
-        extra = {"refine_closing": False} if clearance_model == "exact" else {}
-        clr = clearance(gear, mod, phase, model=clearance_model, **extra)
-    elif clearance_model == "consistent":
-        clr = clearance(gear, mod, phase, model="consistent", extra_gap=first_order_gap(gear, deviations, phase))
-    else:
-        as_ground, kwargs = exact_arguments(gear, mod, deviations, phase)
-        clr = clearance(gear, as_ground, phase, model=clearance_model, refine_closing=False, **kwargs)
+def _stage(gear: Gear, material: Material, mod: Modification, *, per_pin: bool, disc_torque, band_torque, deviations,
+           crank_bearing_clearance, crank_circle_radius, phase, clearance_model, hertz, approach, engine,
+           rated_output_torque, disc_share, **clearance_kwargs) -> StageResult | dict:
+    """The pipeline on one chunk: :class:`StageResult` with ``per_pin``, else the dict of :data:`OUTPUTS`."""
+    clr = clearance_with_errors(gear, mod, phase, deviations, clearance_model, closing_angles=per_pin,
+                                **clearance_kwargs)
     bad = clr.interference
     play = bl.series_play(crank_bearing_clearance, crank_circle_radius)
-    load = _mask(flank_load(gear, material, clr, disc_torque, 1, hertz=hertz, approach=approach, engine=engine), bad)
-    windup = [flank_windup(gear, material, clr, band_torque, s, hertz=hertz, approach=approach, engine=engine)
-              for s in (1, -1)]
-    lost = np.where(bad, np.nan, bl.lost_motion(clr.free_angle, windup[0], windup[1], play))
-    return {"free_angle_right": clr.free_angle[..., 0], "free_angle_left": clr.free_angle[..., 1],
-            "dead_band": clr.dead_band, "backlash": bl.backlash(clr.free_angle, play), "lost_motion": lost,
-            "teeth_in_contact": np.where(bad, np.nan, load.teeth_in_contact),
-            "max_contact_force": load.reference_force, "max_pin_force": np.where(bad, np.nan, load.max_pin_force),
-            "max_contact_stress": load.max_stress, "interference": bad,
-            "converged": clr.converged & load.converged}
+    solve = dict(hertz=hertz, approach=approach, engine=engine)
+    loads = [_mask(flank_load(gear, material, clr, disc_torque, s, **solve), bad) for s in SENSES]
+    windup = np.stack([flank_windup(gear, material, clr, band_torque, s, **solve) for s in SENSES], axis=-1)
+    windup = np.where(bad[..., None], np.nan, windup)
+    lost = bl.lost_motion(clr.free_angle, windup[..., 0], windup[..., 1], play)
+    backlash = bl.backlash(clr.free_angle, play)
+    if per_pin:
+        return StageResult(clearance=clr, load=loads[0], load_negative=loads[1], windup_band=windup,
+                           play=np.asarray(play), backlash=backlash, lost_motion=lost)
+    out = {"free_angle_right": clr.free_angle[..., 0], "free_angle_left": clr.free_angle[..., 1],
+           "dead_band": clr.dead_band, "backlash": backlash, "lost_motion": lost}
+    for suffix, load in zip(SENSE_SUFFIXES, loads):
+        out |= {"teeth_in_contact" + suffix: np.where(bad, np.nan, load.teeth_in_contact),
+                "max_contact_force" + suffix: load.reference_force,
+                "max_pin_force" + suffix: np.where(bad, np.nan, load.max_pin_force),
+                "max_contact_stress" + suffix: load.max_stress}
+    out |= {"interference": bad, "converged": clr.converged & loads[0].converged & loads[1].converged}
+    if rated_output_torque is not None:
+        for suffix, s in zip(SENSE_SUFFIXES, SENSES):
+            slope = flank_stiffness(gear, material, clr, s, rated_output_torque=rated_output_torque,
+                                    disc_share=disc_share, **solve)
+            out["torsional_stiffness" + suffix] = np.where(bad, np.nan, slope)
+    return out

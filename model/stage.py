@@ -10,13 +10,16 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-__all__ = ["CLEARANCE_MODEL_NAMES", "HERTZ_NAMES", "APPROACH_NAMES", "LoadCase", "StageOptions", "stage_arguments"]
+__all__ = ["CLEARANCE_MODEL_NAMES", "EXACT", "CONSISTENT", "PAPER", "HERTZ_NAMES", "APPROACH_NAMES", "LoadCase",
+           "StageOptions", "stage_arguments"]
 
 #: Names of the clearance models, the first the default (SPEC section 2).  The functions are
 #: ``topomod.model.clearance.CLEARANCE_MODELS``, one per name in this order; the names live here, apart from them,
 #: so that reading a study file does not import the exact geometry and its scipy.optimize (about 0.5 s of every
 #: refused command).
 CLEARANCE_MODEL_NAMES = ("exact", "consistent", "paper")
+#: The three names, for code that treats one model apart (the exact path's options, the errors each one takes).
+EXACT, CONSISTENT, PAPER = CLEARANCE_MODEL_NAMES
 
 #: Names of the Hertz constants and of the approach forms of the load distribution, the first the default (SPEC
 #: section 3); the registries are ``topomod.model.load.HERTZ_CONSTANTS`` and ``APPROACHES``, one entry per name in

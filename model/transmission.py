@@ -31,10 +31,9 @@ from dataclasses import dataclass
 import numpy as np
 
 from .batch import batch_shape, chunked
-from .clearance import Clearance, clearance
-from .deviations import Deviations, exact_arguments, first_order_gap
+from .deviations import Deviations
 from .errors import ModelInputError
-from .evaluate import flank_windup
+from .evaluate import clearance_with_errors, flank_windup
 from .params import Gear, Material, Modification
 
 __all__ = ["PHASES_PER_MESH", "PERIOD_NAMES", "fundamental_order", "period_phases", "TransmissionError",
@@ -80,22 +79,6 @@ def period_phases(gear: Gear, order: int, per_mesh: int = PHASES_PER_MESH) -> np
         raise ModelInputError(f"per_mesh = {per_mesh!r} is out of range; allowed: an integer >= 2")
     count = per_mesh * gear.pins * gear.teeth // order
     return 2.0 * np.pi * gear.teeth / order * np.arange(count) / count
-
-
-def clearance_with_errors(gear: Gear, mod: Modification, phase, deviations: Deviations | None, model: str
-                          ) -> Clearance:
-    """Clearance at ``phase`` with the errors as the model takes them: the SPEC section 5 first-order gap change
-    (`consistent`) or moved geometry (`exact`), as :func:`topomod.model.evaluate.stage_outputs` does."""
-    if deviations is None:
-        extra = {"refine_closing": False} if model == "exact" else {}
-        return clearance(gear, mod, phase, model=model, **extra)
-    if model == "paper":
-        raise ModelInputError("clearance_model = 'paper' has no manufacturing-error terms; "
-                              "allowed with deviations: 'consistent', 'exact'")
-    if model == "consistent":
-        return clearance(gear, mod, phase, model="consistent", extra_gap=first_order_gap(gear, deviations, phase))
-    as_ground, kwargs = exact_arguments(gear, mod, deviations, phase)
-    return clearance(gear, as_ground, phase, model=model, refine_closing=False, **kwargs)
 
 
 @dataclass(frozen=True)
