@@ -23,16 +23,11 @@ from .errors import ModelInputError
 from .load import LoadResult, elastic_approach, load_distribution
 from .batch import batch_shape, chunked
 from .params import Gear, Material, Modification
-from .stage import CLEARANCE_MODEL_NAMES, CONSISTENT, EXACT
+from .stage import CLEARANCE_MODEL_NAMES, CONSISTENT, EXACT, SENSE_SUFFIXES, SENSES
 
 __all__ = ["StageResult", "evaluate_stage", "stage_outputs", "OUTPUTS", "SENSES", "SENSE_SUFFIXES", "ERROR_PATHS",
            "clearance_with_errors", "flank_load", "flank_windup", "STIFFNESS_RANGE", "flank_stiffness",
            "torsional_stiffness"]
-
-#: The two senses of torque: +1 clockwise (closes the right flank), -1 counterclockwise (the left flank).
-SENSES = (1, -1)
-#: Suffix of the per-sample outputs of each sense in :data:`OUTPUTS` (clockwise unsuffixed, as in ``StageResult.load``).
-SENSE_SUFFIXES = ("", "_counterclockwise")
 
 @dataclass(frozen=True)
 class StageResult:

@@ -10,8 +10,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-__all__ = ["CLEARANCE_MODEL_NAMES", "EXACT", "CONSISTENT", "PAPER", "HERTZ_NAMES", "APPROACH_NAMES", "LoadCase",
-           "StageOptions", "stage_arguments"]
+__all__ = ["CLEARANCE_MODEL_NAMES", "EXACT", "CONSISTENT", "PAPER", "HERTZ_NAMES", "APPROACH_NAMES", "SENSES",
+           "SENSE_NAMES", "SENSE_SUFFIXES", "LoadCase", "StageOptions", "stage_arguments"]
 
 #: Names of the clearance models, the first the default (SPEC section 2).  The functions are
 #: ``topomod.model.clearance.CLEARANCE_MODELS``, one per name in this order; the names live here, apart from them,
@@ -26,6 +26,13 @@ EXACT, CONSISTENT, PAPER = CLEARANCE_MODEL_NAMES
 #: this order.  Here for the same reason: topomod.model.load imports its numba kernel (and numba, scipy).
 HERTZ_NAMES = ("corrected", "seed")
 APPROACH_NAMES = ("puttock-thwaite", "johnson")
+
+#: The two senses of torque (SPEC section 0): +1 clockwise, closing the right flank; -1 counterclockwise, the left
+#: flank.  Their names, and the suffix of each sense's per-sample outputs of ``topomod.model.evaluate.stage_outputs``
+#: (the clockwise sense unsuffixed, as ``StageResult.load`` and ``topomod evaluate --json``).
+SENSES = (1, -1)
+SENSE_NAMES = ("clockwise", "counterclockwise")
+SENSE_SUFFIXES = ("", "_" + SENSE_NAMES[1])
 
 
 @dataclass(frozen=True, kw_only=True)

@@ -176,7 +176,8 @@ def cmd_tolerance(args) -> int:
           f"{s['clearance_model']} clearance), interval {s['interval']}")
     print(f"  interference  p = {s['interference']['p']:.5f}  {_interval(s['interference'])}")
     for name, r in s["requirements"].items():
-        print(f"  {name} {r['sense']} {r['limit']:g}: p = {r['p']:.5f}  {_interval(r)}")
+        sense = f" ({r['torque_sense']} sense)" if r.get("torque_sense") else ""
+        print(f"  {name} {r['sense']} {r['limit']:g}{sense}: p = {r['p']:.5f}  {_interval(r)}")
     print(f"  any requirement: p = {s['any_violation']['p']:.5f}  {_interval(s['any_violation'])}")
     if (a := s.get("as_ground")) is not None:
         posterior = ", ".join(f"{n} {p['mean']:.5g} (sd {p['sd']:.3g})" for n, p in a["parameters"].items())
@@ -184,11 +185,12 @@ def cmd_tolerance(args) -> int:
               f"{a['sha256'][:12]}.., status {a['status']}): {posterior}"
               + (f"; its share of each output's spread is the group '{a['group']}' of the Sobol table" if "sobol" in s
                  else ""))
-    print("  output                        mean        sd       p01       p50       p99")
+    width = max(26, *(len(name) + 1 for name in s["outputs"]))
+    print(f"  {'output':{width}s}" + "".join(f"{k:>10}" for k in ("mean", "sd", "p01", "p50", "p99")))
     for name, o in s["outputs"].items():
         cells = "".join(f"{o[k]:10.4g}" if o.get(k) is not None else f"{'-':>10}" for k in
                         ("mean", "sd", "p01", "p50", "p99"))
-        print(f"  {name:26s}{cells}")
+        print(f"  {name:{width}s}{cells}")
     if "sobol" in s:
         print("\n".join(_sobol_text(s["sobol"], s["sobol_samples"])))
     return EXIT_OK

@@ -20,6 +20,8 @@ from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 from matplotlib.text import Text
 
+from topomod.model.stage import SENSE_NAMES
+
 __all__ = ["FIGURES", "TOLERANCE_FIGURES", "DPI", "magnification", "plot_profile", "plot_clearance", "plot_phase_policy",
            "plot_forces", "plot_torque_angle", "plot_phase", "plot_transmission_error", "plot_transmission_spectrum",
            "tolerance_outputs", "output_label",
@@ -313,17 +315,22 @@ ALWAYS_SHOWN = ("dead_band_arcmin", "teeth_in_contact", "max_contact_force_N")
 _LABELS = {"dead_band_arcmin": "dead band", "backlash_arcmin": "backlash", "lost_motion_arcmin": "lost motion",
            "free_angle_per_side_arcmin": "free angle, right flank", "free_angle_left_arcmin": "free angle, left flank",
            "teeth_in_contact": "teeth in contact", "max_contact_force_N": "F_max (reference force at r'_c)",
-           "max_pin_force_N": "largest pin force max F_i", "max_contact_stress_MPa": "max contact stress"}
-_UNITS = (("_arcmin", "arcmin"), ("_MPa", "MPa"), ("_um", "um"), ("_N", "N"))
+           "max_pin_force_N": "largest pin force max F_i", "max_contact_stress_MPa": "max contact stress",
+           "torsional_stiffness_Nm_per_arcmin": "torsional stiffness (50-100 % rated)"}
+_UNITS = (("_Nm_per_arcmin", "N*m/arcmin"), ("_arcmin", "arcmin"), ("_MPa", "MPa"), ("_um", "um"), ("_N", "N"))
 
 #: Width-index axis of the Sobol panels; estimates outside are drawn as arrows at its edge.
 SOBOL_RANGE = (-0.25, 1.25)
 
 
 def output_label(name: str) -> tuple[str, str]:
-    """(words, unit) of a Monte Carlo output name, e.g. ('backlash', 'arcmin'); unit '-' when unitless."""
+    """(words, unit) of a Monte Carlo output name, e.g. ('backlash', 'arcmin'); unit '-' when unitless.  The value
+    of one torque sense (``max_contact_force_clockwise_N``) is named after its output with the sense appended."""
     unit = next((u for suffix, u in _UNITS if name.endswith(suffix)), "-")
-    return _LABELS.get(name, name.replace("_", " ")), unit
+    sense = next((s for s in SENSE_NAMES if f"_{s}" in name), None)
+    base = name if sense is None else name.replace(f"_{sense}", "", 1)
+    words = _LABELS.get(base, base.replace("_", " "))
+    return (words if sense is None else f"{words}, {sense}"), unit
 
 
 def tolerance_outputs(records, *, required_only: bool = False) -> tuple[str, ...]:
@@ -333,7 +340,7 @@ def tolerance_outputs(records, *, required_only: bool = False) -> tuple[str, ...
     with a requirement only, or :data:`ALWAYS_SHOWN` when the study has none.
     """
     names = list(records.tolerance.summary["outputs"])
-    required = {r.output for r in records.study.requirements}
+    required = {r.key for r in records.study.requirements}
     shown = required if required_only and required else required | set(ALWAYS_SHOWN)
     return tuple(n for n in names if n in shown)
 
@@ -553,11 +560,11 @@ def _grid(count: int, cols: int, size=(4.0, 3.0), **kwargs):
 
 
 def _tolerance_histograms(records):
-    tol, reqs = records.tolerance, {r.output: r for r in records.study.requirements}
+    tol, reqs = records.tolerance, {r.key: r for r in records.study.requirements}
     outputs = tolerance_outputs(records)
     fig, axes = _grid(len(outputs), 3)
     for name, ax in zip(outputs, axes):
-        prob = tol.summary["requirements"].get(name, {}).get("p")
+        prob = tol.summary["requirements"][reqs[name].output]["p"] if name in reqs else None
         plot_histogram(name, tol.histograms[name], tol.summary["outputs"][name], reqs.get(name), prob,
                        records.summary.get(name), ax=ax)
     fig.suptitle(f"Monte Carlo outputs, {tol.summary['samples']} samples, worst case over "

@@ -18,6 +18,7 @@ from pathlib import Path
 import pandas as pd
 
 from topomod.study.report.figures import output_label, tolerance_outputs
+from topomod.study.studyfile.tolerances import SENSED_OUTPUTS, TORQUE_SENSES
 from topomod.study.tolerance.allocation import XTOL_REL as ALLOCATION_XTOL
 from topomod.study.report.numbers import estimate, num, se_mean, se_proportion, se_quantile, se_sd, toml_value
 
@@ -30,7 +31,7 @@ WIDTH_SOURCES = {"seed": "SPEC section 5 typical column"}
 _METHODS = {"mc": "plain Monte Carlo (one seeded stream per chunk)",
             "qmc": "quasi Monte Carlo (one scrambled Sobol sequence)"}
 _PER = {"pin": "each pin its own", "tooth": "each tooth its own", "all": "one value for the stage"}
-_SPECS = {"arcmin": ".4f", "um": ".3f", "N": ".2f", "MPa": ".1f", "-": ".2f"}
+_SPECS = {"arcmin": ".4f", "um": ".3f", "N": ".2f", "MPa": ".1f", "N*m/arcmin": ".1f", "-": ".2f"}
 
 
 def _spec(output: str) -> str:
@@ -64,7 +65,10 @@ def _proportion(record) -> tuple:
 
 
 def _limit(req) -> str:
-    return f"{'<=' if req.sense == 'max' else '>='} {req.limit:g}"
+    """The limit of a requirement, with the torque sense it reads for an output of one value per sense."""
+    sense = "" if req.output not in SENSED_OUTPUTS else \
+        f" ({'worse of both senses' if req.torque_sense == TORQUE_SENSES[0] else req.torque_sense})"
+    return f"{'<=' if req.sense == 'max' else '>='} {req.limit:g}{sense}"
 
 
 def _sources(st) -> str:
@@ -203,7 +207,7 @@ def _as_ground_blocks(rec) -> list:
 
 
 def _distribution_blocks(rec) -> list:
-    s, reqs = rec.tolerance.summary, {r.output: r for r in rec.study.requirements}
+    s, reqs = rec.tolerance.summary, {r.key: r for r in rec.study.requirements}
     out = s["outputs"]
     rows = []
     for name, o in out.items():
@@ -225,8 +229,10 @@ def _distribution_blocks(rec) -> list:
               f"left out). Percentiles 'exact' are numpy's linear interpolation of every value; 'histogram' ones "
               f"come from the streaming histogram, within the stated bin width. 'nominal' is the design without "
               f"errors at psi = 0 with the '{rec.study.options.clearance_model}' clearance model (Key results), "
-              f"not a worst case over phases. The figure below shows the distributions with the "
-              f"requirement limits."),
+              f"not a worst case over phases. The loads and the torsional stiffness are solved for both senses of "
+              f"torque: '_clockwise' (+T_c, right flank) and '_counterclockwise' (-T_c, left flank) each over the "
+              f"phases, the unsuffixed output the worse of the two (a requirement reads it unless it names a sense). "
+              f"The figure below shows the distributions with the requirement limits."),
         ("table", ["output", "unit", "requirement", "nominal", "mean", "sd", "p01", "p50", "p99", "n",
                    "percentiles"], rows),
         ("figure", "tolerance_histograms.png"),

@@ -16,7 +16,9 @@ Study-file tables (units in the key names, SPEC section 5 for the meanings):
   sensitivity group.
 ``[requirements]`` ``OUTPUT = { max = X }`` or ``{ min = X }`` with OUTPUT a key of
   ``topomod evaluate --json`` (:data:`REQUIREMENT_OUTPUTS`); optional ``target = p``, the
-  allowed violation probability for the allocation (default ``[allocation] target``).
+  allowed violation probability for the allocation (default ``[allocation] target``), and for an output of
+  one value per torque sense (:data:`SENSED_OUTPUTS`: the loads, the torsional stiffness) ``torque_sense =
+  "worse" | "clockwise" | "counterclockwise"``, the sense it reads (default the worse of the two).
 
 Every sample draws its uniform numbers u in [0, 1)^D from a plain or scrambled-Sobol
 stream; :meth:`ToleranceModel.errors` turns them into model inputs through the
@@ -35,11 +37,12 @@ import numpy as np
 
 from topomod.model.deviations import Deviations
 from topomod.model.errors import ModelInputError
-from topomod.model.units import ARCMIN_PER_RAD, RAD_PER_ARCMIN, RAD_PER_ARCSEC, RAD_PER_DEG
+from topomod.model.stage import SENSE_NAMES, SENSE_SUFFIXES
+from topomod.model.units import ARCMIN_PER_RAD, NM_PER_NMM, RAD_PER_ARCMIN, RAD_PER_ARCSEC, RAD_PER_DEG
 from topomod.study.studyfile.asground import GROUP as ASGROUND_GROUP, NAME as ASGROUND_NAME
 
-__all__ = ["ERRORS", "UNITS", "MAX_ERROR", "REQUIREMENT_OUTPUTS", "Tolerance", "Requirement", "ToleranceModel",
-           "parse_tolerances", "parse_requirements"]
+__all__ = ["ERRORS", "UNITS", "MAX_ERROR", "MC_OUTPUTS", "SENSED_OUTPUTS", "REQUIREMENT_OUTPUTS", "TORQUE_SENSES",
+           "Tolerance", "Requirement", "ToleranceModel", "parse_tolerances", "parse_requirements"]
 
 
 class ToleranceError(ModelInputError):
@@ -78,18 +81,43 @@ ERRORS = {
     "working_segment": ("angle", ("all",), "all", 2, (0.0, math.pi)),  # start and end, independent
 }
 
-#: Outputs a requirement may name: JSON key -> (worst case over crank phases, factor from internal units).
-REQUIREMENT_OUTPUTS = {
+#: The torque senses a requirement may read (``torque_sense``), the first the default: the worse of the two.
+TORQUE_SENSES = ("worse", *SENSE_NAMES)
+
+_N_MM_PER_RAD_TO_NM_PER_ARCMIN = NM_PER_NMM * RAD_PER_ARCMIN  # a torsional stiffness at the edge
+
+
+#: Outputs of one value per torque sense: (JSON name stem, unit suffix, worst case over crank phases, key of
+#: topomod.model.evaluate.stage_outputs for the clockwise sense, factor from internal units).
+_PER_SENSE = (("teeth_in_contact", "", "min", "teeth_in_contact", 1.0),
+              ("max_contact_force", "_N", "max", "max_contact_force", 1.0),
+              ("max_pin_force", "_N", "max", "max_pin_force", 1.0),
+              ("max_contact_stress", "_MPa", "max", "max_contact_stress", 1.0),
+              ("torsional_stiffness", "_Nm_per_arcmin", "min", "torsional_stiffness", _N_MM_PER_RAD_TO_NM_PER_ARCMIN))
+
+#: The outputs of one value per torque sense: the name of the worse of the two (the key of ``topomod evaluate
+#: --json``) -> the names of its (clockwise, counterclockwise) values, stem_SENSE_unit.
+SENSED_OUTPUTS = {stem + unit: tuple(f"{stem}_{name}{unit}" for name in SENSE_NAMES) for stem, unit, *_ in _PER_SENSE}
+
+#: Outputs of every Monte Carlo sample: JSON name -> (worst case over crank phases, key of
+#: topomod.model.evaluate.stage_outputs, factor from internal units); the worse of the two senses of an output of
+#: :data:`SENSED_OUTPUTS` has the key None (the Monte Carlo takes it from the two senses' worst cases).
+MC_OUTPUTS = {
     "dead_band_arcmin": ("max", "dead_band", ARCMIN_PER_RAD),
     "backlash_arcmin": ("max", "backlash", ARCMIN_PER_RAD),
     "lost_motion_arcmin": ("max", "lost_motion", ARCMIN_PER_RAD),
     "free_angle_per_side_arcmin": ("max", "free_angle_right", ARCMIN_PER_RAD),
     "free_angle_left_arcmin": ("max", "free_angle_left", ARCMIN_PER_RAD),
-    "teeth_in_contact": ("min", "teeth_in_contact", 1.0),
-    "max_contact_force_N": ("max", "max_contact_force", 1.0),
-    "max_pin_force_N": ("max", "max_pin_force", 1.0),
-    "max_contact_stress_MPa": ("max", "max_contact_stress", 1.0),
+    **{name: entry for stem, unit, worst, key, factor in _PER_SENSE
+       for name, entry in zip((stem + unit, *SENSED_OUTPUTS[stem + unit]),
+                              ((worst, None, factor), *((worst, key + suffix, factor) for suffix in SENSE_SUFFIXES)))},
 }
+
+#: Outputs a requirement may name (the keys of ``topomod evaluate --json`` the Monte Carlo evaluates): an output
+#: of one value per torque sense by the name of the worse of the two, the sense chosen by ``torque_sense``.
+REQUIREMENT_OUTPUTS = {name: v for name, v in MC_OUTPUTS.items()
+                       if not any(name in pair for pair in SENSED_OUTPUTS.values())}
+
 DISTRIBUTIONS = ("normal", "uniform", "truncnormal")
 _BOUND_TEXT = {"length": "1 mm", "angle": "1 degree", "per_rad": "100 per rad"}
 
@@ -146,12 +174,22 @@ class Tolerance:
 
 @dataclass(frozen=True)
 class Requirement:
-    """An output limit: ``output`` (JSON key) must stay <= ``limit`` (max) or >= (min)."""
+    """An output limit: ``output`` (JSON key) must stay <= ``limit`` (max) or >= (min); an output of one value per
+    torque sense is read in the sense ``torque_sense`` (:data:`TORQUE_SENSES`; 'worse': the worse of the two)."""
 
     output: str
     sense: str
     limit: float
     target: float | None
+    torque_sense: str | None = None
+    """For an output of :data:`SENSED_OUTPUTS` the sense it reads (:data:`TORQUE_SENSES`), else None."""
+
+    @property
+    def key(self) -> str:
+        """The Monte Carlo output (:data:`MC_OUTPUTS`) the requirement reads."""
+        if self.torque_sense in (None, TORQUE_SENSES[0]):
+            return self.output
+        return SENSED_OUTPUTS[self.output][SENSE_NAMES.index(self.torque_sense)]
 
     def violated(self, values: np.ndarray) -> np.ndarray:
         """Violation flags of output values; NaN (no result: interference) always violates."""
@@ -271,16 +309,24 @@ def parse_requirements(raw, where: str, default_target=None) -> tuple[Requiremen
         if name not in REQUIREMENT_OUTPUTS:
             _fail(f"unknown requirement [requirements] {name} in {where}: the model cannot evaluate it"
                   f"{_suggest(name, REQUIREMENT_OUTPUTS)}; allowed: {', '.join(REQUIREMENT_OUTPUTS)}")
-        if not isinstance(spec, dict) or len(set(spec) & {"max", "min"}) != 1 or set(spec) - {"max", "min", "target"}:
-            _fail(f"[requirements] {name} = {spec!r} in {where}: allowed: {{ max = X }} or {{ min = X }}, "
-                  f"optional target = probability")
+        if (not isinstance(spec, dict) or len(set(spec) & {"max", "min"}) != 1
+                or set(spec) - {"max", "min", "target", "torque_sense"}):
+            _fail(f"[requirements] {name} = {_shown(spec)} in {where}: allowed: {{ max = X }} or {{ min = X }}, "
+                  f"optional target = probability and torque_sense = {' | '.join(map(repr, TORQUE_SENSES))}")
         sense = "max" if "max" in spec else "min"
         limit, target = spec[sense], spec.get("target", default_target)
         if isinstance(limit, bool) or not isinstance(limit, (int, float)) or not math.isfinite(limit):
             _fail(f"[requirements] {name} {sense} = {limit!r} in {where} must be a finite number")
         if target is not None and not (isinstance(target, (int, float)) and 0 < target < 1):
             _fail(f"[requirements] {name} target = {target!r} in {where}; allowed: 0 < target < 1")
-        out.append(Requirement(name, sense, float(limit), None if target is None else float(target)))
+        torque = spec.get("torque_sense", TORQUE_SENSES[0] if name in SENSED_OUTPUTS else None)
+        if "torque_sense" in spec and name not in SENSED_OUTPUTS:
+            _fail(f"[requirements] {name} torque_sense = {torque!r} in {where}: {name} has one value for both senses "
+                  f"of torque; torque_sense is allowed for {', '.join(SENSED_OUTPUTS)}")
+        if name in SENSED_OUTPUTS and torque not in TORQUE_SENSES:
+            _fail(f"[requirements] {name} torque_sense = {_shown(torque)} in {where} is not known; allowed: "
+                  f"{', '.join(TORQUE_SENSES)}{_suggest(str(torque), TORQUE_SENSES)}")
+        out.append(Requirement(name, sense, float(limit), None if target is None else float(target), torque))
     return tuple(out)
 
 

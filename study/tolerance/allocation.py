@@ -169,8 +169,8 @@ def allocate(study, *, seed: int = 0, executor=None, progress=None) -> Allocatio
     u = _draws(study, opts.samples, seed)
     targets = np.array([r.target if r.target is not None else opts.target for r in reqs])
     centre = _centre(study, verify_phases)
-    nominal = tuple(float(centre[r.output][0]) for r in reqs)
-    nominal_violated = tuple(r.output for r in reqs if r.violated(centre[r.output])[0])
+    nominal = tuple(float(centre[r.key][0]) for r in reqs)
+    nominal_violated = tuple(r.output for r in reqs if r.violated(centre[r.key])[0])
     cache = {}
     ticking = {"stage": None}  # the optimisation stage while COBYLA runs: one tick per new evaluation
 
@@ -179,7 +179,7 @@ def allocate(study, *, seed: int = 0, executor=None, progress=None) -> Allocatio
         if key not in cache:
             scales = dict(zip(names, np.exp(x)))
             out = evaluate_draws(study, u, phases, scales)
-            soft = np.array([_violation_soft(out[r.output], r, opts.smoothing).mean() for r in reqs])
+            soft = np.array([_violation_soft(out[r.key], r, opts.smoothing).mean() for r in reqs])
             cache[key] = wilson_upper(soft, u.shape[0]) - targets
             if ticking["stage"] is not None:
                 ticking["stage"].update()
@@ -232,7 +232,7 @@ def allocate(study, *, seed: int = 0, executor=None, progress=None) -> Allocatio
     with progress.stage("allocation: verification", verify, unit="samples") as stage:
         for result in chunks:
             for j, r in enumerate(reqs):
-                counts[j] += np.sum(r.violated(result[r.output]))
+                counts[j] += np.sum(r.violated(result[r.key]))
             seen += result["interference"].size
             stage.update(result["interference"].size)
     verified = counts / seen

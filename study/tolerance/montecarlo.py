@@ -23,15 +23,16 @@ from topomod import streams
 from topomod.model.stage import stage_arguments
 from topomod.model.evaluate import stage_outputs
 
-from topomod.study.studyfile.tolerances import REQUIREMENT_OUTPUTS
+from topomod.study.studyfile.tolerances import MC_OUTPUTS, SENSED_OUTPUTS
 
 __all__ = ["CHUNK", "crank_phases", "ChunkSpec", "draws", "evaluate_draws", "run_chunk", "OUTPUT_NAMES"]
 
 #: Samples per chunk (a power of two: Sobol segments stay balanced).
 CHUNK = 4096
 
-#: Outputs of every sample, in the units of ``topomod evaluate --json``.
-OUTPUT_NAMES = tuple(REQUIREMENT_OUTPUTS)
+#: Outputs of every sample, in the units of ``topomod evaluate --json`` (the loads and the torsional stiffness per
+#: torque sense and the worse of the two: topomod.study.studyfile.tolerances.MC_OUTPUTS).
+OUTPUT_NAMES = tuple(MC_OUTPUTS)
 
 
 def crank_phases(pins: int, teeth: int, count: int, tooth_errors: bool) -> np.ndarray:
@@ -92,9 +93,11 @@ def model_for(study, requested=None) -> str:
 
 
 def evaluate_draws(study, u: np.ndarray, phases: np.ndarray, scales=None, clearance_model=None) -> dict:
-    """Worst case over the crank phases of every sample's outputs, ``(n,)`` each, JSON units.
+    """Worst case over the crank phases of every sample's outputs, ``(n,)`` each, JSON units (:data:`OUTPUT_NAMES`).
 
-    Interference at any phase makes the sample interfering: its load outputs are NaN.
+    An output of one value per torque sense is reduced over the phases sense by sense; the worse of the two senses
+    is then the worse of the two worst cases (the worst over phases and senses).  Interference at any phase makes
+    the sample interfering: its load outputs are NaN.
     """
     tol = study.tolerances
     dev, mod, crank_clearance = tol.errors(u, study, scales)
@@ -103,16 +106,22 @@ def evaluate_draws(study, u: np.ndarray, phases: np.ndarray, scales=None, cleara
     out = stage_outputs(
         take_rows(study.gear, rows, n), study.material, take_rows(mod, rows, n),
         deviations=take_rows(dev, rows, n), phase=np.tile(phases, n),
+        rated_output_torque=study.load.rated_output_torque, disc_share=study.load.disc_share,
         **stage_arguments(study.load, study.options,
                           crank_bearing_clearance=np.repeat(np.broadcast_to(crank_clearance, (n,)), k),
                           clearance_model=model_for(study, clearance_model)))
     result = {}
     interference = out["interference"].reshape(n, k).any(axis=1)
-    for name, (worst, key, factor) in REQUIREMENT_OUTPUTS.items():
+    for name, (worst, key, factor) in MC_OUTPUTS.items():
+        if key is None:
+            continue
         values = out[key].reshape(n, k) * factor
         with np.errstate(invalid="ignore"):
             reduced = np.max(values, axis=1) if worst == "max" else np.min(values, axis=1)
         result[name] = np.where(interference, np.nan, reduced)
+    for name, senses in SENSED_OUTPUTS.items():
+        pick = np.maximum if MC_OUTPUTS[name][0] == "max" else np.minimum
+        result[name] = pick(*(result[s] for s in senses))
     result["interference"] = interference
     result["converged"] = out["converged"].reshape(n, k).all(axis=1)
     return result

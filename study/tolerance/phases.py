@@ -24,7 +24,7 @@ import pandas as pd
 
 from topomod import streams
 from topomod.progress import reporter
-from topomod.study.studyfile.tolerances import REQUIREMENT_OUTPUTS
+from topomod.study.studyfile.tolerances import MC_OUTPUTS
 
 from .montecarlo import crank_phases, evaluate_draws
 
@@ -63,7 +63,7 @@ def phase_policy(study, *, samples: int = POLICY_SAMPLES, counts=PHASE_COUNTS, s
             parts = [evaluate_draws(study, u[i:i + per_call], psi) for i in range(0, samples, per_call)]
             out = {name: np.concatenate([p[name] for p in parts]) for name in parts[0]}
             rows += _mean_rows(out, k)
-            flags[k] = {f"P({r.output} violated)": r.violated(out[r.output]) for r in study.requirements}
+            flags[k] = {f"P({r.output} violated)": r.violated(out[r.key]) for r in study.requirements}
             flags[k]["P(interference)"] = out["interference"]
             stage.update()
     last = flags[counts[-1]]
@@ -79,7 +79,7 @@ def phase_policy(study, *, samples: int = POLICY_SAMPLES, counts=PHASE_COUNTS, s
 
 def _mean_rows(out: dict, k: int) -> list[dict]:
     rows = []
-    for name in REQUIREMENT_OUTPUTS:
+    for name in MC_OUTPUTS:
         values = out[name][np.isfinite(out[name])]
         m = values.size
         rows.append(dict(phases=k, quantity=name, kind="mean", estimate=float(values.mean()) if m else math.nan,

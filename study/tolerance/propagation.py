@@ -55,7 +55,7 @@ class ToleranceResult:
 
 
 def _violations(study, chunk):
-    flags = {r.output: r.violated(chunk[r.output]) for r in study.requirements}
+    flags = {r.output: r.violated(chunk[r.key]) for r in study.requirements}
     flags["interference"] = chunk["interference"]
     return flags
 
@@ -108,7 +108,8 @@ def run_tolerance(study, *, samples: int, method: str = "mc", phases: int = 8, s
                                           "p99", "exact_percentiles", "resolution") if k in s}
                for name, s in record["outputs"].items()}
     violations = record["violations"]
-    requirements = {r.output: {"sense": r.sense, "limit": r.limit, **violations[r.output]}
+    requirements = {r.output: {"sense": r.sense, "limit": r.limit, "torque_sense": r.torque_sense, "reads": r.key,
+                               **violations[r.output]}
                     for r in study.requirements}
     summary = {
         "study": study.name, "method": method, "seed": seed, "samples_requested": requested,

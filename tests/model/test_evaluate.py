@@ -261,3 +261,33 @@ def test_torsional_stiffness_is_nan_where_the_disc_interferes(seed):
     rated, band = torsional_stiffness(seed.gear, seed.material, clr, rated_output_torque=RATED, disc_share=0.55,
                                       band=0.03, hertz="corrected", approach="puttock-thwaite")
     assert np.all(np.isfinite(rated[0])) and np.all(np.isnan(rated[1])) and np.all(np.isnan(band[1]))
+
+
+@pytest.mark.parametrize("model", ["consistent", "exact"])
+def test_the_two_senses_mirror_each_other_on_a_symmetric_design(seed, model):
+    """Issue 12 item 4: stage_outputs solves both senses.  A design without per-pin errors is symmetric about the
+    eccentric axis (the left flank is the mirror of the right, SPEC section 2), and the pins at crank phase psi are
+    the mirror of those at -psi: so the counterclockwise loads at psi are the clockwise ones at -psi (an analytic
+    symmetry, 1e-9 relative; teeth in contact exactly), and at psi = 0 the two senses are equal.  Random
+    modifications and phases, with enough clearance spread that the senses differ at one phase."""
+    from topomod.model.evaluate import SENSE_SUFFIXES, stage_outputs
+
+    rng = np.random.default_rng(12)
+    size = 64 if model == "consistent" else 12
+    relief = Relief(working_segment=(math.radians(30.0), math.radians(135.0)), root_clearance=rng.uniform(0, 0.05, size),
+                    tip_clearance=rng.uniform(0, 0.05, size), exponent=7.0710678)
+    mod = Modification(rotation=rng.uniform(1e-4, 3e-4, size), equidistant=rng.uniform(0.0, 0.005, size),
+                       shift=rng.uniform(-0.005, 0.0, size), relief=relief)
+    psi = rng.uniform(0.0, 2 * np.pi / 40, size)
+    psi[:4] = 0.0
+    kw = dict(disc_torque=seed.disc_torque, band_torque=seed.band_torque, clearance_model=model,
+              rated_output_torque=418.18e3, disc_share=0.55)
+    here, mirror = (stage_outputs(seed.gear, seed.material, mod, phase=p, **kw) for p in (psi, -psi))
+    cw, ccw = SENSE_SUFFIXES
+    for name in ("max_contact_force", "max_pin_force", "max_contact_stress", "torsional_stiffness"):
+        np.testing.assert_allclose(here[name + ccw], mirror[name + cw], rtol=1e-9, err_msg=name)
+        np.testing.assert_allclose(here[name + ccw][:4], here[name + cw][:4], rtol=1e-9, err_msg=name)
+    assert np.array_equal(here["teeth_in_contact" + ccw], mirror["teeth_in_contact" + cw])
+    assert not here["interference"].any() and here["converged"].all()
+    # not vacuous: away from psi = 0 the two senses of one phase differ
+    assert np.mean(np.abs(here["max_contact_force" + ccw] / here["max_contact_force"] - 1)[4:] > 1e-6) > 0.5

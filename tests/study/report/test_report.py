@@ -467,7 +467,11 @@ def test_tolerance_sections_follow_the_records(records):
     for r in records.study.requirements:  # MC and QMC side by side
         a, b = mc["requirements"][r.output], qmc["requirements"][r.output]
         sign = "\\<=" if r.sense == "max" else ">="
-        cells = _cells(text, r.output, f"{sign} {r.limit:g}", width=8)
+        # the loads: the torque sense the requirement reads (the seed's: the worse of the two, by default)
+        sense = {"worse": " (worse of both senses)"}.get(r.torque_sense, f" ({r.torque_sense})") \
+            if r.output in ("teeth_in_contact", "max_contact_force_N", "max_pin_force_N", "max_contact_stress_MPa",
+                            "torsional_stiffness_Nm_per_arcmin") else ""
+        cells = _cells(text, r.output, f"{sign} {r.limit:g}{sense}", width=8)
         assert cells[2] == f"{a['violations']} / {a['samples']}" and cells[5] == f"{b['violations']} / {b['samples']}"
         assert _shows(cells[3], a["p"], 100.0) and _shows_interval(cells[4], a["interval"]), r.output
         assert _shows(cells[6], b["p"], 100.0) and _shows_interval(cells[7], b["interval"]), r.output

@@ -213,6 +213,8 @@ def test_infeasible_allocation_exits_3_and_names_the_binding_requirement(tmp_pat
     ("tolerances.pin_radius.tolerance_um=-1", "negative width"),
     ("tolerances.pin_radial_position.min_um=6.0", "must be < max"),
     ("requirements.efficiency={ max = 1 }", "the model cannot evaluate it"),
+    ('requirements.teeth_in_contact={ min = 5, torque_sense = "both" }', "torque_sense = 'both'"),
+    ('requirements.backlash_arcmin={ max = 2.8, torque_sense = "clockwise" }', "one value for both senses"),
     ("tolerances.pin_radius.per=tooth", "per = 'tooth'"),
     ("tolerances.eccentricity.tolerance_mils=1", "unknown key"),
 ])

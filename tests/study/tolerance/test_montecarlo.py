@@ -1,0 +1,145 @@
+"""The Monte Carlo forward model per sample (study/tolerance/montecarlo.py): both senses of torque and the torsional
+stiffness (issue 12 items 3 and 4), checked against the per-pin results of evaluate_stage on the same samples,
+reduced here without the Monte Carlo's reduction code."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from topomod.model.deviations import first_order_gap
+from topomod.model.evaluate import evaluate_stage, flank_windup
+from topomod.model.stage import stage_arguments
+from topomod.study.studyfile.schema import load_study, load_study_text
+from topomod.model.errors import ModelInputError
+from topomod.study.studyfile.tolerances import SENSED_OUTPUTS
+from topomod.study.tolerance.montecarlo import OUTPUT_NAMES, crank_phases, evaluate_draws, run_chunk
+from topomod.study.tolerance.propagation import run_tolerance
+
+SEED = Path(__file__).resolve().parents[3] / "study" / "seed.toml"
+#: N*mm/rad -> N*m/arcmin, written out (1e-3 N*m per N*mm, pi/(180*60) rad per arcmin).
+TO_NM_PER_ARCMIN = 1e-3 * math.pi / (180.0 * 60.0)
+
+
+@pytest.fixture(scope="module")
+def seed_study():
+    return load_study(SEED)
+
+
+def test_the_centre_design_gives_equal_senses(seed_study):
+    """Every error at the centre of its distribution (common to all pins: symmetric about the eccentric axis) and
+    phases at the fractions (k + 1/2)/K of their mesh periods, a set symmetric under f -> 1 - f: the worst case of
+    the counterclockwise sense over the phases is that of the clockwise one (the left flank at f is the mirror of
+    the right at 1 - f).  An analytic symmetry: 1e-9 relative, teeth in contact exactly."""
+    study = seed_study
+    psi = crank_phases(study.gear.pins, study.gear.teeth, 8, True)
+    out = evaluate_draws(study, np.full((1, study.tolerances.dimension), 0.5), psi,
+                         {name: 0.0 for name in study.tolerances.layout})
+    for name, (cw, ccw) in SENSED_OUTPUTS.items():
+        assert np.isfinite(out[cw]).all(), name
+        np.testing.assert_allclose(out[ccw], out[cw], rtol=1e-9, atol=0, err_msg=name)
+        np.testing.assert_allclose(out[name], out[cw], rtol=1e-9, atol=0, err_msg=name)
+    assert out["teeth_in_contact_clockwise"] == out["teeth_in_contact_counterclockwise"]
+
+
+def _reference(study, u, psi):
+    """Per sample and sense the worst case over the phases ``psi`` of the loads and the stiffness, from
+    evaluate_stage's per-pin arrays (one call per phase) and flank_windup, reduced here."""
+    dev, mod, crank = study.tolerances.errors(u, study)
+    load = study.load
+    args = stage_arguments(load, study.options, crank_bearing_clearance=crank, clearance_model="consistent")
+    low, high = 0.5 * load.rated_output_torque, load.rated_output_torque
+    per_phase = []
+    for p in psi:
+        res = evaluate_stage(study.gear, study.material, mod, phase=p, extra_gap=first_order_gap(study.gear, dev, p),
+                             **args)
+        rows = {}
+        for sense, result in ((1, res.load), (-1, res.load_negative)):
+            windup = [flank_windup(study.gear, study.material, res.clearance, t * load.disc_share, sense,
+                                   hertz=study.options.hertz, approach=study.options.approach) for t in (low, high)]
+            rows[sense] = dict(teeth=result.contact.sum(axis=-1).astype(float), force=result.reference_force,
+                               pin=result.forces.max(axis=-1),
+                               stress=np.where(result.contact, result.stress, 0.0).max(axis=-1),
+                               stiffness=(high - low) / (windup[1] - windup[0]) * TO_NM_PER_ARCMIN)
+        per_phase.append((res.interference, rows))
+    bad = np.any([b for b, _ in per_phase], axis=0)
+    worst = {"teeth": np.min, "force": np.max, "pin": np.max, "stress": np.max, "stiffness": np.min}
+    return bad, {(sense, q): np.where(bad, np.nan, f([rows[sense][q] for _, rows in per_phase], axis=0))
+                 for sense in (1, -1) for q, f in worst.items()}
+
+
+def test_per_sense_outputs_equal_evaluate_stage_on_the_same_samples(seed_study):
+    """The seed's per-pin and per-tooth errors break the symmetry: the two senses differ sample by sample.  Each
+    sense's worst case over K = 4 phases, and the worse of the two, against the reference above (1e-12 relative;
+    teeth in contact exactly; NaN for the same interfering samples)."""
+    study = seed_study
+    u = np.random.default_rng(7).random((48, study.tolerances.dimension))
+    psi = crank_phases(study.gear.pins, study.gear.teeth, 4, True)
+    out = evaluate_draws(study, u, psi)
+    bad, ref = _reference(study, u, psi)
+    assert np.array_equal(out["interference"], bad)
+    names = {"teeth": "teeth_in_contact", "force": "max_contact_force_N", "pin": "max_pin_force_N",
+             "stress": "max_contact_stress_MPa", "stiffness": "torsional_stiffness_Nm_per_arcmin"}
+    for q, name in names.items():
+        for sense, key in zip((1, -1), SENSED_OUTPUTS[name]):
+            np.testing.assert_allclose(out[key], ref[sense, q], rtol=1e-12, atol=0, err_msg=key)
+        pick = np.fmin if q in ("teeth", "stiffness") else np.fmax
+        np.testing.assert_allclose(out[name], np.where(bad, np.nan, pick(ref[1, q], ref[-1, q])), rtol=1e-12,
+                                   err_msg=name)
+    ok = ~bad
+    assert ok.sum() >= 40
+    # the senses differ: in the stress of nearly every sample, in the teeth in contact of some
+    cw, ccw = SENSED_OUTPUTS["max_contact_stress_MPa"]
+    assert np.mean(np.abs(out[ccw][ok] / out[cw][ok] - 1) > 1e-3) > 0.8
+    cw, ccw = SENSED_OUTPUTS["teeth_in_contact"]
+    assert np.any(out[ccw][ok] != out[cw][ok])
+
+
+def test_a_requirement_reads_the_sense_it_names(seed_study):
+    """teeth_in_contact read counterclockwise, the stress clockwise, the pin force the worse of the two: each
+    requirement's violation count is that of its own output on the run's samples (recomputed from the chunk's
+    per-sample outputs), and differs from what another sense would give (so the check can fail)."""
+    text = SEED.read_text().split("[requirements]")[0] + """
+[requirements]
+teeth_in_contact = { min = 7, torque_sense = "counterclockwise" }
+max_contact_stress_MPa = { max = 1250.0, torque_sense = "clockwise" }
+max_pin_force_N = { max = 1100.0 }
+torsional_stiffness_Nm_per_arcmin = { min = 2500.0, torque_sense = "worse" }
+""" + "[monte_carlo]" + SEED.read_text().split("[monte_carlo]")[1]
+    study = load_study_text(text, name="senses", base=SEED.parent)
+    assert [r.key for r in study.requirements] == ["teeth_in_contact_counterclockwise",
+                                                   "max_contact_stress_clockwise_MPa", "max_pin_force_N",
+                                                   "torsional_stiffness_Nm_per_arcmin"]
+    result = run_tolerance(study, samples=512, phases=2, seed=5, sobol=False)
+    from topomod.study.tolerance.montecarlo import ChunkSpec
+    psi = crank_phases(study.gear.pins, study.gear.teeth, 2, True)
+    chunk = run_chunk(ChunkSpec(study=study, method="mc", seed=5, phases=psi, samples=512), 0)
+    s = result.summary
+    assert set(OUTPUT_NAMES) <= set(s["outputs"])
+
+    def count(name, limit, sense):
+        v = chunk[name]
+        return int(np.sum(np.isnan(v) | ((v < limit) if sense == "min" else (v > limit))))
+
+    for r in study.requirements:
+        record = s["requirements"][r.output]
+        assert record["torque_sense"] == r.torque_sense and record["reads"] == r.key
+        assert record["violations"] == count(r.key, r.limit, r.sense), r.output
+        others = {count(k, r.limit, r.sense) for k in (r.output, *SENSED_OUTPUTS[r.output]) if k != r.key}
+        assert record["violations"] not in others, r.output
+
+
+@pytest.mark.parametrize("entry, fragment", [
+    ('backlash_arcmin = { max = 2.8, torque_sense = "clockwise" }', "has one value for both senses"),
+    ('teeth_in_contact = { min = 5, torque_sense = "both" }', "torque_sense = 'both'"),
+    ('teeth_in_contact = { min = 5, torque_sense = "clockwize" }', "did you mean clockwise"),
+    ('teeth_in_contact = { min = 5, torque_sense = 1 }', "torque_sense = 1"),
+])
+def test_a_bad_torque_sense_is_refused_in_one_line(entry, fragment):
+    text = SEED.read_text().split("[requirements]")[0] + "[requirements]\n" + entry + "\n"
+    with pytest.raises(ModelInputError, match="torque_sense") as info:
+        load_study_text(text, name="bad")
+    assert fragment in str(info.value) and "\n" not in str(info.value)
