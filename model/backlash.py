@@ -44,11 +44,13 @@ def torque_angle(torque, free_angle, windup_pos, windup_neg, play) -> np.ndarray
     """theta(T) = sign(T)*(theta_sense + beta_el(|T|) + u/R_k) [rad].
 
     ``torque`` ``(N,)`` disc torques [N*mm]; ``windup_pos``/``windup_neg`` ``(N,)``
-    the elastic wind-up of the right/left flank at |T| [rad]; ``free_angle`` ``(2,)``.
+    the elastic wind-up of the right/left flank at |T| [rad]; ``free_angle`` ``(2,)``.  Or a batch of designs at
+    one torque each: ``torque``, the wind-ups and ``play`` ``()`` or ``(S,)``, ``free_angle`` ``(S, 2)``.
     """
     torque = np.asarray(torque, float)
-    pos = free_angle[0] + windup_pos + play
-    neg = free_angle[1] + windup_neg + play
+    free_angle = np.asarray(free_angle)
+    pos = free_angle[..., 0] + windup_pos + play
+    neg = free_angle[..., 1] + windup_neg + play
     return np.where(torque > 0, pos, np.where(torque < 0, -neg, 0.0))
 
 

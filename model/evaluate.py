@@ -208,11 +208,14 @@ def evaluate_stage(gear: Gear, material: Material, mod: Modification, *, disc_to
 
 
 #: Scalar outputs of :func:`stage_outputs`, internal units (rad, N, MPa, count, N*mm/rad): the load outputs of the
-#: clockwise sense (+T_c, right flank) unsuffixed, those of the counterclockwise one with ``_counterclockwise``;
-#: the torsional stiffness only when the rated output torque and the disc share are given.
+#: clockwise sense (+T_c, right flank) unsuffixed, those of the counterclockwise one with ``_counterclockwise``
+#: (``output_angle``: the loaded output angle theta(+-T_c) of the torque-angle curve at this phase, negative for
+#: the counterclockwise sense); the torsional stiffness only when the rated output torque and the disc share are
+#: given.
 OUTPUTS = ("free_angle_right", "free_angle_left", "dead_band", "backlash", "lost_motion",
            *(name + suffix for suffix in SENSE_SUFFIXES
-             for name in ("teeth_in_contact", "max_contact_force", "max_pin_force", "max_contact_stress")),
+             for name in ("teeth_in_contact", "max_contact_force", "max_pin_force", "max_contact_stress",
+                          "output_angle")),
            "interference", "converged",
            *("torsional_stiffness" + suffix for suffix in SENSE_SUFFIXES))
 
@@ -263,6 +266,11 @@ def _stage(gear: Gear, material: Material, mod: Modification, *, per_pin: bool, 
                 "max_contact_force" + suffix: load.reference_force,
                 "max_pin_force" + suffix: np.where(bad, np.nan, load.max_pin_force),
                 "max_contact_stress" + suffix: load.max_stress}
+    # the loaded output angle of each sense at this phase, s*(theta_s + beta_el,s(T_c)) + series play (SPEC section 4;
+    # the series of the transmission error, topomod.model.transmission), beta_el = delta_max(T_c)/r'_c of the load
+    elastic = [load.max_deformation / np.asarray(gear.pitch_radius) for load in loads]
+    for suffix, s in zip(SENSE_SUFFIXES, SENSES):
+        out["output_angle" + suffix] = bl.torque_angle(s * np.asarray(disc_torque), clr.free_angle, *elastic, play)
     out |= {"interference": bad, "converged": clr.converged & loads[0].converged & loads[1].converged}
     if rated_output_torque is not None:
         for suffix, s in zip(SENSE_SUFFIXES, SENSES):

@@ -316,8 +316,10 @@ _LABELS = {"dead_band_arcmin": "dead band", "backlash_arcmin": "backlash", "lost
            "free_angle_per_side_arcmin": "free angle, right flank", "free_angle_left_arcmin": "free angle, left flank",
            "teeth_in_contact": "teeth in contact", "max_contact_force_N": "F_max (reference force at r'_c)",
            "max_pin_force_N": "largest pin force max F_i", "max_contact_stress_MPa": "max contact stress",
-           "torsional_stiffness_Nm_per_arcmin": "torsional stiffness (50-100 % rated)"}
-_UNITS = (("_Nm_per_arcmin", "N*m/arcmin"), ("_arcmin", "arcmin"), ("_MPa", "MPa"), ("_um", "um"), ("_N", "N"))
+           "torsional_stiffness_Nm_per_arcmin": "torsional stiffness (50-100 % rated)",
+           "transmission_error_arcsec": "transmission error at T_c (peak-to-peak over the K phases)"}
+_UNITS = (("_Nm_per_arcmin", "N*m/arcmin"), ("_arcmin", "arcmin"), ("_arcsec", "arcsec"), ("_MPa", "MPa"),
+          ("_um", "um"), ("_N", "N"))
 
 #: Width-index axis of the Sobol panels; estimates outside are drawn as arrows at its edge.
 SOBOL_RANGE = (-0.25, 1.25)

@@ -31,7 +31,7 @@ WIDTH_SOURCES = {"seed": "SPEC section 5 typical column"}
 _METHODS = {"mc": "plain Monte Carlo (one seeded stream per chunk)",
             "qmc": "quasi Monte Carlo (one scrambled Sobol sequence)"}
 _PER = {"pin": "each pin its own", "tooth": "each tooth its own", "all": "one value for the stage"}
-_SPECS = {"arcmin": ".4f", "um": ".3f", "N": ".2f", "MPa": ".1f", "N*m/arcmin": ".1f", "-": ".2f"}
+_SPECS = {"arcmin": ".4f", "arcsec": ".2f", "um": ".3f", "N": ".2f", "MPa": ".1f", "N*m/arcmin": ".1f", "-": ".2f"}
 
 
 def _spec(output: str) -> str:
@@ -232,7 +232,13 @@ def _distribution_blocks(rec) -> list:
               f"not a worst case over phases. The loads and the torsional stiffness are solved for both senses of "
               f"torque: '_clockwise' (+T_c, right flank) and '_counterclockwise' (-T_c, left flank) each over the "
               f"phases, the unsuffixed output the worse of the two (a requirement reads it unless it names a sense). "
-              f"The figure below shows the distributions with the requirement limits."),
+              + (f"transmission_error_arcsec is the peak-to-peak over the K = {s['phases']} phases of the loaded "
+                 f"output angle at T_c (not the kinematic one): {s['phases']} phases over one {s['phase_span']} "
+                 f"sample the period the errors need only coarsely, so it is a lower bound of the peak-to-peak over "
+                 f"the whole period (the Transmission error section samples it densely for a few designs; 0 at "
+                 f"K = 1), and its 'nominal' value is the dense one over a mesh period. "
+                 if "transmission_error_arcsec" in out else "")
+              + "The figure below shows the distributions with the requirement limits."),
         ("table", ["output", "unit", "requirement", "nominal", "mean", "sd", "p01", "p50", "p99", "n",
                    "percentiles"], rows),
         ("figure", "tolerance_histograms.png"),

@@ -38,7 +38,7 @@ import numpy as np
 from topomod.model.deviations import Deviations
 from topomod.model.errors import ModelInputError
 from topomod.model.stage import SENSE_NAMES, SENSE_SUFFIXES
-from topomod.model.units import ARCMIN_PER_RAD, NM_PER_NMM, RAD_PER_ARCMIN, RAD_PER_ARCSEC, RAD_PER_DEG
+from topomod.model.units import ARCMIN_PER_RAD, ARCSEC_PER_RAD, NM_PER_NMM, RAD_PER_ARCMIN, RAD_PER_ARCSEC, RAD_PER_DEG
 from topomod.study.studyfile.asground import GROUP as ASGROUND_GROUP, NAME as ASGROUND_NAME
 
 __all__ = ["ERRORS", "UNITS", "MAX_ERROR", "MC_OUTPUTS", "SENSED_OUTPUTS", "REQUIREMENT_OUTPUTS", "TORQUE_SENSES",
@@ -87,21 +87,24 @@ TORQUE_SENSES = ("worse", *SENSE_NAMES)
 _N_MM_PER_RAD_TO_NM_PER_ARCMIN = NM_PER_NMM * RAD_PER_ARCMIN  # a torsional stiffness at the edge
 
 
-#: Outputs of one value per torque sense: (JSON name stem, unit suffix, worst case over crank phases, key of
+#: Outputs of one value per torque sense: (JSON name stem, unit suffix, reduction over crank phases, key of
 #: topomod.model.evaluate.stage_outputs for the clockwise sense, factor from internal units).
 _PER_SENSE = (("teeth_in_contact", "", "min", "teeth_in_contact", 1.0),
               ("max_contact_force", "_N", "max", "max_contact_force", 1.0),
               ("max_pin_force", "_N", "max", "max_pin_force", 1.0),
               ("max_contact_stress", "_MPa", "max", "max_contact_stress", 1.0),
-              ("torsional_stiffness", "_Nm_per_arcmin", "min", "torsional_stiffness", _N_MM_PER_RAD_TO_NM_PER_ARCMIN))
+              ("torsional_stiffness", "_Nm_per_arcmin", "min", "torsional_stiffness", _N_MM_PER_RAD_TO_NM_PER_ARCMIN),
+              # 'ptp': the peak-to-peak over the K phases of the loaded output angle (the transmission error at T_c)
+              ("transmission_error", "_arcsec", "ptp", "output_angle", ARCSEC_PER_RAD))
 
 #: The outputs of one value per torque sense: the name of the worse of the two (the key of ``topomod evaluate
 #: --json``) -> the names of its (clockwise, counterclockwise) values, stem_SENSE_unit.
 SENSED_OUTPUTS = {stem + unit: tuple(f"{stem}_{name}{unit}" for name in SENSE_NAMES) for stem, unit, *_ in _PER_SENSE}
 
-#: Outputs of every Monte Carlo sample: JSON name -> (worst case over crank phases, key of
-#: topomod.model.evaluate.stage_outputs, factor from internal units); the worse of the two senses of an output of
-#: :data:`SENSED_OUTPUTS` has the key None (the Monte Carlo takes it from the two senses' worst cases).
+#: Outputs of every Monte Carlo sample: JSON name -> (reduction over crank phases: the worst case 'max' or 'min',
+#: or 'ptp', max - min; key of topomod.model.evaluate.stage_outputs; factor from internal units); the worse of the
+#: two senses of an output of :data:`SENSED_OUTPUTS` has the key None (the Monte Carlo takes it from the two senses'
+#: reduced values: the smaller for 'min', else the larger).
 MC_OUTPUTS = {
     "dead_band_arcmin": ("max", "dead_band", ARCMIN_PER_RAD),
     "backlash_arcmin": ("max", "backlash", ARCMIN_PER_RAD),

@@ -30,6 +30,10 @@ __all__ = ["CHUNK", "crank_phases", "ChunkSpec", "draws", "evaluate_draws", "run
 #: Samples per chunk (a power of two: Sobol segments stay balanced).
 CHUNK = 4096
 
+#: Reductions over a sample's K crank phases (tolerances.MC_OUTPUTS): the worst case, or the peak-to-peak of the
+#: transmission error (the loaded output angle's max - min over the phases).
+REDUCTIONS = {"max": np.max, "min": np.min, "ptp": np.ptp}
+
 #: Outputs of every sample, in the units of ``topomod evaluate --json`` (the loads and the torsional stiffness per
 #: torque sense and the worse of the two: topomod.study.studyfile.tolerances.MC_OUTPUTS).
 OUTPUT_NAMES = tuple(MC_OUTPUTS)
@@ -96,7 +100,9 @@ def evaluate_draws(study, u: np.ndarray, phases: np.ndarray, scales=None, cleara
     """Worst case over the crank phases of every sample's outputs, ``(n,)`` each, JSON units (:data:`OUTPUT_NAMES`).
 
     An output of one value per torque sense is reduced over the phases sense by sense; the worse of the two senses
-    is then the worse of the two worst cases (the worst over phases and senses).  Interference at any phase makes
+    is then the worse of the two worst cases (the worst over phases and senses).  The transmission error is the
+    peak-to-peak over the K phases of the loaded output angle of each sense: K phases spread over the period the
+    errors need sample it only coarsely (a lower bound; 0 at K = 1; docs/tolerance.md section 2).  Interference at any phase makes
     the sample interfering: its load outputs are NaN.
     """
     tol = study.tolerances
@@ -117,10 +123,10 @@ def evaluate_draws(study, u: np.ndarray, phases: np.ndarray, scales=None, cleara
             continue
         values = out[key].reshape(n, k) * factor
         with np.errstate(invalid="ignore"):
-            reduced = np.max(values, axis=1) if worst == "max" else np.min(values, axis=1)
+            reduced = REDUCTIONS[worst](values, axis=1)
         result[name] = np.where(interference, np.nan, reduced)
     for name, senses in SENSED_OUTPUTS.items():
-        pick = np.maximum if MC_OUTPUTS[name][0] == "max" else np.minimum
+        pick = np.minimum if MC_OUTPUTS[name][0] == "min" else np.maximum
         result[name] = pick(*(result[s] for s in senses))
     result["interference"] = interference
     result["converged"] = out["converged"].reshape(n, k).all(axis=1)

@@ -22,6 +22,8 @@ from topomod.study.tolerance.propagation import run_tolerance
 SEED = Path(__file__).resolve().parents[3] / "study" / "seed.toml"
 #: N*mm/rad -> N*m/arcmin, written out (1e-3 N*m per N*mm, pi/(180*60) rad per arcmin).
 TO_NM_PER_ARCMIN = 1e-3 * math.pi / (180.0 * 60.0)
+#: rad -> arcsec, written out.
+TO_ARCSEC = 180.0 * 3600.0 / math.pi
 
 
 @pytest.fixture(scope="module")
@@ -63,10 +65,17 @@ def _reference(study, u, psi):
             rows[sense] = dict(teeth=result.contact.sum(axis=-1).astype(float), force=result.reference_force,
                                pin=result.forces.max(axis=-1),
                                stress=np.where(result.contact, result.stress, 0.0).max(axis=-1),
-                               stiffness=(high - low) / (windup[1] - windup[0]) * TO_NM_PER_ARCMIN)
+                               stiffness=(high - low) / (windup[1] - windup[0]) * TO_NM_PER_ARCMIN,
+                               # the loaded output angle theta_s + beta_el,s(T_c) (without its sign and the play,
+                               # which leave the peak-to-peak alone)
+                               angle=(res.clearance.free_angle[:, 0 if sense == 1 else 1]
+                                      + flank_windup(study.gear, study.material, res.clearance, load.disc_torque,
+                                                     sense, hertz=study.options.hertz,
+                                                     approach=study.options.approach)) * TO_ARCSEC)
         per_phase.append((res.interference, rows))
     bad = np.any([b for b, _ in per_phase], axis=0)
-    worst = {"teeth": np.min, "force": np.max, "pin": np.max, "stress": np.max, "stiffness": np.min}
+    worst = {"teeth": np.min, "force": np.max, "pin": np.max, "stress": np.max, "stiffness": np.min,
+             "angle": lambda v, axis: np.max(v, axis=axis) - np.min(v, axis=axis)}
     return bad, {(sense, q): np.where(bad, np.nan, f([rows[sense][q] for _, rows in per_phase], axis=0))
                  for sense in (1, -1) for q, f in worst.items()}
 
@@ -82,12 +91,15 @@ def test_per_sense_outputs_equal_evaluate_stage_on_the_same_samples(seed_study):
     bad, ref = _reference(study, u, psi)
     assert np.array_equal(out["interference"], bad)
     names = {"teeth": "teeth_in_contact", "force": "max_contact_force_N", "pin": "max_pin_force_N",
-             "stress": "max_contact_stress_MPa", "stiffness": "torsional_stiffness_Nm_per_arcmin"}
+             "stress": "max_contact_stress_MPa", "stiffness": "torsional_stiffness_Nm_per_arcmin",
+             "angle": "transmission_error_arcsec"}
     for q, name in names.items():
         for sense, key in zip((1, -1), SENSED_OUTPUTS[name]):
-            np.testing.assert_allclose(out[key], ref[sense, q], rtol=1e-12, atol=0, err_msg=key)
+            # the transmission error is a difference of angles ~1e3 times larger: 1e-9 relative
+            np.testing.assert_allclose(out[key], ref[sense, q], rtol=1e-9 if q == "angle" else 1e-12, atol=0,
+                                       err_msg=key)
         pick = np.fmin if q in ("teeth", "stiffness") else np.fmax
-        np.testing.assert_allclose(out[name], np.where(bad, np.nan, pick(ref[1, q], ref[-1, q])), rtol=1e-12,
+        np.testing.assert_allclose(out[name], np.where(bad, np.nan, pick(ref[1, q], ref[-1, q])), rtol=1e-9,
                                    err_msg=name)
     ok = ~bad
     assert ok.sum() >= 40
@@ -143,3 +155,29 @@ def test_a_bad_torque_sense_is_refused_in_one_line(entry, fragment):
     with pytest.raises(ModelInputError, match="torque_sense") as info:
         load_study_text(text, name="bad")
     assert fragment in str(info.value) and "\n" not in str(info.value)
+
+
+def test_transmission_error_is_the_mesh_period_series_of_the_transmission_model_at_the_mc_phases(seed_study):
+    """Without per-pin or per-tooth errors (the centre design) the stage repeats every mesh period, and the K phases
+    of the Monte Carlo lie at the fractions (k + 1/2)/K of their periods: the odd points of
+    topomod.model.transmission.transmission_error sampled at 2K phases per mesh period (its own code path: the
+    wind-up by flank_windup, the series by its own stacking).  Their peak-to-peak is the Monte Carlo's transmission
+    error of each sense (1e-9 relative, 1e-9 arcsec; the phases differ by whole mesh periods, a rounding of psi),
+    below that over all 2K points, and far from 0."""
+    from topomod.model.transmission import transmission_error
+
+    study, k = seed_study, 8
+    u = np.full((1, study.tolerances.dimension), 0.5)
+    scales = {name: 0.0 for name in study.tolerances.layout}
+    psi = crank_phases(study.gear.pins, study.gear.teeth, k, True)
+    out = evaluate_draws(study, u, psi, scales)
+    dev, mod, _ = study.tolerances.errors(u, study, scales)
+    te = transmission_error(study.gear, study.material, mod, torques=(study.load.disc_torque,), deviations=dev,
+                            per_mesh=2 * k, clearance_model="consistent", hertz=study.options.hertz,
+                            approach=study.options.approach)
+    assert te.period == "mesh period" and te.phase.size == 2 * k
+    series = te.error[0, 0] * TO_ARCSEC            # (sense, 2K)
+    for s, key in enumerate(SENSED_OUTPUTS["transmission_error_arcsec"]):
+        odd = np.ptp(series[s, 1::2])
+        np.testing.assert_allclose(out[key], odd, rtol=1e-9, atol=1e-9, err_msg=key)
+        assert 0.01 < odd <= np.ptp(series[s]) * (1 + 1e-12)
