@@ -9,7 +9,7 @@ T_c = 230 N*m.  Prints designs per second of
   3. the kernel alone (model.load_kernel.solve on the prepared arrays: Newton and pin forces, no numpy
      set-up, stress or result arrays), on 1 and on 2 numba threads;
   4. a loop of batch-size-1 load_distribution calls (both engines) on a subset;
-  5. the Monte Carlo's forward model stage_outputs (consistent clearance, load at +T_c, wind-up at +-B)
+  5. the Monte Carlo's forward model stage_outputs (consistent clearance, load at +-T_c, wind-up at +-B; no stiffness: the Monte Carlo adds it)
      with each engine, for the share of the load solve in it;
 and the ratios between them and against the issue's target (2 x 10^6 /s on one core).  Each figure is the
 best of three repetitions.  The numpy parts run on one thread; the kernel on one numba thread unless said.
@@ -107,7 +107,7 @@ def main():
             print(f"  {label:48s} {r:12.0f} /s   x{r / ref:7.2f} numpy   {r / TARGET:6.3f} of the target")
     print(f"  compiled chunks / batch-1 compiled loop: {rates['compiled'] / rates['loop compiled']:.0f}x; "
           f"kernel 2 threads / 1 thread: {rates.get('kernel, 2 threads', np.nan) / rates['kernel, 1 thread']:.2f}")
-    print(f"stage_outputs (consistent, load +T_c, wind-up +-B), {stage_n} designs: numpy {rates['stage numpy']:.0f} /s, "
+    print(f"stage_outputs (consistent, load +-T_c, wind-up +-B), {stage_n} designs: numpy {rates['stage numpy']:.0f} /s, "
           f"compiled {rates['stage compiled']:.0f} /s, x{rates['stage compiled'] / rates['stage numpy']:.2f}")
 
 
