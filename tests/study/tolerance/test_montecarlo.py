@@ -16,7 +16,7 @@ from topomod.model.stage import stage_arguments
 from topomod.study.studyfile.schema import load_study, load_study_text
 from topomod.model.errors import ModelInputError
 from topomod.study.studyfile.tolerances import SENSED_OUTPUTS
-from topomod.study.tolerance.montecarlo import OUTPUT_NAMES, crank_phases, evaluate_draws, run_chunk
+from topomod.study.tolerance.montecarlo import OUTPUT_NAMES, ChunkSpec, crank_phases, evaluate_draws, run_chunk
 from topomod.study.tolerance.propagation import run_tolerance
 
 SEED = Path(__file__).resolve().parents[3] / "study" / "seed.toml"
@@ -126,7 +126,6 @@ torsional_stiffness_Nm_per_arcmin = { min = 2500.0, torque_sense = "worse" }
                                                    "max_contact_stress_clockwise_MPa", "max_pin_force_N",
                                                    "torsional_stiffness_Nm_per_arcmin"]
     result = run_tolerance(study, samples=512, phases=2, seed=5, sobol=False)
-    from topomod.study.tolerance.montecarlo import ChunkSpec
     psi = crank_phases(study.gear.pins, study.gear.teeth, 2, True)
     chunk = run_chunk(ChunkSpec(study=study, method="mc", seed=5, phases=psi, samples=512), 0)
     s = result.summary
