@@ -291,3 +291,32 @@ def test_the_two_senses_mirror_each_other_on_a_symmetric_design(seed, model):
     assert not here["interference"].any() and here["converged"].all()
     # not vacuous: away from psi = 0 the two senses of one phase differ
     assert np.mean(np.abs(here["max_contact_force" + ccw] / here["max_contact_force"] - 1)[4:] > 1e-6) > 0.5
+
+
+@pytest.mark.parametrize("model, size", [("consistent", 400), ("paper", 400), ("exact", 16)])
+def test_the_two_entries_of_the_pipeline_agree(seed, model, size):
+    """Issue 7: evaluate_stage (per-pin arrays) and stage_outputs (per-sample scalars) are one pipeline.  The
+    scalars of stage_outputs are the reductions of evaluate_stage's per-pin results, written out here, for both
+    senses; for the exact path stage_outputs skips the per-pin closing angles (refine_closing=False), which must
+    change neither the free angles nor the loads (bit for bit; the exact path's own tolerance is 1e-11 mm).  Random
+    modifications down to -8 um equidistant, so part of the batch interferes (NaN loads in both)."""
+    from topomod.model.evaluate import stage_outputs
+
+    rng = np.random.default_rng([7, size])
+    mod = Modification(rotation=rng.uniform(0.0, 3e-4, size), equidistant=rng.uniform(-0.008, 0.01, size),
+                       relief=seed.relief)
+    psi = rng.uniform(0.0, 2 * np.pi / 40, size)
+    kw = dict(disc_torque=seed.disc_torque, band_torque=seed.band_torque, phase=psi, clearance_model=model)
+    full, scalars = evaluate_stage(seed.gear, seed.material, mod, **kw), stage_outputs(seed.gear, seed.material, mod,
+                                                                                         **kw)
+    bad = full.interference
+    assert np.array_equal(scalars["interference"], bad) and 0 < bad.sum() < size
+    assert np.array_equal(scalars["free_angle_right"], full.clearance.free_angle[:, 0])
+    assert np.array_equal(scalars["lost_motion"], full.lost_motion, equal_nan=True)
+    for suffix, load in (("", full.load), ("_counterclockwise", full.load_negative)):
+        teeth = np.where(bad, np.nan, load.contact.sum(axis=-1))
+        assert np.array_equal(scalars["teeth_in_contact" + suffix], teeth, equal_nan=True)
+        assert np.array_equal(scalars["max_contact_force" + suffix], load.reference_force, equal_nan=True)
+        stress = np.where(bad, np.nan, np.where(load.contact, load.stress, 0.0).max(axis=-1))
+        assert np.array_equal(scalars["max_contact_stress" + suffix], stress, equal_nan=True)
+    assert np.array_equal(scalars["converged"], full.converged)
