@@ -112,8 +112,9 @@ def split_torque(gear: Gear, material: Material, clearances: tuple, output_torqu
     converged = ~bad
     full = np.zeros((2, n))
     full[:, ok] = wind(0, torque[ok], ok), wind(1, torque[ok], ok)
-    high = theta_a + full[0] - theta_b   # mismatch at x = 1: <= 0, disc B never closes
-    low = theta_a - theta_b - full[1]    # mismatch at x = 0: >= 0, disc A never closes
+    with np.errstate(invalid="ignore"):  # a jammed flank's -inf free angle: an interfering sample, not used
+        high = theta_a + full[0] - theta_b   # mismatch at x = 1: <= 0, disc B never closes
+        low = theta_a - theta_b - full[1]    # mismatch at x = 0: >= 0, disc A never closes
     share[ok] = np.where(high[ok] <= 0, 1.0, np.where(low[ok] >= 0, 0.0, np.nan))
     inner = rows[~bad & np.isnan(share)]
     if inner.size:

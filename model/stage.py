@@ -10,7 +10,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-__all__ = ["CLEARANCE_MODEL_NAMES", "HERTZ_NAMES", "APPROACH_NAMES", "LoadCase", "StageOptions", "stage_arguments"]
+__all__ = ["CLEARANCE_MODEL_NAMES", "HERTZ_NAMES", "APPROACH_NAMES", "TORQUE_SPLIT_NAMES", "LoadCase", "StageOptions",
+           "stage_arguments"]
 
 #: Names of the clearance models, the first the default (SPEC section 2).  The functions are
 #: ``topomod.model.clearance.CLEARANCE_MODELS``, one per name in this order; the names live here, apart from them,
@@ -23,6 +24,12 @@ CLEARANCE_MODEL_NAMES = ("exact", "consistent", "paper")
 #: this order.  Here for the same reason: topomod.model.load imports its numba kernel (and numba, scipy).
 HERTZ_NAMES = ("corrected", "seed")
 APPROACH_NAMES = ("puttock-thwaite", "johnson")
+
+#: How the output torque splits between the two discs of the unit, the first the default (issue 12 item 6):
+#: ``fixed``, one disc carries ``disc_share`` of it (the seed's strength convention); ``computed``, the split that
+#: topomod.model.reducer solves for the two discs on one rigid output.  Here so that reading a study file does not
+#: import the model.
+TORQUE_SPLIT_NAMES = ("fixed", "computed")
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -39,6 +46,13 @@ class LoadCase:
     """Crank-circle radius R_k, None when there is no crank-bearing clearance [mm]."""
     crank_bearing_clearance: float
     """Crank-bearing radial clearance u [mm]."""
+    torque_split: str = TORQUE_SPLIT_NAMES[0]
+    """One of :data:`TORQUE_SPLIT_NAMES`: where ``disc_torque`` and ``disc_share`` come from [-]."""
+
+    @property
+    def output_torque(self) -> float:
+        """Output torque of the load case, T = T_c/share: the torque at which the share gives T_c [N*mm]."""
+        return self.disc_torque / self.disc_share
 
     def band_disc_torque(self, band: float) -> float:
         """Disc torque B at the lost-motion band: band x rated output torque x disc share [N*mm]."""

@@ -14,6 +14,7 @@ import pandas as pd
 
 from topomod.progress import reporter
 from topomod.study.nominal.records import evaluate_study, nominal_tables, summary
+from topomod.study.nominal.reducer import resolve_split, split_records
 from topomod.study.nominal.seed_paper import seed_tables
 from topomod.study.nominal.transmission import SAMPLED_DESIGNS, transmission_records
 
@@ -52,6 +53,10 @@ class Records:
     """Amplitude of the transmission error per order per output turn, same designs."""
     transmission_meta: dict
     """Periods, phase counts, clearance models and peak-to-peak values of the transmission-error records."""
+    two_disc_split: pd.DataFrame | None = None
+    """The torque split of the two discs and the unit's figures against a profile-size error of disc B."""
+    two_discs: dict | None = None
+    """The nominal two-disc unit's per-sense figures (topomod.study.nominal.reducer.split_records)."""
     notes: list = field(default_factory=list)
     """Flags worth a sentence in the report (interference, non-convergence)."""
     tolerance: object = None
@@ -103,13 +108,16 @@ def build_records(study, *, fast: bool = False, seed: int | None = None, executo
     ``progress``: a :class:`topomod.progress.Reporter`; stages "nominal design", then those of the tolerance
     study, the allocation and the fit (None: silent).
     """
-    with reporter(progress).stage("nominal design", 3, unit="parts") as stage:
+    study = resolve_split(study)  # [load] torque_split = "computed": the one-disc figures at the computed share
+    with reporter(progress).stage("nominal design", 4, unit="parts") as stage:
         result = evaluate_study(study)
         s = summary(study, result)
         stage.update()
         tables = nominal_tables(study, result, fast=fast)
         stage.update()
         comparison, errata, readings = seed_tables(study, result)
+        stage.update()
+        two_discs = split_records(study)
         stage.update()
     designs = 1 + (SAMPLED_DESIGNS[fast] if study.tolerances is not None else 0)
     with reporter(progress).stage("transmission error", designs, unit="designs") as stage:
@@ -133,6 +141,6 @@ def build_records(study, *, fast: bool = False, seed: int | None = None, executo
 
         fit = fit_study(study, study.inference.data, steps=FAST_FIT_STEPS if fast else None,
                         map_starts=1 if fast else None, progress=progress)
-    return Records(study=study, summary=s, **tables, **transmission, seed_comparison=comparison, errata=errata,
-                   readings=readings, notes=notes, tolerance=tolerance, tolerance_qmc=tolerance_qmc,
+    return Records(study=study, summary=s, **tables, **transmission, **two_discs, seed_comparison=comparison,
+                   errata=errata, readings=readings, notes=notes, tolerance=tolerance, tolerance_qmc=tolerance_qmc,
                    allocation=allocation, fit=fit, phase_policy=phase_table)

@@ -25,6 +25,7 @@ from topomod.model.relief import fit_relief, relief_offset
 from topomod.model.stage import stage_arguments
 from topomod.model.trace import normal_deviation
 from topomod.model.units import ARCMIN_PER_RAD, NM_PER_NMM, RAD_PER_ARCMIN
+from topomod.study.nominal.reducer import unit_summary
 from topomod.study.nominal.transmission import transmission_summary
 
 __all__ = ["evaluate_study", "summary", "nominal_tables", "stiffness"]
@@ -60,7 +61,8 @@ def stiffness(study, result: StageResult) -> dict:
 
 def summary(study, result: StageResult, phase_deg: float = 0.0) -> dict:
     """The JSON record of one nominal evaluation (keys of ``topomod evaluate --json``) at crank phase
-    ``phase_deg`` [deg] (the phase ``result`` was evaluated at, recorded as given)."""
+    ``phase_deg`` [deg] (the phase ``result`` was evaluated at, recorded as given).  ``study`` is the one the result
+    was evaluated for, with its torque split resolved (topomod.study.nominal.reducer.resolve_split)."""
     clr, load = result.clearance, result.load
     right = np.flatnonzero(clr.flank > 0)
     interference = bool(result.interference)
@@ -99,6 +101,8 @@ def summary(study, result: StageResult, phase_deg: float = 0.0) -> dict:
         "band_stiffness_Nm_per_arcmin": nulls(stiff["band_stiffness_Nm_per_arcmin"]),
         # over the mesh period, whatever phase_deg says (topomod.study.nominal.transmission)
         **transmission_summary(study),
+        # the two discs of the unit at psi = 0 and pi (topomod.study.nominal.reducer)
+        **unit_summary(study),
         "interference": interference,
         "converged": bool(result.converged),
     }

@@ -43,6 +43,23 @@ _MEANING = dict(
     transmission_error_period_deg="crank-phase period sampled for the transmission error",
     transmission_error_phases="crank phases sampled over that period",
     kinematic_disc_torque_Nm="disc torque of the kinematic transmission error",
+    torque_split="[load] torque_split: where the one-disc figures' disc torque and share come from",
+    two_disc_output_torque_Nm="output torque of the load case, T_c/disc_share, split between the two discs",
+    two_disc_share="share of disc A (psi) at that torque (clockwise, counterclockwise)",
+    two_disc_band_share="share of disc A at the lost-motion band (clockwise, counterclockwise)",
+    two_disc_torques_Nm="torque of disc A and disc B at that torque, clockwise",
+    unit_free_angle_arcmin="free angle of the two-disc unit, first disc to close (clockwise, counterclockwise)",
+    unit_dead_band_arcmin="dead band of the two-disc unit",
+    unit_backlash_arcmin="backlash of the two-disc unit (dead band + series terms)",
+    unit_lost_motion_arcmin="lost motion of the two-disc unit at +-band of the rated output torque",
+    unit_torsional_stiffness_Nm_per_arcmin="torsional stiffness of the two-disc unit, 50-100 % of rated torque "
+                                           "(smaller sense)",
+    unit_band_stiffness_Nm_per_arcmin="stiffness of the two-disc unit within the lost-motion band (smaller sense)",
+    unit_transmission_error_arcsec="transmission error of the two-disc unit at the load case's output torque, "
+                                   "peak-to-peak (worse sense)",
+    unit_kinematic_transmission_error_arcsec="transmission error of the two-disc unit at the light load, "
+                                             "peak-to-peak (worse sense)",
+    two_disc_converged="every split and clearance solve of the two-disc unit converged",
     interference="disc interferes with the pins",
     converged="every solver converged")
 
@@ -50,7 +67,9 @@ _MEANING = dict(
 #: Summary lists shown in a section of their own rather than in the key table.
 _SECTION_LISTS = dict(pin_angles_deg="Clearance per pin", contact_forces_N="Clearance per pin",
                       clearance_um="Clearance per pin",
-                      transmission_error_order_amplitudes_arcsec="Transmission error")
+                      transmission_error_order_amplitudes_arcsec="Transmission error",
+                      two_disc_share="Two discs, one reducer", two_disc_band_share="Two discs, one reducer",
+                      two_disc_torques_Nm="Two discs, one reducer", unit_free_angle_arcmin="Two discs, one reducer")
 
 
 def _flatten(document: dict, prefix: str = ""):
@@ -246,6 +265,81 @@ def _backlash_blocks(rec) -> list:
     ]
 
 
+def _pair(values, spec: str, unit: str = "") -> str:
+    """'a, b unit', '-' when there is no value."""
+    if values is None or None in values:
+        return "-"
+    return ", ".join(num(v, spec) for v in values) + (f" {unit}" if unit else "")
+
+
+def _two_disc_blocks(rec) -> list:
+    s, meta, table, load = rec.summary, rec.two_discs, rec.two_disc_split, rec.study.load
+    if meta is None:
+        return []
+    share = load.disc_share
+    fixed = load.torque_split == "fixed"
+    one = f"one disc at share {num(share, '.4f')}"
+    rows = [
+        ["free angle (clockwise, counterclockwise)", _pair([s["free_angle_per_side_arcmin"],
+                                                            s["free_angle_left_arcmin"]], ".4f", "arcmin"),
+         _pair(s["unit_free_angle_arcmin"], ".4f", "arcmin")],
+        ["dead band", _q(s["dead_band_arcmin"], ".4f", "arcmin"), _q(s["unit_dead_band_arcmin"], ".4f", "arcmin")],
+        ["backlash", _q(s["backlash_arcmin"], ".4f", "arcmin"), _q(s["unit_backlash_arcmin"], ".4f", "arcmin")],
+        ["lost motion", _q(s["lost_motion_arcmin"], ".4f", "arcmin"),
+         _q(s["unit_lost_motion_arcmin"], ".4f", "arcmin")],
+        ["torsional stiffness (clockwise, counterclockwise)",
+         _senses(rec.lost_motion["torsional_stiffness_per_sense_Nm_per_arcmin"]),
+         _senses(meta["stiffness_per_sense_Nm_per_arcmin"])],
+        ["stiffness within the lost-motion band (clockwise, counterclockwise)",
+         _senses(rec.lost_motion["band_stiffness_per_sense_Nm_per_arcmin"]),
+         _senses(meta["band_stiffness_per_sense_Nm_per_arcmin"])],
+        ["transmission error, loaded, peak-to-peak", _q(s["transmission_error_arcsec"], ".4f", "arcsec"),
+         _q(s["unit_transmission_error_arcsec"], ".4f", "arcsec")],
+        ["transmission error, kinematic, peak-to-peak", _q(s["kinematic_transmission_error_arcsec"], ".4f", "arcsec"),
+         _q(s["unit_kinematic_transmission_error_arcsec"], ".4f", "arcsec")],
+        [f"torque of disc A, disc B at T = {num(meta['output_torque_Nm'], '.2f')} N*m (clockwise)",
+         f"{num(load.disc_torque / 1e3, '.2f')} N*m each", _pair(s["two_disc_torques_Nm"], ".2f", "N*m")],
+        ["share of disc A at T (clockwise, counterclockwise)", num(share, ".4f"), _pair(s["two_disc_share"], ".4f")],
+        ["share of disc A at the band (clockwise, counterclockwise)", num(share, ".4f"),
+         _pair(s["two_disc_band_share"], ".4f")]]
+    split_rows = [[num(r.disc_b_profile_size_um, ".2f"), num(r.share_disc_a_cw, ".4f"), num(r.heavier_share, ".4f"),
+                   num(r.heavier_band_share, ".4f"), num(r.unit_lost_motion_arcmin, ".4f"),
+                   num(r.unit_torsional_stiffness_Nm_per_arcmin, ".1f"),
+                   num(r.unit_band_stiffness_Nm_per_arcmin, ".1f"), "yes" if r.converged else "no"]
+                  for r in table.itertuples()]
+    option = ("The one-disc figures of the sections above use the fixed share ([load] torque_split = \"fixed\"): "
+              f"the disc carries T_c = {num(load.disc_torque / 1e3, '.2f')} N*m and its share "
+              f"{num(share, '.4f')} of the output torque sets the band, the stiffness and the transmission error."
+              if fixed else
+              "The one-disc figures of the sections above use the computed split ([load] torque_split = "
+              f"\"computed\"): disc A's clockwise share {num(share, '.4f')} of T, i.e. "
+              f"{num(load.disc_torque / 1e3, '.2f')} N*m on the disc.")
+    return [
+        ("h", 2, "Two discs, one reducer"),
+        ("p", "The stage has two discs on the same pins and crankshafts, disc A at crank phase psi and disc B at "
+              "psi + pi. With a rigid output both turn through one angle, so the output torque splits between them "
+              "by their take-up and stiffness: at each output torque and sense the common angle at which "
+              "theta_A + beta_el,A(T_A) = theta_B + beta_el,B(T_B) with T_A + T_B = T, a disc carrying nothing "
+              "below its free angle (docs/model.md section 13). The unit's free angle is that of the first disc "
+              "to close; its lost motion, stiffness and transmission error are those of the common angle at the "
+              "whole output torque (the band and the stiffness range of the rated output torque, the light load, "
+              f"and T = T_c/disc_share = {num(meta['output_torque_Nm'], '.2f')} N*m for the split and the loaded "
+              "transmission error). " + option),
+        ("table", ["quantity", one, "two-disc unit (computed split)"], rows),
+        ("p", "The study gives one design for both discs, so they differ only by their phase (for an even z_p the "
+              "same mesh: split 0.5). How far a difference between the discs moves the split: disc B ground "
+              "larger by a profile-size error (+ removes material, a looser disc), nominal otherwise, at crank "
+              "phase 0; the heavier share is the larger of the two discs' shares over both senses."),
+        ("table", ["disc B profile size [um]", "share of disc A at T (cw)", "heavier share at T",
+                   "heavier share at the band", "unit lost motion [arcmin]", "unit stiffness [N*m/arcmin]",
+                   "unit band stiffness [N*m/arcmin]", "converged"], split_rows),
+        ("p", "Neglected: the compliance of the carrier, the crankshafts and their bearings (which would share the "
+              "torque more evenly), pin bending, friction; both discs have the same crank-bearing play. The "
+              "fixed share is a strength allowance for this unevenness; the table shows how little difference "
+              "between the discs the mesh alone needs to put most of the torque on one disc."),
+    ]
+
+
 def _senses(values) -> str:
     """'a, b N*m/arcmin' for the two senses, '-' where the disc interferes."""
     if values is None or None in values:
@@ -344,4 +438,5 @@ def _seed_blocks(rec) -> list:
 def nominal_blocks(rec) -> list:
     """The sections on the nominal design, in report order."""
     return (_study_blocks(rec) + _rotation_blocks(rec) + _pin_blocks(rec) + _load_blocks(rec)
-            + _backlash_blocks(rec) + _phase_blocks(rec) + _transmission_blocks(rec) + _seed_blocks(rec))
+            + _backlash_blocks(rec) + _two_disc_blocks(rec) + _phase_blocks(rec) + _transmission_blocks(rec)
+            + _seed_blocks(rec))

@@ -39,7 +39,7 @@ __all__ = ["TABLES", "blocks", "verdict", "provenance_blocks", "anchors", "rende
 
 #: Records tables written to tables/<name>.csv.
 TABLES = ("pins", "profile", "relief", "torque_angle", "phase_sweep", "transmission", "transmission_spectrum",
-          "seed_comparison", "errata", "readings")
+          "two_disc_split", "seed_comparison", "errata", "readings")
 
 #: Heading levels listed in the table of contents.
 TOC_LEVELS = (2, 3)

@@ -31,7 +31,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Collection, Iterable, Mapping
 
-from topomod.model.stage import APPROACH_NAMES, CLEARANCE_MODEL_NAMES, HERTZ_NAMES, LoadCase, StageOptions
+from topomod.model.stage import (APPROACH_NAMES, CLEARANCE_MODEL_NAMES, HERTZ_NAMES, TORQUE_SPLIT_NAMES,
+                                 LoadCase, StageOptions)
 from topomod.model.errors import ModelInputError
 from topomod.model.params import K1_DEFINITIONS, PARTS, Gear, Material, Modification, Relief
 from topomod.model.relief import RELIEF_FITS
@@ -169,6 +170,8 @@ SCHEMA: dict[str, Table] = {
         Key("disc_share", default=0.55, range=Range(0, 1, hi_open=False), field="disc_share"),
         Key("crank_bearing_clearance_mm", default=0.0, range=NON_NEGATIVE, field="crank_bearing_clearance"),
         Key("crank_circle_radius_mm", default=None, range=POSITIVE, field="crank_circle_radius"),
+        # the two discs' split of the output torque (issue 12 item 6; topomod.study.nominal.reducer)
+        Key("torque_split", "str", _first(TORQUE_SPLIT_NAMES), choices=TORQUE_SPLIT_NAMES, field="torque_split"),
     ), required_if_nonzero=(("crank_circle_radius_mm", "crank_bearing_clearance_mm"),)),
     "options": Table((
         Key("clearance_model", "str", _first(CLEARANCE_MODEL_NAMES), choices=CLEARANCE_MODEL_NAMES,
