@@ -88,9 +88,7 @@ def cmd_evaluate(args) -> int:
 
     study = load_study(args.study, args.overrides)  # a bad study is refused before the model imports (~1 s)
     from topomod.study.nominal.records import evaluate_study, summary
-    from topomod.study.nominal.reducer import resolve_split
 
-    study = resolve_split(study)  # [load] torque_split = "computed": the one-disc figures at the computed share
     phase_deg = args.phase_deg % 360.0  # modulo one crank turn, after which every pin is back where it was
     phase_deg = 0.0 if phase_deg == 360.0 else phase_deg  # (-1e-20) % 360.0 rounds to 360.0
     record = summary(study, evaluate_study(study, phase=math.radians(phase_deg)), phase_deg=phase_deg)

@@ -14,7 +14,7 @@ import pandas as pd
 
 from topomod.progress import reporter
 from topomod.study.nominal.records import evaluate_study, nominal_tables, summary
-from topomod.study.nominal.reducer import resolve_split, split_records
+from topomod.study.nominal.reducer import split_records
 from topomod.study.nominal.seed_paper import seed_tables
 from topomod.study.nominal.transmission import SAMPLED_DESIGNS, transmission_records
 
@@ -108,7 +108,6 @@ def build_records(study, *, fast: bool = False, seed: int | None = None, executo
     ``progress``: a :class:`topomod.progress.Reporter`; stages "nominal design", then those of the tolerance
     study, the allocation and the fit (None: silent).
     """
-    study = resolve_split(study)  # [load] torque_split = "computed": the one-disc figures at the computed share
     with reporter(progress).stage("nominal design", 4, unit="parts") as stage:
         result = evaluate_study(study)
         s = summary(study, result)

@@ -61,8 +61,7 @@ def stiffness(study, result: StageResult) -> dict:
 
 def summary(study, result: StageResult, phase_deg: float = 0.0) -> dict:
     """The JSON record of one nominal evaluation (keys of ``topomod evaluate --json``) at crank phase
-    ``phase_deg`` [deg] (the phase ``result`` was evaluated at, recorded as given).  ``study`` is the one the result
-    was evaluated for, with its torque split resolved (topomod.study.nominal.reducer.resolve_split)."""
+    ``phase_deg`` [deg] (the phase ``result`` was evaluated at, recorded as given)."""
     clr, load = result.clearance, result.load
     right = np.flatnonzero(clr.flank > 0)
     interference = bool(result.interference)

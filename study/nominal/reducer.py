@@ -7,8 +7,9 @@ ground larger by a profile-size error (a looser disc).  ``[load] torque_split``:
 
 * ``fixed`` (default): every one-disc figure (load distribution at T_c, lost-motion band, stiffness, transmission
   error at disc_share) is as before; the computed split and the unit's figures are reported beside them;
-* ``computed``: :func:`resolve_split` replaces T_c and disc_share by disc A's computed clockwise share of T before
-  anything is evaluated, so every one-disc figure (and the Monte Carlo, which reads the same load case) uses it.
+* ``computed``: :func:`resolve_split`, called by ``load_study`` (topomod.study.studyfile.schema), replaces T_c and
+  disc_share by disc A's computed clockwise share of T before anything is evaluated, so every one-disc figure of
+  every command (evaluate, run, the Monte Carlo of tolerance and allocate, simulate and fit) uses it.
 
 Units at the edge: arcmin, arcsec, N*m, N*m/arcmin, um.
 """
@@ -47,7 +48,8 @@ def evaluate_unit(study, phase=0.0, deviations_b: Deviations | None = None):
 
 def resolve_split(study):
     """The study itself with ``torque_split = "fixed"``; with ``"computed"``, the study whose disc torque and disc
-    share are disc A's computed clockwise share of the output torque T (so T stays T).  Interference leaves the
+    share are disc A's computed clockwise share of the output torque T (so T stays T).  Called once, by
+    ``load_study``; the study's ``document`` keeps the file's values.  Interference leaves the
     study as it is (there is no split to compute; its figures are NaN anyway)."""
     if study.load.torque_split == "fixed":
         return study

@@ -671,8 +671,13 @@ def _load(data: bytes, name: str, path: Path | None, fname: str, overrides: Iter
         if isinstance(exc, StudyError):
             raise
         _fail(str(exc))
-    return Study(name=name, path=path, source_sha256=hashlib.sha256(data).hexdigest(), document=document,
-                 overrides=overrides, title=values["study"]["title"] or name, **parts)
+    study = Study(name=name, path=path, source_sha256=hashlib.sha256(data).hexdigest(), document=document,
+                  overrides=overrides, title=values["study"]["title"] or name, **parts)
+    if study.load.torque_split != "fixed":  # the model only then: a refusal above imports none of it
+        from topomod.study.nominal.reducer import resolve_split
+
+        study = resolve_split(study)
+    return study
 
 
 def load_study(path, overrides: Iterable[str] = ()) -> Study:

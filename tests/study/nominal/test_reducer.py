@@ -101,3 +101,21 @@ def test_split_records_looser_disc_b_carries_less():
     alone = evaluate_stage(study.gear, study.material, study.modification, disc_torque=230e3,
                            band_torque=0.03 * 418.18e3, clearance_model="consistent")
     assert table.unit_lost_motion_arcmin.iloc[-1] == pytest.approx(float(alone.lost_motion) * ARCMIN, rel=1e-9)
+
+
+def test_computed_split_is_applied_when_the_study_is_read():
+    """Every command reads the resolved load case (load_study), the document keeps the file's values; "fixed"
+    leaves the load case as the file gives it."""
+    from topomod.model.stage import stage_arguments
+    from topomod.study.studyfile.schema import load_study
+
+    fixed = load_study(SEED)
+    assert (fixed.load.disc_torque, fixed.load.disc_share) == (230e3, 0.55)
+    study = load_study(SEED, ["load.torque_split=computed"])
+    assert study.load.disc_share == pytest.approx(0.5, rel=1e-9)
+    assert study.load.disc_torque == pytest.approx(0.5 * 230e3 / 0.55, rel=1e-9)
+    assert study.load.output_torque == pytest.approx(230e3 / 0.55, rel=1e-12)
+    assert study.document["load"]["disc_torque_Nm"] == 230.0 and study.document["load"]["disc_share"] == 0.55
+    # the Monte Carlo's stage call reads it: the band torque at the computed share
+    assert stage_arguments(study.load, study.options)["band_torque"] == pytest.approx(0.03 * 418.18e3 * 0.5,
+                                                                                      rel=1e-9)
