@@ -121,8 +121,12 @@ def split_torque(gear: Gear, material: Material, clearances: tuple, output_torqu
         def mismatch(x, r):
             shape, r = x.shape, np.broadcast_to(r, x.shape).astype(int).ravel()
             x = x.ravel()
-            t = torque[r]
-            return (theta_a[r] + wind(0, x * t, r) - theta_b[r] - wind(1, (1.0 - x) * t, r)).reshape(shape)
+            value = np.where(x == 1.0, high[r], low[r])  # the bracket's ends: computed above
+            mid = (x > 0.0) & (x < 1.0)
+            rm, xm = r[mid], x[mid]
+            value[mid] = (theta_a[rm] + wind(0, xm * torque[rm], rm) - theta_b[rm]
+                          - wind(1, (1.0 - xm) * torque[rm], rm))
+            return value.reshape(shape)
 
         found = find_root(mismatch, (np.zeros(inner.size), np.ones(inner.size)), args=(inner.astype(float),),
                           tolerances=dict(xatol=SHARE_TOL, xrtol=0.0, fatol=0.0, frtol=0.0))
@@ -131,7 +135,10 @@ def split_torque(gear: Gear, material: Material, clearances: tuple, output_torqu
     parts = np.stack([share * torque, (1.0 - share) * torque], axis=-1)
     angles = np.full((2, n), np.nan)
     for d, theta in enumerate((theta_a, theta_b)):
-        angles[d, ok] = theta[ok] + wind(d, parts[ok, d], ok)
+        windup = np.where(share == (1.0, 0.0)[d], full[d], np.nan)  # the disc that carries it all: computed above
+        need = ok[np.isnan(windup[ok])]
+        windup[need] = wind(d, parts[need, d], need)
+        angles[d, ok] = theta[ok] + windup[ok]
     carries = parts > 0
     angle = np.where(carries[:, 0], angles[0], angles[1])
     mismatch = np.where(carries.all(axis=-1), angles[0] - angles[1], np.where(bad, np.nan, 0.0))
