@@ -34,6 +34,7 @@ solve), gets NaN figures and ``interference`` True.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -42,6 +43,7 @@ from scipy.optimize.elementwise import find_root
 from . import backlash as bl
 from .batch import batch_shape, batch_size, chunked, take
 from .deviations import Deviations
+from .errors import ModelInputError
 from .evaluate import STIFFNESS_RANGE, flank_windup
 from .params import Gear, Material, Modification
 from .takeup import INTERFERENCE_TOL, Clearance
@@ -150,7 +152,8 @@ class ReducerResult:
     """Figures of the two-disc unit; ``batch`` (or ``batch + (2,)`` per sense: clockwise, counterclockwise)."""
 
     clearance: tuple
-    """The Clearance of disc A (at psi) and disc B (at psi + pi)."""
+    """The Clearance of disc A (at psi) and disc B (at psi + pi), per-pin fields ``(n, z_p)`` (n = 1 for a single
+    design)."""
     free_angle: np.ndarray
     """Free angle of the unit per sense, the first disc to close, ``batch + (2,)`` [rad]."""
     dead_band: np.ndarray
@@ -280,11 +283,9 @@ def unit_transmission_error(gear: Gear, material: Material, modification: Modifi
     """
     torque = np.atleast_1d(np.asarray(torques, float))
     if torque.ndim != 1 or not np.all(np.isfinite(torque) & (torque > 0)):
-        from .errors import ModelInputError
         raise ModelInputError(f"torques = {torques!r} is out of range; allowed: finite output torques > 0 [N*mm]")
     modification_b = modification if modification_b is None else modification_b
-    order = np.gcd(fundamental_order(gear, deviations), fundamental_order(gear, deviations_b))
-    order = int(np.gcd(order, fundamental_order(gear, None)))
+    order = math.gcd(fundamental_order(gear, deviations), fundamental_order(gear, deviations_b))  # both discs repeat
     psi = period_phases(gear, order, per_mesh)
     k = psi.size
     batch = batch_shape(gear, material, modification, modification_b, deviations, deviations_b)

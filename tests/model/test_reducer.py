@@ -212,3 +212,23 @@ def test_unit_transmission_error_with_one_looser_disc_has_mesh_period(seed):
         a = clearance(seed.gear, seed.topological, psi, model="consistent").free_angle
         b = clearance(seed.gear, mod_b, psi + np.pi, model="consistent").free_angle
         np.testing.assert_allclose(te.takeup[:, k], np.minimum(a, b), rtol=1e-12)
+
+
+def test_unit_transmission_error_with_a_free_disc_b_is_disc_a_alone(seed):
+    """One pin 3 um inward (a crank-turn period) seen by both discs, disc B 20 um looser: disc B never closes, so
+    the unit's transmission error is one disc's at the whole output torque (topomod.model.transmission, which
+    knows nothing of two discs)."""
+    radial = np.zeros((1, 40))
+    radial[0, 7] = -3e-3
+    dev = Deviations(pin_radial=radial)
+    mod_b = dataclasses.replace(seed.topological, equidistant=0.02)
+    torques = (0.01 * RATED, RATED)
+    unit = unit_transmission_error(seed.gear, seed.material, seed.topological, modification_b=mod_b, deviations=dev,
+                                   deviations_b=dev, torques=torques, per_mesh=4, clearance_model="consistent",
+                                   **OPTS)
+    one = transmission_error(seed.gear, seed.material, seed.topological, deviations=dev, torques=torques, per_mesh=4,
+                             clearance_model="consistent", **OPTS)
+    assert unit.period == one.period == "crank turn" and unit.phase.size == one.phase.size == 160
+    scale = float(np.max(np.abs(one.error)))
+    assert scale > 1e-6  # a few arcsec: the displaced pin shows
+    np.testing.assert_allclose(unit.error, one.error, rtol=0, atol=REL * scale)
