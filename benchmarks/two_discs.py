@@ -10,6 +10,8 @@ disc's own.  Each sample at a uniform crank phase, `consistent` clearance.  Prin
   1. model.evaluate.stage_outputs for disc A (one disc at the study's T_c and band torque; the Monte Carlo today);
   2. model.reducer.evaluate_reducer for the two discs (split at T_c/disc_share, at the band and over the stiffness
      range, both senses);
+  3. model.reducer.unit_outputs (the same and each disc's load distribution at its torque, both senses: what a
+     two-disc Monte Carlo would call);
 their ratio, and the percentiles of the share of disc A and of the heavier disc at T_c/disc_share.
 
 Run: ``.venv/bin/python benchmarks/two_discs.py``.  The load kernel's first call compiles it (a warm-up call here).
@@ -24,7 +26,7 @@ from pathlib import Path
 import numpy as np
 
 from topomod.model.evaluate import stage_outputs
-from topomod.model.reducer import evaluate_reducer
+from topomod.model.reducer import evaluate_reducer, unit_outputs
 from topomod.model.stage import stage_arguments
 from topomod.study.studyfile.schema import load_study
 
@@ -49,12 +51,19 @@ def main() -> None:
     stage_outputs(study.gear, study.material, mod_a, deviations=dev_a, phase=phase, **arguments)
     one = time.process_time() - start
     start = time.process_time()
-    unit = evaluate_reducer(study.gear, study.material, mod_a, modification_b=mod_b, deviations=dev_a,
-                            deviations_b=dev_b, phase=phase, output_torque=load.output_torque,
-                            rated_output_torque=load.rated_output_torque, band=opts.lost_motion_band, **common)
+    inputs = dict(modification_b=mod_b, deviations=dev_a, deviations_b=dev_b, phase=phase,
+                  output_torque=load.output_torque, rated_output_torque=load.rated_output_torque,
+                  band=opts.lost_motion_band, **common)
+    unit = evaluate_reducer(study.gear, study.material, mod_a, **inputs)
     two = time.process_time() - start
+    start = time.process_time()
+    outputs = unit_outputs(study.gear, study.material, mod_a, **inputs)
+    full = time.process_time() - start
     print(f"{SAMPLES} samples, CPU time: one disc (stage_outputs) {one:.2f} s, two discs (evaluate_reducer) "
-          f"{two:.2f} s, ratio {two / one:.1f}; {two / SAMPLES * 1e3:.2f} ms per sample")
+          f"{two:.2f} s, ratio {two / one:.1f}; {two / SAMPLES * 1e3:.2f} ms per sample; unit_outputs {full:.2f} s")
+    print("unit_outputs: teeth in contact of the heavier disc p01 %.0f p50 %.0f; largest F_max p50 %.1f p99 %.1f N"
+          % tuple(np.nanpercentile(outputs["teeth_in_contact"], [1, 50]).tolist()
+                  + np.nanpercentile(outputs["max_contact_force"], [50, 99]).tolist()))
     ok = ~unit.interference
     share = unit.share[ok]
     heavier = np.max(np.maximum(share, 1.0 - share), axis=-1)

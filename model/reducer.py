@@ -44,14 +44,14 @@ from . import backlash as bl
 from .batch import batch_shape, batch_size, chunked, take
 from .deviations import Deviations
 from .errors import ModelInputError
-from .evaluate import STIFFNESS_RANGE, flank_windup
+from .evaluate import STIFFNESS_RANGE, flank_load, flank_windup
 from .params import Gear, Material, Modification
 from .takeup import INTERFERENCE_TOL, Clearance
 from .transmission import (PHASES_PER_MESH, TransmissionError, _repeat, clearance_with_errors, fundamental_order,
                            period_name, period_phases)
 
 __all__ = ["SENSES", "SHARE_TOL", "Split", "disc_clearances", "split_torque", "ReducerResult", "evaluate_reducer",
-           "unit_transmission_error"]
+           "UNIT_OUTPUTS", "unit_outputs", "unit_transmission_error"]
 
 #: The two senses of torque, in the order of every ``(..., 2)`` result: clockwise (+1), counterclockwise (-1).
 SENSES = (1, -1)
@@ -151,9 +151,10 @@ def split_torque(gear: Gear, material: Material, clearances: tuple, output_torqu
 class ReducerResult:
     """Figures of the two-disc unit; ``batch`` (or ``batch + (2,)`` per sense: clockwise, counterclockwise)."""
 
-    clearance: tuple
-    """The Clearance of disc A (at psi) and disc B (at psi + pi), per-pin fields ``(n, z_p)`` (n = 1 for a single
-    design)."""
+    clearance_a: Clearance
+    """The Clearance of disc A (at psi), per-pin fields ``(n, z_p)`` (n = 1 for a single design)."""
+    clearance_b: Clearance
+    """The Clearance of disc B (at psi + pi), the same shapes."""
     free_angle: np.ndarray
     """Free angle of the unit per sense, the first disc to close, ``batch + (2,)`` [rad]."""
     dead_band: np.ndarray
@@ -178,6 +179,11 @@ class ReducerResult:
     """A disc interferes, or the two together leave a negative dead band (NaN figures), ``batch``."""
     converged: np.ndarray
     """Every clearance and split solve converged, ``batch``."""
+
+    @property
+    def clearance(self) -> tuple[Clearance, Clearance]:
+        """(disc A, disc B)."""
+        return self.clearance_a, self.clearance_b
 
     @property
     def share(self) -> np.ndarray:
@@ -220,8 +226,8 @@ def evaluate_reducer(gear: Gear, material: Material, modification: Modification,
     if shape:
         return out
     lead = lambda v: v.reshape(v.shape[1:]) if isinstance(v, np.ndarray) and v.ndim >= 1 else v
-    return ReducerResult(**{name: lead(value) for name, value in vars(out).items() if name != "clearance"},
-                         clearance=out.clearance)
+    return ReducerResult(**{name: value if name.startswith("clearance") else lead(value)
+                            for name, value in vars(out).items()})
 
 
 def _flat(obj, size: int):
@@ -261,12 +267,68 @@ def _evaluate(gear, material, modification, *, output_torque, rated_output_torqu
         figures["band_stiff"].append(bl.secant_stiffness(0.0, band * rated, theta[:, column], at["band"].angle))
     nan = lambda v: np.where(bad.reshape(bad.shape + (1,) * (np.ndim(v) - 1)), np.nan, v)
     stack = lambda name: nan(np.stack(figures[name], axis=1))
-    return ReducerResult(clearance=clearances, free_angle=theta, dead_band=dead_band, play=play,
-                         backlash=bl.backlash(theta, play),
+    return ReducerResult(clearance_a=clearances[0], clearance_b=clearances[1], free_angle=theta, dead_band=dead_band,
+                         play=play, backlash=bl.backlash(theta, play),
                          lost_motion=nan(figures["band"][0] + figures["band"][1] + 2.0 * play),
                          stiffness=stack("stiff"), band_stiffness=stack("band_stiff"), disc_torque=stack("load"),
                          band_share=stack("band_share"), rated_share=stack("rated_share"), interference=bad,
                          converged=converged)
+
+
+#: Per-sample scalars of :func:`unit_outputs`, internal units (rad, N*mm/rad, N, MPa, count, share): the keys of
+#: topomod.model.evaluate.OUTPUTS (so that a Monte Carlo can read either) and the unit's stiffness and split.
+UNIT_OUTPUTS = ("free_angle_right", "free_angle_left", "dead_band", "backlash", "lost_motion", "teeth_in_contact",
+                "max_contact_force", "max_pin_force", "max_contact_stress", "interference", "converged",
+                "torsional_stiffness", "band_stiffness", "heavier_share")
+
+
+def unit_outputs(gear: Gear, material: Material, modification: Modification, **kwargs) -> dict:
+    """Per-sample scalar outputs of the two-disc unit (keys :data:`UNIT_OUTPUTS`, ``batch`` arrays): the forward
+    model a Monte Carlo of two discs calls per (sample, crank phase) row, with the keyword arguments of
+    :func:`evaluate_reducer`.
+
+    Free angles, dead band, backlash, lost motion: the unit's.  Stiffnesses: the smaller sense.  heavier_share: the
+    larger of the two discs' shares at ``output_torque`` over both senses.  Loads: each disc's load distribution
+    (topomod.model.evaluate.flank_load) at its computed torque at ``output_torque``, both senses;
+    max_contact_force, max_pin_force and max_contact_stress are the largest over discs and senses,
+    teeth_in_contact the count of the heavier disc of each sense, the smaller of the senses.  NaN (interference
+    True) where :func:`evaluate_reducer` flags interference.
+    """
+    shape = batch_shape(gear, material, modification, *kwargs.values())
+    unit = evaluate_reducer(gear, material, modification, **kwargs)
+    flat = lambda v: np.reshape(v, (batch_size(shape),) + np.shape(v)[len(shape):])
+    n = batch_size(shape)
+    gear_n, material_n = _flat(gear, n), _flat(material, n)
+    torque = flat(unit.disc_torque)                                  # (n, sense, disc)
+    force, pin_force, stress = (np.zeros((n, 2, 2)) for _ in range(3))
+    teeth = np.zeros((n, 2, 2))
+    options = dict(hertz=kwargs.get("hertz", "corrected"), approach=kwargs.get("approach", "puttock-thwaite"))
+    rows = np.arange(n)
+    for d, clr in enumerate(unit.clearance):
+        for column, sense in enumerate(SENSES):
+            loaded = rows[torque[:, column, d] > 0]
+            if loaded.size:
+                result = flank_load(take(gear_n, loaded), take(material_n, loaded), take(clr, loaded),
+                                    torque[loaded, column, d], sense, **options)
+                force[loaded, column, d] = result.reference_force
+                pin_force[loaded, column, d] = result.max_pin_force
+                stress[loaded, column, d] = result.max_stress
+                teeth[loaded, column, d] = result.teeth_in_contact
+    bad = flat(unit.interference)
+    heavier = np.argmax(torque, axis=-1)                              # (n, sense): the disc carrying more
+    heavier_teeth = np.take_along_axis(teeth, heavier[..., None], axis=-1)[..., 0]
+    share = flat(unit.share)
+    nan = lambda v: np.where(bad, np.nan, v)
+    free = flat(unit.free_angle)
+    out = {"free_angle_right": free[:, 0], "free_angle_left": free[:, 1], "dead_band": flat(unit.dead_band),
+           "backlash": flat(unit.backlash), "lost_motion": flat(unit.lost_motion),
+           "teeth_in_contact": nan(np.min(heavier_teeth, axis=-1)),
+           "max_contact_force": nan(np.max(force, axis=(1, 2))), "max_pin_force": nan(np.max(pin_force, axis=(1, 2))),
+           "max_contact_stress": nan(np.max(stress, axis=(1, 2))), "interference": bad,
+           "converged": flat(unit.converged), "torsional_stiffness": np.min(flat(unit.stiffness), axis=-1),
+           "band_stiffness": np.min(flat(unit.band_stiffness), axis=-1),
+           "heavier_share": nan(np.max(np.maximum(share, 1.0 - share), axis=-1))}
+    return {k: v.reshape(shape) for k, v in out.items()}
 
 
 def unit_transmission_error(gear: Gear, material: Material, modification: Modification, *, torques,

@@ -232,3 +232,41 @@ def test_unit_transmission_error_with_a_free_disc_b_is_disc_a_alone(seed):
     scale = float(np.max(np.abs(one.error)))
     assert scale > 1e-6  # a few arcsec: the displaced pin shows
     np.testing.assert_allclose(unit.error, one.error, rtol=0, atol=REL * scale)
+
+
+@pytest.mark.parametrize("case", ["identical", "disc B free"])
+def test_unit_outputs_loads_are_each_discs_at_its_torque(seed, case):
+    """The Monte Carlo's per-sample outputs: identical discs load each disc with T/2, a free disc B leaves disc A
+    with T (one disc's evaluate_stage at that torque, both senses: the largest force and stress, the smaller
+    count); the keys of evaluate.OUTPUTS are all there."""
+    from topomod.model.evaluate import OUTPUTS
+    from topomod.model.reducer import UNIT_OUTPUTS, unit_outputs
+
+    mod_b = seed.topological if case == "identical" else dataclasses.replace(seed.topological, equidistant=0.02)
+    disc = 0.5 * RATED if case == "identical" else RATED
+    out = unit_outputs(seed.gear, seed.material, seed.topological, modification_b=mod_b, output_torque=RATED,
+                       rated_output_torque=RATED, band=BAND, clearance_model="consistent", phase=np.radians(2.0),
+                       **OPTS)
+    assert set(OUTPUTS) <= set(out) and set(out) == set(UNIT_OUTPUTS)
+    one = evaluate_stage(seed.gear, seed.material, seed.topological, disc_torque=disc, band_torque=BAND * disc,
+                         phase=np.radians(2.0), clearance_model="consistent", **OPTS)
+    loads = (one.load, one.load_negative)
+    assert out["max_contact_force"] == pytest.approx(max(float(x.reference_force) for x in loads), rel=REL)
+    assert out["max_pin_force"] == pytest.approx(max(float(x.max_pin_force) for x in loads), rel=REL)
+    assert out["max_contact_stress"] == pytest.approx(max(float(x.max_stress) for x in loads), rel=REL)
+    assert out["teeth_in_contact"] == min(int(x.teeth_in_contact) for x in loads)
+    assert out["heavier_share"] == pytest.approx(0.5 if case == "identical" else 1.0, rel=REL)
+    assert out["backlash"] == pytest.approx(float(one.backlash), rel=REL) and not out["interference"]
+
+
+def test_unit_outputs_batch_and_interference(seed):
+    from topomod.model.reducer import unit_outputs
+
+    mod_b = Modification(rotation=seed.rotation, equidistant=np.array([0.0, 0.5e-3, -0.03]), relief=seed.relief)
+    out = unit_outputs(seed.gear, seed.material, seed.topological, modification_b=mod_b, output_torque=RATED,
+                       rated_output_torque=RATED, band=BAND, clearance_model="consistent", **OPTS)
+    assert list(out["interference"]) == [False, False, True]
+    assert np.isnan(out["max_contact_force"][2]) and np.isnan(out["heavier_share"][2])
+    assert out["heavier_share"][0] == pytest.approx(0.5, rel=REL) and out["heavier_share"][1] > 0.5
+    # a heavier disc carries more than T/2, so its force exceeds the equal split's
+    assert out["max_contact_force"][1] > out["max_contact_force"][0]
