@@ -270,3 +270,23 @@ def test_unit_outputs_batch_and_interference(seed):
     assert out["heavier_share"][0] == pytest.approx(0.5, rel=REL) and out["heavier_share"][1] > 0.5
     # a heavier disc carries more than T/2, so its force exceeds the equal split's
     assert out["max_contact_force"][1] > out["max_contact_force"][0]
+
+
+@pytest.mark.slow
+def test_batches_beyond_one_chunk(seed):
+    """More samples than model.batch.CHUNK: the chunks are concatenated, clearances included."""
+    from topomod.model.batch import CHUNK
+    from topomod.model.reducer import unit_outputs
+
+    equidistant = np.linspace(0.0, 1e-3, CHUNK + 3)
+    mod_b = dataclasses.replace(seed.topological, equidistant=equidistant)
+    batch = _unit(seed, mod_b)
+    assert batch.clearance_b.gap.shape == (CHUNK + 3, 40) and batch.share.shape == (CHUNK + 3, 2)
+    out = unit_outputs(seed.gear, seed.material, seed.topological, modification_b=mod_b, output_torque=RATED,
+                       rated_output_torque=RATED, band=BAND, clearance_model="consistent", **OPTS)
+    for j in (0, CHUNK + 2):
+        one = _unit(seed, dataclasses.replace(seed.topological, equidistant=equidistant[j]))
+        np.testing.assert_allclose(batch.share[j], one.share, rtol=1e-12)
+        np.testing.assert_allclose(batch.clearance_b.clearance[j], one.clearance_b.clearance[0], rtol=1e-12)
+    assert out["heavier_share"][-1] == pytest.approx(float(np.max(np.maximum(batch.share[-1], 1 - batch.share[-1]))),
+                                                     rel=1e-12)
