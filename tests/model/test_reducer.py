@@ -290,3 +290,18 @@ def test_batches_beyond_one_chunk(seed):
         np.testing.assert_allclose(batch.clearance_b.clearance[j], one.clearance_b.clearance[0], rtol=1e-12)
     assert out["heavier_share"][-1] == pytest.approx(float(np.max(np.maximum(batch.share[-1], 1 - batch.share[-1]))),
                                                      rel=1e-12)
+
+
+def test_odd_pin_count_discs_half_a_mesh_period_apart():
+    """z_p = 11: disc B at psi + pi is half a mesh period from disc A, so the split is not 0.5 (measured 0.497-0.503
+    over the period); advancing the crank by pi swaps the discs' places: share_A(psi + pi) = 1 - share_A(psi)."""
+    from topomod.model.params import Gear, Material
+
+    gear = Gear(pins=11, teeth=10, pin_circle_radius=50.0, pin_radius=3.0, eccentricity=1.5, face_width=8.0)
+    material = Material(youngs_modulus=2.06e5, poisson_ratio=0.3)
+    kw = dict(output_torque=50e3, rated_output_torque=50e3, band=BAND, clearance_model="consistent", **OPTS)
+    psi = np.radians([5.0, 10.0])
+    here = evaluate_reducer(gear, material, Modification(rotation=2e-4), phase=psi, **kw)
+    there = evaluate_reducer(gear, material, Modification(rotation=2e-4), phase=psi + np.pi, **kw)
+    assert np.all(np.abs(here.share - 0.5) > 1e-3)
+    np.testing.assert_allclose(there.share, 1.0 - here.share, rtol=1e-9)
