@@ -17,6 +17,8 @@ import math
 
 import numpy as np
 import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
 from scipy.optimize import brentq
 
 from topomod.model.clearance import clearance
@@ -305,3 +307,18 @@ def test_odd_pin_count_discs_half_a_mesh_period_apart():
     there = evaluate_reducer(gear, material, Modification(rotation=2e-4), phase=psi + np.pi, **kw)
     assert np.all(np.abs(here.share - 0.5) > 1e-3)
     np.testing.assert_allclose(there.share, 1.0 - here.share, rtol=1e-9)
+
+
+@settings(max_examples=12, deadline=None, derandomize=True, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(looser_um=st.floats(0.0, 3.0), fraction=st.floats(0.01, 1.0), phase_deg=st.floats(0.0, 9.0),
+       sense=st.sampled_from([1, -1]))
+def test_invariant_balance_and_order(seed, spec_load, looser_um, fraction, phase_deg, sense):
+    """Any looseness of disc B, torque and phase: the brute-force torques of both discs at the solver's common angle
+    sum to the applied torque (1e-9), and the looser disc never carries more."""
+    mod_b = dataclasses.replace(seed.topological, equidistant=looser_um * 1e-3)
+    torque = fraction * RATED
+    unit = _unit(seed, mod_b, output_torque=torque, phase=np.radians(phase_deg))
+    split = split_torque(seed.gear, seed.material, unit.clearance, np.array([torque]), sense, **OPTS)
+    curves = [DiscCurve(spec_load, c, 0, sense) for c in unit.clearance]
+    assert sum(c.torque(float(split.angle[0])) for c in curves) == pytest.approx(torque, rel=REL)
+    assert split.torque[0, 1] <= split.torque[0, 0] * (1 + 1e-12)
