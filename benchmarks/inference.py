@@ -6,7 +6,7 @@ noise):
   1. log-posterior evaluations per second for 64 walkers in one vectorised call and for one walker
      per call, with the observation model's compiled kernel (the default) and with its numpy
      reference (``engine="numpy"``), and the ratios;
-  2. the time of the MAP start (``fit_study``'s settings) plus one emcee run of 64 walkers, continued by 100
+  2. the time of the MAP start (``fit_data``'s settings) plus one emcee run of 64 walkers, continued by 100
      steps at a time (exact resume from a checkpoint in a temporary folder) until the smallest effective
      sample size reaches 2000, at most 4000 steps (the script says whether it did): wall time, and the
      process's CPU time, which is what one core would take when the machine is shared (the script is single
@@ -36,6 +36,7 @@ from topomod.inference.posterior import build_posterior
 from topomod.inference.fit import MAP_EVALUATIONS
 from topomod.inference.sampler import map_estimate, run_emcee
 from topomod.model.trace import ENGINES, deviation_at
+from topomod.study.identification import design_of
 from topomod.study.studyfile.schema import load_study
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -44,7 +45,7 @@ ROOT = Path(__file__).resolve().parents[1]
 def main():
     study = load_study(ROOT / "study" / "seed.toml")
     data = read_data(ROOT / "data" / "profile_seed.csv", gear=study.gear)
-    post = build_posterior(study, [data], priors=study.inference.priors)
+    post = build_posterior(design_of(study), [data], priors=study.inference.priors)
     rng = np.random.default_rng(0)
     theta = post.priors.sample(rng, 64)
     theta[:, 0] = np.abs(theta[:, 0])

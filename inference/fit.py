@@ -1,6 +1,6 @@
 """Fit the as-ground modification to data: MAP start by nlopt, emcee with checkpoints, summary and derived outputs.
 
-:func:`fit_study` reads the data files (their kind from their columns), builds the
+:func:`fit_data` reads the data files (their kind from their columns), builds the
 posterior (:mod:`topomod.inference.posterior`), finds a multi-start MAP point
 (:func:`topomod.inference.sampler.map_estimate`), starts the walkers in a small ball around
 it and samples with ``emcee.EnsembleSampler(vectorize=True)`` until converged (chain
@@ -17,7 +17,6 @@ band, teeth in contact, F_max at the study's torque) over thinned draws.
 from __future__ import annotations
 
 import dataclasses
-import hashlib
 import json
 import math
 from dataclasses import dataclass
@@ -26,7 +25,6 @@ from pathlib import Path
 import numpy as np
 
 from topomod import __version__, streams
-from topomod.files import table_digest
 from topomod.progress import reporter
 from topomod.model.errors import ModelInputError
 from topomod.model.evaluate import stage_outputs
@@ -39,8 +37,9 @@ from .priors import prior_from_spec
 from .sampler import check_resume, map_estimate, run_emcee
 from topomod.model.units import ARCMIN_PER_RAD, ARCSEC_PER_RAD, DEG_PER_RAD, NM_PER_NMM, UM_PER_MM
 
-__all__ = ["FitOutcome", "fit_study", "posterior_fingerprint", "table_digest", "posterior_rows", "DERIVED_DRAWS",
-           "PRIOR_ONLY_RATIO", "PRIOR_SUMMARY_DRAWS", "POSTERIOR_SAMPLE_ROWS", "RUN_KEYS", "TEXT_TABLES"]
+__all__ = ["FitOutcome", "FigureDraws", "fit_data", "posterior_fingerprint", "posterior_rows",
+           "DERIVED_DRAWS", "PRIOR_ONLY_RATIO", "PRIOR_SUMMARY_DRAWS", "POSTERIOR_SAMPLE_ROWS", "PREDICTIVE_DRAWS",
+           "TRACE_WALKERS", "FIGURE_PRIOR_DRAWS"]
 
 #: Posterior draws used for the derived outputs.
 DERIVED_DRAWS = 256
@@ -62,16 +61,48 @@ def posterior_rows(flat: np.ndarray) -> np.ndarray:
     return flat[np.linspace(0, flat.shape[0] - 1, POSTERIOR_SAMPLE_ROWS).round().astype(int)]
 
 
+#: Posterior draws of the figures' predictive band and median prediction.
+PREDICTIVE_DRAWS = 100
+#: Walkers drawn in each trace panel of the figures.
+TRACE_WALKERS = 12
+#: Independent prior draws of each free parameter behind the figures' prior histograms and corner diagonal.
+FIGURE_PRIOR_DRAWS = 4000
+
+
+@dataclass(frozen=True)
+class FigureDraws:
+    """What the identification figures draw from the fit, computed once by the fit (from the seed's
+    'figure_draws' stream: child 0 the predictive draws, 1 the trace walkers, 3 the prior-only parameters; child
+    2 is reserved for the corner plot), so that the figures only plot."""
+
+    predictive: dict
+    """Data tag -> predictions ``(PREDICTIVE_DRAWS, n)`` at posterior samples [um for a profile, arcmin for lost
+    motion]."""
+    walkers: np.ndarray
+    """Indices of the walkers shown in the trace panels, increasing, ``(TRACE_WALKERS,)`` at most."""
+    prior_only: dict
+    """Name -> prior draws ``(FIGURE_PRIOR_DRAWS,)`` of each parameter the record reports at its prior (not in
+    this data's model) [units of the name]."""
+    noise: dict
+    """Data tag -> posterior median of its noise scale [um or arcsec], None when the record has none."""
+
+
 @dataclass
 class FitOutcome:
     """Everything ``topomod fit --json`` prints and the report's identification section shows."""
 
     record: dict
     posterior: object
+    """topomod.inference.posterior.Posterior (for a caller that evaluates it; the report does not)."""
     result: object
     """topomod.inference.sampler.FitResult."""
     datasets: list
+    """The data sets fitted, tagged (kind, tag, branches used), in order."""
     prior_draws: np.ndarray
+    """Independent prior draws of the free parameters ``(FIGURE_PRIOR_DRAWS, P)`` [units of the names]."""
+    names: list = dataclasses.field(default_factory=list)
+    """The free parameters, the columns of the chain."""
+    figure_draws: FigureDraws | None = None
 
 
 def _prior_summary(prior, rng):
@@ -82,14 +113,14 @@ def _prior_summary(prior, rng):
 
 
 def _derived(posterior, flat, rng) -> dict:
-    """Dead band, teeth in contact and F_max at the study torque over thinned posterior draws."""
-    study = posterior.study
+    """Dead band, teeth in contact and F_max at the design's torque over thinned posterior draws."""
+    design = posterior.design
     take = flat[rng.choice(flat.shape[0], size=min(DERIVED_DRAWS, flat.shape[0]), replace=False)]
     full = posterior.priors.full(take)
     mod = posterior.modification(full)
     if np.ndim(mod.rotation) == 0:
         mod = dataclasses.replace(mod, rotation=np.full(full.shape[0], float(mod.rotation)))
-    out = stage_outputs(study.gear, study.material, mod, **stage_arguments(study.load, study.options))
+    out = stage_outputs(design.gear, design.material, mod, **stage_arguments(design.load, design.stage))
     record = {}
     for name, key, factor in (("dead_band_arcmin", "dead_band", ARCMIN_PER_RAD), ("teeth_in_contact", "teeth_in_contact", 1),
                               ("max_contact_force_N", "max_contact_force", 1.0)):
@@ -102,25 +133,14 @@ def _derived(posterior, flat, rng) -> dict:
     return record
 
 
-#: [inference] keys that steer a run without defining its posterior: walkers and seed (the checkpoint checks them
-#: on their own), steps (what --resume extends), map_starts (only the start point) and data (fingerprinted by
-#: content, not by path).
-RUN_KEYS = ("walkers", "steps", "seed", "map_starts", "data")
-#: Study tables that are text only (title, description): no number of the fit depends on them.
-TEXT_TABLES = ("study",)
-
-
-def _sha256(data: bytes) -> str:
-    return "sha256 " + hashlib.sha256(data).hexdigest()
-
-
-def posterior_fingerprint(study, posterior) -> dict:
+def posterior_fingerprint(source, posterior) -> dict:
     """Everything that defines the posterior of a fit, ``{what: value}`` (strings, in the order a mismatch is
     reported): each data file's sha256 (by file name), the noise model, every prior as resolved (the fixed ones
-    too, full precision), the free parameters in order, each study table after the overrides (sha256 of its
-    canonical JSON; [inference] without :data:`RUN_KEYS`, the tables :data:`TEXT_TABLES` left out) and the
-    observation model (topomod's version and :data:`OBSERVATION_MODEL_REVISION`).  The checkpoint stores it; a
-    resume compares it key by key (:func:`topomod.inference.sampler.check_resume`)."""
+    too, full precision), the free parameters in order, the digest of each input table of ``source`` (a
+    :class:`topomod.inference.options.FitSource`; for a study, :func:`topomod.study.identification.fit_source`:
+    the sha256 of each table's canonical JSON after the overrides) and the observation model (topomod's version
+    and :data:`OBSERVATION_MODEL_REVISION`).  The checkpoint stores it; a resume compares it key by key
+    (:func:`topomod.inference.sampler.check_resume`)."""
     fp = {}
     for i, d in enumerate(posterior.datasets):
         name = Path(str(d.path)).name if d.path is not None else f"data set {i + 1}"
@@ -130,12 +150,8 @@ def posterior_fingerprint(study, posterior) -> dict:
     for name, prior in posterior.priors.priors.items():
         fp[f"prior of {name}"] = json.dumps(prior.spec())
     fp["parameters"] = ", ".join(posterior.names)
-    for table, value in study.document.items():
-        if table in TEXT_TABLES:
-            continue
-        if table == "inference" and isinstance(value, dict):
-            value = {k: v for k, v in value.items() if k not in RUN_KEYS}
-        fp[f"study table [{table}]"] = table_digest(value)
+    for table, digest in source.tables.items():
+        fp[f"study table [{table}]"] = digest
     fp["observation model"] = f"topomod {__version__}, revision {OBSERVATION_MODEL_REVISION}"
     return fp
 
@@ -174,34 +190,59 @@ def _suspects(posterior, flat) -> list[dict]:
     return found
 
 
+def _figure_draws(posterior, result, flat, parameters: dict, priors: dict, seed) -> FigureDraws:
+    """The figures' draws (:class:`FigureDraws`), each from its child of the seed's 'figure_draws' stream."""
+    figure = lambda k: np.random.default_rng(streams.child(streams.stream(seed, "figure_draws"), k))
+    take = flat[figure(0).choice(len(flat), size=min(PREDICTIVE_DRAWS, len(flat)), replace=False)]
+    full = posterior.priors.full(take)
+    predictive = {d.tag: posterior.predict(full, d) * (UM_PER_MM if d.kind == "profile" else ARCMIN_PER_RAD)
+                  for d in posterior.datasets}
+    walkers = np.sort(figure(1).choice(result.n_walkers, min(TRACE_WALKERS, result.n_walkers), False))
+    rng, prior_only = figure(3), {}
+    for name, p in parameters.items():  # in the record's order, as the prior panels show them
+        if not p.get("fixed") and name not in posterior.names:
+            base = name.split(":")[0]
+            prior_only[name] = prior_from_spec(base, priors.get(base, PARAMETERS[base][1])).sample(
+                rng, FIGURE_PRIOR_DRAWS)
+    noise = {}
+    for d in posterior.datasets:
+        p = parameters.get(("noise_um:" if d.kind == "profile" else "angle_noise_arcsec:") + d.tag)
+        noise[d.tag] = None if p is None or p.get("q50") is None else p["q50"]
+    return FigureDraws(predictive=predictive, walkers=walkers, prior_only=prior_only, noise=noise)
+
+
 #: Evaluation cap of each local MAP run (BOBYQA from a prior draw): the seed posterior needs ~2500
 #: to reach its mode from a prior draw (600 stopped 200 log units short, and the chain then spent its
 #: burn-in walking to the mode).
 MAP_EVALUATIONS = 3000
 
 
-def fit_study(study, data_paths, *, kind=None, walkers=None, steps=None, seed=None, out_dir=None,
-              resume=False, progress=None, map_starts=None) -> FitOutcome:
-    """Fit the study's modification to the data files (see the module docstring).
+def fit_data(design, data_paths, options, *, source, kind=None, walkers=None, steps=None, seed=None, out_dir=None,
+             resume=False, progress=None, map_starts=None) -> FitOutcome:
+    """Fit the modification of ``design`` to the data files (see the module docstring).
 
+    ``design`` a :class:`topomod.inference.options.Design`, ``options`` an
+    :class:`topomod.inference.options.InferenceOptions` (``walkers``, ``steps``, ``seed``, ``map_starts`` given
+    here replace its own), ``source`` a :class:`topomod.inference.options.FitSource` (the record's name and the
+    fingerprint's table digests).  A study is turned into these by :func:`topomod.study.identification.fit_study`.
     ``progress``: a :class:`topomod.progress.Reporter`; stages "fit: MAP search" (posterior evaluations out
     of a nominal ``starts x (MAP_EVALUATIONS + 4)``: each start's budget and the 4 x starts start draws; a
     start that falls back to Nelder-Mead may exceed it) and "fit: emcee" (steps, with each convergence
     check).  None: silent.
     """
-    opts = study.inference
+    opts = options
     walkers = walkers or opts.walkers
     steps = steps or opts.steps
     seed = opts.seed if seed is None else seed
-    datasets = [read_data(Path(p), gear=study.gear, kind=kind) for p in data_paths]
+    datasets = [read_data(Path(p), gear=design.gear, kind=kind) for p in data_paths]
     if not datasets:
         raise ModelInputError("fit needs at least one --data file (or [inference] data in the study)")
-    posterior = build_posterior(study, datasets, priors=opts.priors, noise=opts.noise, dof=opts.student_dof)
+    posterior = build_posterior(design, datasets, priors=opts.priors, noise=opts.noise, dof=opts.student_dof)
     names = posterior.names
     if walkers < 2 * len(names):
         raise ModelInputError(f"--walkers {walkers} is too few for {len(names)} parameters; allowed: >= "
                               f"{2 * len(names)}")
-    fingerprint = posterior_fingerprint(study, posterior)
+    fingerprint = posterior_fingerprint(source, posterior)
     backend = None if out_dir is None else Path(out_dir) / "chain.h5"
     if backend is not None and resume:  # a chain of another posterior is refused now, not after the MAP search
         check_resume(backend, walkers=walkers, ndim=len(names), seed=streams.stream(seed, "emcee"),
@@ -236,7 +277,7 @@ def fit_study(study, data_paths, *, kind=None, walkers=None, steps=None, seed=No
         parameters[name] = entry
     # the global parameters this data cannot inform keep their prior (e.g. the relief from lost motion)
     for name in ("root_clearance_mm", "tip_clearance_mm", "exponent_per_rad"):
-        if name not in parameters and study.modification.relief is not None:
+        if name not in parameters and design.modification.relief is not None:
             spec = opts.priors.get(name, PARAMETERS[name][1])
             prior = prior_from_spec(name, spec)
             summary_of_prior = _prior_summary(prior, rng_prior)
@@ -258,13 +299,14 @@ def fit_study(study, data_paths, *, kind=None, walkers=None, steps=None, seed=No
                   "student-t": "the student-t model down-weights them"}[opts.noise]
         notes.append(f"{len(suspects)} data point(s) lie more than {SUSPECT_RESIDUAL:g} robust noise scales from the "
                      f"posterior median prediction ({where}); {remedy}.")
-    prior_draws = posterior.priors.sample(rng_prior, 4000)  # the figures' draws, before the combinations' below
+    # the figures' draws, before the combinations' below
+    prior_draws = posterior.priors.sample(rng_prior, FIGURE_PRIOR_DRAWS)
     # combinations the data fix while their parts are left to the priors (the split of a lost-motion dead band)
     fixed_combinations = combinations(names, flat, posterior.priors.sample(rng_prior, PRIOR_SUMMARY_DRAWS),
                                       ess=result.diagnostics()["ess"], prior_only_ratio=PRIOR_ONLY_RATIO,
                                       part_ratios={n: parameters[n]["sd"] / parameters[n]["prior"]["sd"] for n in names})
     record = {
-        "study": study.name, "data": [{"path": str(d.path), "kind": d.kind, "points": int(np.size(
+        "study": source.name, "data": [{"path": str(d.path), "kind": d.kind, "points": int(np.size(
             d.deviation if d.kind == "profile" else d.angle)), "tag": d.tag} for d in posterior.datasets],
         "noise_model": opts.noise, "student_dof": opts.student_dof if opts.noise == "student-t" else None,
         "parameters": parameters, "diagnostics": result.diagnostics(), "map": dict(zip(names, map(float, theta_map))),
@@ -274,4 +316,5 @@ def fit_study(study, data_paths, *, kind=None, walkers=None, steps=None, seed=No
         "posterior_samples": {"names": list(names), "rows": posterior_rows(flat).tolist()},
     }
     return FitOutcome(record=record, posterior=posterior, result=result, datasets=posterior.datasets,
-                      prior_draws=prior_draws)
+                      prior_draws=prior_draws, names=list(names),
+                      figure_draws=_figure_draws(posterior, result, flat, parameters, opts.priors, seed))

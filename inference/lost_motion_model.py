@@ -53,15 +53,16 @@ class WindupTable:
         return np.where(sense > 0, np.interp(t, self.torque, self.right), np.interp(t, self.torque, self.left))
 
 
-def windup_table(study, max_disc_torque: float, points: int = 96) -> WindupTable:
-    """Wind-up of the study's nominal design up to ``max_disc_torque`` [N*mm] (exact clearance)."""
+def windup_table(design, max_disc_torque: float, points: int = 96) -> WindupTable:
+    """Wind-up of the nominal design (a :class:`topomod.inference.options.Design`) up to ``max_disc_torque``
+    [N*mm], under the design's clearance model, Hertz constant and approach."""
     top = max(float(max_disc_torque), 1.0)
     grid = top * (np.linspace(0.0, 1.0, points) ** 2)  # dense near zero, where the curve bends
     grid[0] = 1e-9 * top
-    clr = clearance(study.gear, study.modification, 0.0, model=study.options.clearance_model)
-    kw = dict(hertz=study.options.hertz, approach=study.options.approach)
-    right = flank_windup(study.gear, study.material, clr, grid, 1, **kw)
-    left = flank_windup(study.gear, study.material, clr, grid, -1, **kw)
+    clr = clearance(design.gear, design.modification, 0.0, model=design.stage.clearance_model)
+    kw = dict(hertz=design.stage.hertz, approach=design.stage.approach)
+    right = flank_windup(design.gear, design.material, clr, grid, 1, **kw)
+    left = flank_windup(design.gear, design.material, clr, grid, -1, **kw)
     grid[0], right[0], left[0] = 0.0, 0.0, 0.0
     return WindupTable(grid, np.asarray(right, float), np.asarray(left, float))
 
@@ -79,20 +80,21 @@ def branches_from_sequence(torque) -> np.ndarray:
     return sign.astype(np.int8)
 
 
-def lost_motion_angle(study, table: WindupTable, torque, branch, *, rotation, crank_play, other_backlash,
+def lost_motion_angle(design, table: WindupTable, torque, branch, *, rotation, crank_play, other_backlash,
                       other_compliance, friction, offset) -> np.ndarray:
     """Output angle [rad] at output torques ``torque`` ``(n,)`` [N*mm] for parameters ``()`` or ``(S,)``.
 
+    ``design`` a :class:`topomod.inference.options.Design` (its gear, nominal modification and disc share);
     ``crank_play`` u/R_k per side [rad], ``other_backlash`` b_o total [rad], ``other_compliance``
     [rad per N*mm], ``friction`` T_f [N*mm], ``offset`` theta_0 [rad].  Returns ``(n,)`` or ``(S, n)``.
     """
     c = lambda v: np.asarray(v, float)[..., None] if np.ndim(v) else np.asarray(v, float)
-    mod = dataclasses.replace(study.modification, rotation=rotation)
-    free = clearance(study.gear, mod, 0.0, model="consistent").free_angle  # (..., 2)
+    mod = dataclasses.replace(design.modification, rotation=rotation)
+    free = clearance(design.gear, mod, 0.0, model="consistent").free_angle  # (..., 2)
     t_eff = np.asarray(torque, float) - np.asarray(branch, float) * c(friction)
     sense = np.where(t_eff >= 0, 1, -1)
     side = np.where(sense > 0, free[..., 0:1] if free.ndim > 1 else free[0], free[..., 1:2] if free.ndim > 1
                     else free[1])
-    windup = table(study.load.disc_share * t_eff, sense)
+    windup = table(design.load.disc_share * t_eff, sense)
     return (c(offset) + sense * (side + c(crank_play) + 0.5 * c(other_backlash) + windup)
             + c(other_compliance) * t_eff)

@@ -3,7 +3,7 @@
 Parameters are sampled in the units of their names (``rotation_rad``, ``noise_um``,
 ``friction_Nm`` ...), so that study files, priors and results read the same; the
 model gets internal units.  Global parameters: the rotation Delta-delta and, when
-profile traces are fitted and the study has a relief, the relief's root and tip
+profile traces are fitted and the design has a relief, the relief's root and tip
 clearances and exponent.  Each data file brings its own nuisances (named
 ``NAME:FILE``): a profile file its alignment angle alpha (clockwise +), mounting
 eccentricity (e_x, e_y) and noise scale; a lost-motion file the crank play, the other
@@ -54,9 +54,10 @@ NOISE_MODELS = {"gaussian": _gaussian, "student-t": _student}
 
 @dataclass
 class Posterior:
-    """The log-posterior of a study and its data files; call it with ``(W, P)``."""
+    """The log-posterior of a design's modification given data files; call it with ``(W, P)``."""
 
-    study: object
+    design: object
+    """topomod.inference.options.Design: the nominal design whose modification is fitted."""
     datasets: list
     """topomod.inference.io ProfileData / LostMotionData, in the order given."""
     priors: PriorSet
@@ -96,7 +97,7 @@ class Posterior:
 
     def modification(self, full):
         """The as-ground modification of every row of full parameter vectors ``(W, P_all)``."""
-        mod = self.study.modification
+        mod = self.design.modification
         changes = {"rotation": self._value(full, "rotation_rad", mod.rotation)}
         if mod.relief is not None and "root_clearance_mm" in self.priors.names:
             changes["relief"] = dataclasses.replace(
@@ -111,14 +112,14 @@ class Posterior:
         if data.kind == "profile":
             points = self.points.get(data.tag)
             if points is None:
-                points = self.points[data.tag] = trace_points(self.study.gear, data.tooth, data.flank, data.phi)
+                points = self.points[data.tag] = trace_points(self.design.gear, data.tooth, data.flank, data.phi)
             return profile_deviation_at(points, self.modification(full),
                                         alignment=self._value(full, "alignment_rad" + tag, 0.0),
                                         offset_x=self._value(full, "offset_x_mm" + tag, 0.0),
                                         offset_y=self._value(full, "offset_y_mm" + tag, 0.0))
         return lost_motion_angle(
-            self.study, self.tables[data.tag], data.torque, data.branch_used,
-            rotation=self._value(full, "rotation_rad", self.study.modification.rotation),
+            self.design, self.tables[data.tag], data.torque, data.branch_used,
+            rotation=self._value(full, "rotation_rad", self.design.modification.rotation),
             crank_play=self._column(full, "crank_play_arcmin" + tag),
             other_backlash=self._column(full, "other_backlash_arcmin" + tag),
             other_compliance=self._column(full, "other_compliance_arcmin_per_kNm" + tag),
@@ -166,9 +167,10 @@ class _Tagged:
         return extra[name] if name in extra else getattr(self.__dict__["_data"], name)
 
 
-def build_posterior(study, datasets, *, priors: dict | None = None, noise: str = "gaussian",
+def build_posterior(design, datasets, *, priors: dict | None = None, noise: str = "gaussian",
                     dof: float = 4.0) -> Posterior:
-    """The posterior of the study's modification given ``datasets`` (topomod.inference.io records).
+    """The posterior of the modification of ``design`` (a :class:`topomod.inference.options.Design`) given
+    ``datasets`` (topomod.inference.io records).
 
     ``priors`` maps parameter names (without the file suffix) to study-file prior specs and
     overrides the defaults of :data:`PARAMETERS`.  The alignment angle of a profile file is
@@ -190,7 +192,7 @@ def build_posterior(study, datasets, *, priors: dict | None = None, noise: str =
     kinds = {d.kind for d in tagged}
     spec = lambda name: priors.get(name, PARAMETERS[name][1])
     chosen = {"rotation_rad": prior_from_spec("rotation_rad", spec("rotation_rad"))}
-    if "profile" in kinds and study.modification.relief is not None:
+    if "profile" in kinds and design.modification.relief is not None:
         for name in ("root_clearance_mm", "tip_clearance_mm", "exponent_per_rad"):
             chosen[name] = prior_from_spec(name, spec(name))
     tables = {}
@@ -208,7 +210,7 @@ def build_posterior(study, datasets, *, priors: dict | None = None, noise: str =
                         f"or fix it: [inference.priors] alignment_rad = {{ fixed = 0.0 }}")
             chosen[f"{name}:{d.tag}"] = prior
         if d.kind == "lost-motion":
-            top = float(np.max(np.abs(d.torque))) * study.load.disc_share * 1.5
-            tables[d.tag] = windup_table(study, top)
-    return Posterior(study=study, datasets=tagged, priors=PriorSet(chosen), noise=noise, dof=float(dof),
+            top = float(np.max(np.abs(d.torque))) * design.load.disc_share * 1.5
+            tables[d.tag] = windup_table(design, top)
+    return Posterior(design=design, datasets=tagged, priors=PriorSet(chosen), noise=noise, dof=float(dof),
                      tables=tables)

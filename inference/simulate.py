@@ -1,6 +1,7 @@
 """Simulated measurements from the forward model, with documented noise and nuisances.
 
-Profile traces (:func:`simulate_profile`): the exact deviation of the study's
+Both take the design as model objects (a :class:`topomod.inference.options.Design`) and the name the
+metadata records (a study's name).  Profile traces (:func:`simulate_profile`): the exact deviation of the design's
 modification (the same routine as the likelihood, :func:`topomod.inference.profile_model.profile_deviation`,
 which is :func:`topomod.model.trace.normal_deviation`: the closed profile, exact from root to tip;
 the ``model`` metadata line names it and the package version) on both flanks of a few teeth, the disc turned by an alignment angle and moved by a
@@ -40,8 +41,8 @@ LOST_MOTION_DEFAULTS = dict(points=161, noise_arcsec=1.0, crank_play_arcmin=0.15
                             other_compliance_arcmin_per_kNm=1.5, friction_Nm=3.0, angle_offset_arcsec=12.0)
 
 
-def _truth(study):
-    mod = study.modification
+def _truth(design):
+    mod = design.modification
     truth = {"truth_rotation_rad": float(mod.rotation)}
     if mod.relief is not None:
         truth |= {"truth_root_clearance_mm": float(mod.relief.root_clearance),
@@ -52,8 +53,9 @@ def _truth(study):
     return truth
 
 
-def simulate_profile(study, *, seed: int, **options):
-    """Profile traces of the study's design: (ProfileData, metadata); options override PROFILE_DEFAULTS."""
+def simulate_profile(design, *, seed: int, name: str, **options):
+    """Profile traces of ``design``: (ProfileData, metadata); ``name`` the metadata's study; options override
+    PROFILE_DEFAULTS."""
     o = PROFILE_DEFAULTS | options
     rng = np.random.default_rng(np.random.SeedSequence(seed))
     teeth = np.asarray(o["teeth"], int)
@@ -62,14 +64,14 @@ def simulate_profile(study, *, seed: int, **options):
     flank = np.tile(np.repeat(np.array([1, -1], np.int8), phi_one.size), teeth.size)
     phi = np.tile(phi_one, 2 * teeth.size)
     alignment = o["alignment_arcsec"] * RAD_PER_ARCSEC
-    clean = profile_deviation(study.gear, study.modification, tooth, flank, phi, alignment=alignment,
+    clean = profile_deviation(design.gear, design.modification, tooth, flank, phi, alignment=alignment,
                               offset_x=o["offset_x_um"] * MM_PER_UM, offset_y=o["offset_y_um"] * MM_PER_UM)
     noise = rng.normal(0.0, o["noise_um"] * MM_PER_UM, phi.size)
     outliers = rng.random(phi.size) < o["outlier_fraction"]
     noise = noise + outliers * rng.choice([-1.0, 1.0], phi.size) * o["outlier_um"] * MM_PER_UM
     data = ProfileData(tooth=tooth, flank=flank, phi=phi, deviation=clean + noise)
     meta = {"kind": "profile", "simulated_by": "topomod simulate", "model": f"{PROFILE_MODEL}, topomod {__version__}",
-            "seed": seed, "study": study.name, **_truth(study), "truth_alignment_rad": alignment,
+            "seed": seed, "study": name, **_truth(design), "truth_alignment_rad": alignment,
             "truth_offset_x_mm": o["offset_x_um"] * MM_PER_UM, "truth_offset_y_mm": o["offset_y_um"] * MM_PER_UM,
             "noise_um": o["noise_um"],
             "outlier_fraction": o["outlier_fraction"], "outlier_um": o["outlier_um"],
@@ -78,28 +80,29 @@ def simulate_profile(study, *, seed: int, **options):
     return data, meta
 
 
-def simulate_lost_motion(study, *, seed: int, **options):
-    """A hysteresis loop of the study's stage: (LostMotionData, metadata); options override LOST_MOTION_DEFAULTS."""
+def simulate_lost_motion(design, *, seed: int, name: str, **options):
+    """A hysteresis loop of the stage of ``design``: (LostMotionData, metadata); ``name`` the metadata's study;
+    options override LOST_MOTION_DEFAULTS."""
     o = LOST_MOTION_DEFAULTS | options
     rng = np.random.default_rng(np.random.SeedSequence(seed))
     n = int(o["points"])
-    top = study.load.rated_output_torque
+    top = design.load.rated_output_torque
     quarter = max(n // 4, 2)
     up = np.linspace(0.0, top, quarter, endpoint=False)
     down = np.linspace(top, -top, 2 * quarter, endpoint=False)
     back = np.linspace(-top, 0.0, n - 3 * quarter)
     torque = np.concatenate([up, down, back])
     branch = np.concatenate([np.ones(up.size), -np.ones(down.size), np.ones(back.size)]).astype(np.int8)
-    table = windup_table(study, top * study.load.disc_share * 1.5)
-    clean = lost_motion_angle(study, table, torque, branch, rotation=study.modification.rotation,
+    table = windup_table(design, top * design.load.disc_share * 1.5)
+    clean = lost_motion_angle(design, table, torque, branch, rotation=design.modification.rotation,
                               crank_play=o["crank_play_arcmin"] * RAD_PER_ARCMIN,
                               other_backlash=o["other_backlash_arcmin"] * RAD_PER_ARCMIN,
                               other_compliance=o["other_compliance_arcmin_per_kNm"] * RAD_PER_ARCMIN / 1e6,
                               friction=o["friction_Nm"] * NMM_PER_NM, offset=o["angle_offset_arcsec"] * RAD_PER_ARCSEC)
     angle = clean + rng.normal(0.0, o["noise_arcsec"] * RAD_PER_ARCSEC, torque.size)
     data = LostMotionData(torque=torque, angle=angle, branch=branch)
-    meta = {"kind": "lost-motion", "simulated_by": "topomod simulate", "seed": seed, "study": study.name,
-            **_truth(study), "truth_crank_play_arcmin": o["crank_play_arcmin"],
+    meta = {"kind": "lost-motion", "simulated_by": "topomod simulate", "seed": seed, "study": name,
+            **_truth(design), "truth_crank_play_arcmin": o["crank_play_arcmin"],
             "truth_other_backlash_arcmin": o["other_backlash_arcmin"],
             "truth_other_compliance_arcmin_per_kNm": o["other_compliance_arcmin_per_kNm"],
             "truth_friction_Nm": o["friction_Nm"], "truth_angle_offset_arcsec": o["angle_offset_arcsec"],

@@ -298,15 +298,16 @@ def cmd_simulate(args) -> int:
         options["outlier_fraction"] = args.outliers
     from topomod.inference.io import write_lost_motion_csv, write_profile_csv  # the model: once the input is checked
     from topomod.inference.simulate import simulate_lost_motion, simulate_profile
+    from topomod.study.identification import design_of
     from topomod.study.report import manifest as mf
 
     with output_lock(args.out, command="topomod simulate"):  # one writer per --out, from before the simulation
         _check_output(args.out, "--out", folder=False, empty=True)  # again: another run may have just written it
         remove_orphans(args.out.parent, kind="file", target=args.out.name)
         if args.kind == "profile":
-            data, meta = simulate_profile(study, seed=args.seed, **options)
+            data, meta = simulate_profile(design_of(study), seed=args.seed, name=study.name, **options)
         else:
-            data, meta = simulate_lost_motion(study, seed=args.seed, **options)
+            data, meta = simulate_lost_motion(design_of(study), seed=args.seed, name=study.name, **options)
         meta = {k: (v if isinstance(v, str) else json.dumps(v)) for k, v in meta.items()}
         meta["command"] = " ".join(mf.command_line(args.argv))
         meta["code"] = json.dumps(mf.git_commit())
@@ -328,7 +329,7 @@ def cmd_fit(args) -> int:
     option = "--out" if args.out is not None else "the fit folder"
     chain = out / "chain.h5"
     _check_fit_output(out, option, chain, args.resume)
-    from topomod.inference.fit import fit_study  # emcee, h5py and the model: once the inputs are checked
+    from topomod.study.identification import fit_study  # emcee, h5py and the model: once the inputs are checked
     from topomod.study.report import manifest as mf
 
     with output_lock(out, command="topomod fit"):  # one writer per chain: checked, sampled and recorded under it

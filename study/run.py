@@ -2,7 +2,8 @@
 
 The nominal design (:mod:`topomod.study.nominal`), then with ``[tolerances]`` the tolerance study on plain and
 quasi Monte Carlo and with ``[requirements]`` the allocation (:mod:`topomod.study.tolerance`), then with
-``[inference.data]`` the identification (:mod:`topomod.inference.fit`).  Nothing is written here.
+``[inference.data]`` the identification (:mod:`topomod.study.identification`, :mod:`topomod.inference.fit`).
+Nothing is written here.
 """
 
 from __future__ import annotations
@@ -129,7 +130,7 @@ def build_records(study, *, fast: bool = False, seed: int | None = None, executo
         phase_table = phase_policy(study, **(FAST_POLICY if fast else {}),
                                    seed=study.monte_carlo.seed if seed is None else seed, progress=progress)
     if study.inference is not None and study.inference.data:
-        from topomod.inference.fit import fit_study
+        from topomod.study.identification import fit_study
 
         fit = fit_study(study, study.inference.data, steps=FAST_FIT_STEPS if fast else None,
                         map_starts=1 if fast else None, progress=progress)

@@ -6,7 +6,9 @@ As in :mod:`topomod.study.report.figures`, each ``plot_*`` function draws one pa
 predictive band, residuals), given by :func:`inference_figures` when the records hold a fit and
 rendered by :func:`make_inference_figures`.  Values are in the units of the parameter names (scaled by
 a stated power of ten where small); profiles in um against phi [deg], lost motion in arcmin against
-the output torque [N*m], residuals in um or arcsec.  Random subsets use fixed seeds.
+the output torque [N*m], residuals in um or arcsec.  The figures only plot the records: the predictive draws, the
+walkers of the trace panels, the prior draws and the noise scales are those the fit computed
+(``FitOutcome.figure_draws``, :class:`topomod.inference.fit.FigureDraws`), and no figure evaluates the posterior.
 """
 
 from __future__ import annotations
@@ -21,18 +23,14 @@ from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
 
+from topomod.inference.fit import PREDICTIVE_DRAWS
 from topomod.study.report.figures import _axes, _grid, render_figures
-from topomod import streams
-from topomod.model.units import ARCMIN_PER_RAD
+from topomod.model.units import ARCMIN_PER_RAD, UM_PER_MM
 
 __all__ = ["INFERENCE_FIGURES", "PREDICTIVE_DRAWS", "plot_trace", "plot_marginal", "plot_pair",
-           "plot_prior_posterior", "plot_predictive", "plot_residuals", "predictive", "inference_figures",
+           "plot_prior_posterior", "plot_predictive", "plot_residuals", "inference_figures",
            "make_inference_figures"]
 
-#: Posterior draws of the predictive band and the median prediction.
-PREDICTIVE_DRAWS = 100
-#: Walkers drawn in each trace panel; points of each corner panel.
-TRACE_WALKERS, CORNER_POINTS = 12, 2000
 #: Posterior sd below this fraction of the prior sd: the prior panel zooms on the posterior in an inset.
 ZOOM_RATIO = 0.1
 _FLANKS = {1: "right flank", -1: "left flank"}
@@ -157,20 +155,6 @@ def plot_prior_posterior(prior, posterior, name, informed=True, ratio=None, ax=N
     return ax
 
 
-def _draws(fit, figure: int) -> np.random.Generator:
-    """The subsampling of figure ``figure`` (0 predictive, 1 traces, 2 corner, 3 priors): child ``figure`` of the
-    fit seed's 'figure_draws' stream, so a figure is the same in every rendering of one fit."""
-    return np.random.default_rng(streams.child(streams.stream(fit.record["seed"], "figure_draws"), figure))
-
-
-def predictive(fit, data, draws: int = PREDICTIVE_DRAWS) -> np.ndarray:
-    """Predictions ``(draws, n)`` of one data set at posterior samples (fixed seed), in um or arcmin."""
-    s = fit.result.samples if fit.result.samples.size else fit.result.chain.reshape(-1, len(fit.posterior.names))
-    take = s[_draws(fit, 0).choice(len(s), size=min(draws, len(s)), replace=False)]
-    pred = fit.posterior.predict(fit.posterior.priors.full(take), data)
-    return pred * (1e3 if data.kind == "profile" else ARCMIN_PER_RAD)
-
-
 def _groups(data, flank=None):
     """(mask sorted by x, x, label, colour) per tooth of one flank, or per branch of a lost-motion test."""
     if data.kind == "profile":
@@ -185,7 +169,7 @@ def _groups(data, flank=None):
 
 
 def _observed(data):
-    return data.deviation * 1e3 if data.kind == "profile" else data.angle * ARCMIN_PER_RAD
+    return data.deviation * UM_PER_MM if data.kind == "profile" else data.angle * ARCMIN_PER_RAD
 
 
 def _frame(ax, data, flank, what, ylabel):
@@ -198,7 +182,8 @@ def _frame(ax, data, flank, what, ylabel):
 
 
 def plot_predictive(data, pred, flank=1, ax=None):
-    """5 .. 95 % band and median of ``pred`` (:func:`predictive`) over the data of one flank (or test)."""
+    """5 .. 95 % band and median of ``pred`` (predictions ``(draws, n)`` in um or arcmin, the fit's
+    ``figure_draws.predictive``) over the data of one flank (or test)."""
     ax = _axes(ax)
     obs = _observed(data)
     q05, q50, q95 = np.quantile(pred, [0.05, 0.5, 0.95], axis=0)
@@ -239,8 +224,8 @@ def plot_residuals(data, pred, flank=1, noise=None, ax=None):
 
 def _traces(records):
     fit = records.fit
-    res, names, chosen = fit.result, fit.posterior.names, fit.record["map"]
-    walkers = np.sort(_draws(fit, 1).choice(res.n_walkers, min(TRACE_WALKERS, res.n_walkers), False))
+    res, names, chosen = fit.result, fit.names, fit.record["map"]
+    walkers = fit.figure_draws.walkers
     fig, axes = _grid(len(names) + 1, 3, (4.2, 2.5))
     for k, (name, ax) in enumerate(zip(names, axes)):
         plot_trace(res.chain[:, walkers, k], name, res.burn, chosen.get(name), ax=ax)
@@ -265,7 +250,7 @@ def _corner(records):
     from topomod.study.report.inference import truth_of
 
     fit = records.fit
-    s, names, chosen = fit.result.samples, fit.posterior.names, fit.record["map"]
+    s, names, chosen = fit.result.samples, fit.names, fit.record["map"]
     p, bases = len(names), [n.split(":")[0] for n in names]
     labels = bases if len(set(bases)) == p else names  # the file suffix only where a name needs it
     powers = [_scale(s[:, k]) for k in range(p)]
@@ -313,22 +298,17 @@ def _corner(records):
 
 
 def _prior_panels(records):
-    from topomod.inference.posterior import PARAMETERS
-    from topomod.inference.priors import prior_from_spec
-
     fit, params = records.fit, records.fit.record["parameters"]
     names = [n for n, p in params.items() if not p.get("fixed")]
-    free, rng = list(fit.posterior.names), _draws(fit, 3)
+    free = list(fit.names)
     fig, axes = _grid(len(names), 4, (3.6, 2.7))
     for name, ax in zip(names, axes):
         if name in free:
             k, p = free.index(name), params[name]
             plot_prior_posterior(fit.prior_draws[:, k], fit.result.samples[:, k], name, bool(p.get("informed")),
                                  p["sd"] / p["prior"]["sd"] if p["prior"]["sd"] else None, ax=ax)
-        else:  # reported at its prior: draw it from the study's spec, as topomod.inference.fit does
-            base = name.split(":")[0]
-            prior = prior_from_spec(base, records.study.inference.priors.get(base, PARAMETERS[base][1]))
-            plot_prior_posterior(prior.sample(rng, len(fit.prior_draws)), None, name, False, ax=ax)
+        else:  # reported at its prior: the fit's draws of it
+            plot_prior_posterior(fit.figure_draws.prior_only[name], None, name, False, ax=ax)
     fig.legend(*axes[0].get_legend_handles_labels(), loc="outside lower center", ncols=2, fontsize="small")
     fig.suptitle("Prior draws against posterior samples (each histogram scaled to peak 1; red title: "
                  "the data taught (almost) nothing)")
@@ -338,26 +318,20 @@ def _prior_panels(records):
 def _panels(records):
     """(data, flank) of every panel: both flanks of a profile file, one panel per lost-motion file."""
     out = []
-    for d in records.fit.posterior.datasets:
+    for d in records.fit.datasets:
         flanks = [f for f in _FLANKS if f in set(np.asarray(d.flank).tolist())] if d.kind == "profile" else [1]
         out.extend((d, f) for f in flanks)
     return out
 
 
-def _noise(fit, data):
-    name = ("noise_um:" if data.kind == "profile" else "angle_noise_arcsec:") + data.tag
-    p = fit.record["parameters"].get(name)
-    return None if p is None or p.get("q50") is None else p["q50"]
-
-
 def _data_figure(records, residuals: bool):
     """The predictive band (or the residuals) of every flank of every data file."""
-    panels, preds = _panels(records), {}
+    panels, draws = _panels(records), records.fit.figure_draws
     fig, axes = _grid(len(panels), 2, (6.0, 3.8))
     for (d, flank), ax in zip(panels, axes):
-        pred = preds.setdefault(d.tag, predictive(records.fit, d))
+        pred = draws.predictive[d.tag]
         if residuals:
-            plot_residuals(d, pred, flank, _noise(records.fit, d), ax=ax)
+            plot_residuals(d, pred, flank, draws.noise[d.tag], ax=ax)
         else:
             plot_predictive(d, pred, flank, ax=ax)
     title = (f"Data minus the posterior median prediction ({PREDICTIVE_DRAWS} draws)" if residuals else

@@ -58,7 +58,7 @@ def truth_of(fit, name: str):
     """The value the data were simulated with (the files' metadata), or None."""
     base, _, tag = name.partition(":")
     key = _TRUTH_KEYS.get(base, "truth_" + base)
-    for d in fit.posterior.datasets:
+    for d in fit.datasets:
         if (not tag or d.tag == tag) and key in (d.metadata or {}):
             try:
                 return float(d.metadata[key])
@@ -95,7 +95,7 @@ def _data_blocks(rec) -> list:
     fit, r = rec.fit, rec.fit.record
     noise = r["noise_model"] + (f" (nu = {toml_value(r['student_dof'])})" if r.get("student_dof") else "")
     rows = [[Path(d["path"]).name, d["kind"], str(d["points"]), d["tag"], _describe_data(ds)]
-            for d, ds in zip(r["data"], fit.posterior.datasets)]
+            for d, ds in zip(r["data"], fit.datasets)]
     return [
         ("h", 2, "Identification of the as-ground modification"),
         ("p", f"The modification as ground, identified from measured data (issue 4): the posterior of its "
@@ -165,7 +165,7 @@ def _status_text(rec, d, ratio: str, statuses: set[str]) -> str:
 
 def _sampler_blocks(rec) -> list:
     fit, r = rec.fit, rec.fit.record
-    d, names = r["diagnostics"], list(fit.posterior.names)
+    d, names = r["diagnostics"], list(fit.names)
     n, walkers = d["n_steps"], d["n_walkers"]
     tau, ess = np.asarray(d["tau"], float), np.asarray(d["ess"], float)
     tau_se = np.array([_se_tau(t, n, walkers) for t in tau])
@@ -231,7 +231,7 @@ def _parameter_errors(rec) -> dict[str, tuple[int, float]]:
     """Per parameter name: the effective sample count behind its summary and the sd of that summary's draws
     (sampled: the chain's ESS; prior-only: the prior summary's independent draws; fixed: none)."""
     fit, r = rec.fit, rec.fit.record
-    ess = dict(zip(fit.posterior.names, r["diagnostics"]["ess"]))
+    ess = dict(zip(fit.names, r["diagnostics"]["ess"]))
     out = {}
     for name, p in r["parameters"].items():
         if p.get("fixed"):

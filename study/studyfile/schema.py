@@ -31,6 +31,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Collection, Iterable, Mapping
 
+from topomod.inference.options import InferenceOptions
 from topomod.model.stage import APPROACH_NAMES, CLEARANCE_MODEL_NAMES, HERTZ_NAMES, LoadCase, StageOptions
 from topomod.model.errors import ModelInputError
 from topomod.model.params import K1_DEFINITIONS, PARTS, Gear, Material, Modification, Relief
@@ -251,7 +252,7 @@ class Study:
     rotation_value: float        # its value as given, in its unit [rad or mm]
     monte_carlo: "MonteCarloOptions" = None      # [monte_carlo]
     allocation: "AllocationOptions" = None       # [allocation] with [allocation.cost]
-    inference: "InferenceOptions" = None         # [inference] with [inference.priors] and [inference.data]
+    inference: InferenceOptions = None           # [inference] with [inference.priors] and [inference.data]
     tolerances: object = None    # topomod.study.studyfile.tolerances.ToleranceModel, None without [tolerances]
     requirements: tuple = ()     # topomod.study.studyfile.tolerances.Requirement entries
 
@@ -269,22 +270,6 @@ class MonteCarloOptions:
     clearance_model: str
     modification_from: str | None = None
     """The fit file of the as-ground modification as the study names it (resolved: Study.tolerances.as_ground)."""
-
-
-@dataclass(frozen=True, kw_only=True)
-class InferenceOptions:
-    """[inference]: sampler settings, noise model, priors ([inference.priors]) and data files."""
-
-    walkers: int
-    steps: int
-    seed: int
-    noise: str
-    student_dof: float
-    map_starts: int
-    check_every: int
-    priors: dict = field(default_factory=dict)
-    data: tuple = ()
-    """Data files named by the study ([inference.data] files = [...]), resolved against its folder."""
 
 
 @dataclass(frozen=True, kw_only=True)

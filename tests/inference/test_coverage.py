@@ -14,6 +14,7 @@ import pytest
 
 from topomod.inference.posterior import build_posterior
 from topomod.inference.simulate import simulate_profile
+from topomod.study.identification import design_of
 from topomod.study.studyfile.schema import load_study_text
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -34,7 +35,7 @@ def test_coverage_of_the_90_percent_intervals_with_every_parameter_free():
     default priors of PARAMETERS, all proper; checked against the posterior's own prior set).  Data by
     topomod.inference.simulate (2 teeth x 2 flanks x 10 points, 4 to 176 deg), the fit by the sampler's functions
     (one MAP start of at most 1000 evaluations, 32 walkers x 1000 steps, intervals from FitResult.summary as in
-    fit_study).  Every replicate's smallest ESS is at least 100; the 90 % intervals of rotation, root clearance,
+    fit_data).  Every replicate's smallest ESS is at least 100; the 90 % intervals of rotation, root clearance,
     tip clearance and exponent each cover the truth in a fraction within [0.79, 0.98] (the binomial sd of a 90 %
     rate over 100 replicates is 0.03).  The nuisances' coverage is reported in the message, not asserted."""
     from topomod.inference.io import ProfileData
@@ -54,11 +55,12 @@ def test_coverage_of_the_90_percent_intervals_with_every_parameter_free():
         relief = dataclasses.replace(study.modification.relief, root_clearance=mu1, tip_clearance=mu2, exponent=kappa)
         truth_study = dataclasses.replace(study, modification=dataclasses.replace(study.modification, rotation=rot,
                                                                                   relief=relief))
-        data, _ = simulate_profile(truth_study, seed=seed + k, teeth=(1, 20), points_per_flank=cfg["points_per_flank"],
-                                   noise_um=noise, alignment_arcsec=alpha * ARCSEC_PER_RAD, offset_x_um=ex * UM_PER_MM,
+        data, _ = simulate_profile(design_of(truth_study), seed=seed + k, name=study.name, teeth=(1, 20),
+                                   points_per_flank=cfg["points_per_flank"], noise_um=noise,
+                                   alignment_arcsec=alpha * ARCSEC_PER_RAD, offset_x_um=ex * UM_PER_MM,
                                    offset_y_um=ey * UM_PER_MM)
-        post = build_posterior(study, [ProfileData(tooth=data.tooth, flank=data.flank, phi=data.phi,
-                                                   deviation=data.deviation, path=Path("d.csv"))])
+        post = build_posterior(design_of(study), [ProfileData(tooth=data.tooth, flank=data.flank, phi=data.phi,
+                                                              deviation=data.deviation, path=Path("d.csv"))])
         if k == 0:  # the truths come from exactly the priors the fit uses
             assert post.names == names and post.priors.to_dict() == priors.to_dict()
         start, _, _ = map_estimate(post, post.priors.bounds, starts=1, rng=np.random.default_rng([seed + 1, k]),

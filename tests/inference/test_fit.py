@@ -19,12 +19,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from topomod.inference.fit import fit_study
 from topomod.inference.io import read_data, write_profile_csv
 from topomod.inference.posterior import build_posterior
 from topomod.inference.profile_model import first_order_deviation, profile_deviation
 from topomod.inference.simulate import simulate_lost_motion, simulate_profile
 from topomod.study.cli import main
+from topomod.study.identification import design_of, fit_study
 from topomod.study.studyfile.schema import load_study, load_study_text
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -60,8 +60,8 @@ def small_data(study, seed, tmp_path, rotation=None, noise_um=0.5, name="d.csv",
 
     if rotation is not None:
         study = dataclasses.replace(study, modification=dataclasses.replace(study.modification, rotation=rotation))
-    data, meta = simulate_profile(study, seed=seed, teeth=(1, 20), points_per_flank=points, noise_um=noise_um,
-                                  alignment_arcsec=0.0, offset_x_um=0.0, offset_y_um=0.0)
+    data, meta = simulate_profile(design_of(study), seed=seed, name=study.name, teeth=(1, 20), points_per_flank=points,
+                                  noise_um=noise_um, alignment_arcsec=0.0, offset_x_um=0.0, offset_y_um=0.0)
     path = tmp_path / name
     write_profile_csv(path, data, {k: str(v) for k, v in meta.items()})
     return path
@@ -100,20 +100,20 @@ def test_exact_deviation_against_first_order_and_a_polyline_oracle():
 
 def test_one_flank_refuses_a_free_alignment(tmp_path):
     study = load_study(ROOT / "study" / "seed.toml")
-    data, _ = simulate_profile(study, seed=1, teeth=(1,), points_per_flank=15)
+    data, _ = simulate_profile(design_of(study), seed=1, name=study.name, teeth=(1,), points_per_flank=15)
     keep = data.flank > 0
     from topomod.inference.io import ProfileData
     one = ProfileData(tooth=data.tooth[keep], flank=data.flank[keep], phi=data.phi[keep],
                       deviation=data.deviation[keep], path=tmp_path / "right.csv")
     with pytest.raises(ValueError, match="only one flank"):
-        build_posterior(study, [one])
-    post = build_posterior(study, [one], priors={"alignment_rad": {"fixed": 0.0}})
+        build_posterior(design_of(study), [one])
+    post = build_posterior(design_of(study), [one], priors={"alignment_rad": {"fixed": 0.0}})
     assert "alignment_rad:right" not in post.names
 
 
 def test_log_posterior_is_vectorised_and_minus_inf_outside_the_prior(tmp_path):
     study = small_study()
-    post = build_posterior(study, [read_data(small_data(study, 3, tmp_path), gear=study.gear)],
+    post = build_posterior(design_of(study), [read_data(small_data(study, 3, tmp_path), gear=study.gear)],
                            priors=study.inference.priors)
     theta = np.array([[2.3e-4, 0.5], [2.4e-4, 0.6], [-1e-4, 0.5], [2.3e-4, -1.0]])
     lp = post(theta)
@@ -204,13 +204,22 @@ def test_resume_after_a_kill_equals_an_uninterrupted_run(tmp_path):
 
 def test_lost_motion_only_keeps_the_relief_at_its_prior_and_says_so(tmp_path):
     study = small_study()
-    data, meta = simulate_lost_motion(study, seed=5, points=81)
+    data, meta = simulate_lost_motion(design_of(study), seed=5, name=study.name, points=81)
     from topomod.inference.io import write_lost_motion_csv
     path = tmp_path / "lm.csv"
     write_lost_motion_csv(path, data, {k: str(v) for k, v in meta.items()})
     outcome = fit_study(study, [path], walkers=16, steps=300, seed=1)
     assert any("Lost motion alone" in n for n in outcome.record["notes"])
     assert outcome.record["parameters"]["root_clearance_mm"]["informed"] is False
+    # the figures' draws of the parameters shown at their prior (issue 7, item 4) follow the study's priors
+    # (SMALL_INFERENCE fixes them), not the defaults of PARAMETERS (uniform)
+    prior_only = outcome.figure_draws.prior_only
+    assert list(prior_only) == ["root_clearance_mm", "tip_clearance_mm", "exponent_per_rad"]
+    for name, value in zip(prior_only, [0.04, 0.04, 7.0710678]):
+        assert prior_only[name].shape == (4000,) and np.all(prior_only[name] == value)
+    assert set(outcome.figure_draws.predictive) == {"lm"}
+    assert outcome.figure_draws.predictive["lm"].shape == (100, 81)  # arcmin, one row per posterior draw
+    assert outcome.figure_draws.noise["lm"] == outcome.record["parameters"]["angle_noise_arcsec:lm"]["q50"]
 
 
 @pytest.mark.parametrize("content, fragment", [

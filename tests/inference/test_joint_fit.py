@@ -20,13 +20,14 @@ from pathlib import Path
 
 import pytest
 
-import topomod.inference.fit as fit_module
-from topomod.inference.fit import PRIOR_ONLY_RATIO, fit_study
+import topomod.study.identification as fit_module
+from topomod.inference.fit import PRIOR_ONLY_RATIO
 from topomod.inference.identifiability import COMBINATION_RATIO
 from topomod.inference.io import write_lost_motion_csv, write_profile_csv
 from topomod.inference.simulate import simulate_lost_motion, simulate_profile
 from topomod.study.cli import main
 from topomod.study.report import inference as report_inference
+from topomod.study.identification import design_of, fit_study
 from topomod.study.studyfile.schema import load_study
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -55,12 +56,12 @@ def fits(tmp_path_factory):
     study_path = tmp / "joint.toml"
     study_path.write_text(FORWARD_TEXT + JOINT_INFERENCE)
     study = load_study(study_path)
-    data, meta = simulate_profile(study, seed=21, teeth=(1, 20), points_per_flank=15, noise_um=0.5,
-                                  alignment_arcsec=0.0, offset_x_um=0.0, offset_y_um=0.0)
+    data, meta = simulate_profile(design_of(study), seed=21, name=study.name, teeth=(1, 20), points_per_flank=15,
+                                  noise_um=0.5, alignment_arcsec=0.0, offset_x_um=0.0, offset_y_um=0.0)
     profile = tmp / "profile.csv"
     write_profile_csv(profile, data, {k: str(v) for k, v in meta.items()})
-    data, meta = simulate_lost_motion(study, seed=22, points=41, crank_play_arcmin=CRANK,
-                                      other_backlash_arcmin=BACKLASH)
+    data, meta = simulate_lost_motion(design_of(study), seed=22, name=study.name, points=41,
+                                      crank_play_arcmin=CRANK, other_backlash_arcmin=BACKLASH)
     lost_motion = tmp / "lm.csv"
     write_lost_motion_csv(lost_motion, data, {k: str(v) for k, v in meta.items()})
     caught = []

@@ -26,6 +26,7 @@ import pytest
 from topomod.inference.profile_model import profile_deviation
 from topomod.inference.simulate import simulate_profile
 from topomod.model.params import Gear, Modification, Relief
+from topomod.study.identification import design_of
 from topomod.study.studyfile.schema import load_study
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -155,7 +156,8 @@ def test_the_old_tip_error_would_be_caught():
 def test_simulate_without_noise_matches_the_oracle():
     """`topomod simulate --noise 0` on the seed study: every written value agrees with the oracle."""
     study = load_study(ROOT / "study" / "seed.toml")
-    data, meta = simulate_profile(study, seed=3, noise_um=0.0, phi_min_deg=0.0, phi_max_deg=180.0)
+    data, meta = simulate_profile(design_of(study), seed=3, name=study.name, noise_um=0.0, phi_min_deg=0.0,
+                                  phi_max_deg=180.0)
     mod = study.modification
     relief = dict(phi1=float(mod.relief.working_segment[0]), phi2=float(mod.relief.working_segment[1]),
                   mu1=float(mod.relief.root_clearance), mu2=float(mod.relief.tip_clearance),

@@ -709,14 +709,48 @@ def test_fit_figures_are_png_of_the_registry(records, seed_pngs):
         assert not sys.modules["matplotlib.pyplot"].get_fignums()
 
 
+def test_fit_figures_only_plot_the_records(records, seed_pngs):
+    """issue 7, item 4: the figures are a pure function of the records; the fit outcome without its posterior
+    (nothing left to call back) draws the same bytes."""
+    detached = dataclasses.replace(records, fit=dataclasses.replace(records.fit, posterior=None))
+    assert figures_inference.make_inference_figures(detached) == seed_pngs["inference"]
+
+
+def test_the_fits_figure_draws_are_the_named_streams_draws(records):
+    """The predictive draws the fit stores: the exact trace model (topomod.inference.profile_model.profile_deviation,
+    not the posterior's prepared points) at the posterior rows that child 0 of the fit seed's 'figure_draws' stream
+    picks, in um; the trace walkers child 1's; the noise scale the record's posterior median."""
+    from topomod import streams
+    from topomod.inference.profile_model import profile_deviation
+
+    fit, study = records.fit, records.study
+    draws, rows = fit.figure_draws, fit.result.samples
+    data = fit.datasets[0]
+    pick = np.random.default_rng(streams.child(streams.stream(fit.record["seed"], "figure_draws"), 0))
+    take = rows[pick.choice(len(rows), size=min(figures_inference.PREDICTIVE_DRAWS, len(rows)), replace=False)]
+    col = {n: take[:, k] for k, n in enumerate(fit.names)}
+    relief = dataclasses.replace(study.modification.relief, root_clearance=col["root_clearance_mm"],
+                                 tip_clearance=col["tip_clearance_mm"], exponent=col["exponent_per_rad"])
+    mod = dataclasses.replace(study.modification, rotation=col["rotation_rad"], relief=relief)
+    tag = ":" + data.tag
+    exact = profile_deviation(study.gear, mod, data.tooth, data.flank, data.phi, alignment=col["alignment_rad" + tag],
+                              offset_x=col["offset_x_mm" + tag], offset_y=col["offset_y_mm" + tag]) * 1e3
+    assert draws.predictive[data.tag].shape == exact.shape == (figures_inference.PREDICTIVE_DRAWS, len(data.phi))
+    assert np.max(np.abs(draws.predictive[data.tag] - exact)) < 1e-9  # um; the two paths agree to ~1e-11 mm
+    walkers = np.random.default_rng(streams.child(streams.stream(fit.record["seed"], "figure_draws"), 1))
+    assert draws.walkers.tolist() == sorted(walkers.choice(fit.result.n_walkers, 12, False).tolist())
+    assert draws.noise[data.tag] == fit.record["parameters"]["noise_um" + tag]["q50"]
+    assert draws.prior_only == {}  # a profile fit samples every parameter it reports
+
+
 def test_inference_plot_functions_take_and_return_axes(records):
     fit, fi = records.fit, figures_inference
-    res, name, data = fit.result, fit.posterior.names[0], fit.posterior.datasets[0]
-    pred = fi.predictive(fit, data)
+    res, name, data = fit.result, fit.names[0], fit.datasets[0]
+    pred = fit.figure_draws.predictive[data.tag]
     assert pred.shape == (fi.PREDICTIVE_DRAWS, len(data.phi))
     calls = {"trace": lambda ax: fi.plot_trace(res.chain[:, :4, 0], name, res.burn, fit.record["map"][name], ax=ax),
              "marginal": lambda ax: fi.plot_marginal(res.samples[:, 0], name, fit.record["map"][name], ax=ax),
-             "pair": lambda ax: fi.plot_pair(res.samples[:, 0], res.samples[:, 1], fit.posterior.names[:2], ax=ax),
+             "pair": lambda ax: fi.plot_pair(res.samples[:, 0], res.samples[:, 1], fit.names[:2], ax=ax),
              "prior": lambda ax: fi.plot_prior_posterior(fit.prior_draws[:, 0], res.samples[:, 0], name, ax=ax),
              "predictive": lambda ax: fi.plot_predictive(data, pred, -1, ax=ax),
              "residuals": lambda ax: fi.plot_residuals(data, pred, 1, 0.5, ax=ax)}
@@ -877,7 +911,7 @@ def test_corner_plot_has_sigma_contours_prior_map_and_truth(records):
     from matplotlib.contour import ContourSet
 
     ax = figures_inference._corner(records)
-    fig, p = ax.figure, len(records.fit.posterior.names)
+    fig, p = ax.figure, len(records.fit.names)
     assert len(fig.axes) == p * p
     pair = fig.axes[p]  # row 1, column 0
     contours = [c for c in pair.collections if isinstance(c, (ContourSet, LineCollection))]
@@ -885,14 +919,13 @@ def test_corner_plot_has_sigma_contours_prior_map_and_truth(records):
     assert figures_inference.SIGMA_LEVELS == pytest.approx((0.3935, 0.8647), abs=1e-4)
     legend = [t.get_text() for t in fig.legends[0].get_texts()]
     assert any("1- and 2-sigma" in t for t in legend) and any("prior" in t for t in legend)
-    truths = [report_inference.truth_of(records.fit, n) for n in records.fit.posterior.names]
+    truths = [report_inference.truth_of(records.fit, n) for n in records.fit.names]
     assert any(t is not None for t in truths), "the seed's data are simulated"
     assert any("truth" in t for t in legend)
     green = [l for l in fig.axes[0].get_lines() if l.get_color() == "C2"]
     assert green, "a truth line on the first diagonal panel"
-    measured = [_tagged(d, dataclasses.replace(d._data, metadata={})) for d in records.fit.posterior.datasets]
-    posterior = dataclasses.replace(records.fit.posterior, datasets=measured)
-    plain = dataclasses.replace(records, fit=dataclasses.replace(records.fit, posterior=posterior))
+    measured = [_tagged(d, dataclasses.replace(d._data, metadata={})) for d in records.fit.datasets]
+    plain = dataclasses.replace(records, fit=dataclasses.replace(records.fit, datasets=measured))
     fig = figures_inference._corner(plain).figure
     assert not any("truth" in t.get_text() for t in fig.legends[0].get_texts())
     assert not [l for l in fig.axes[0].get_lines() if l.get_color() == "C2"]
@@ -908,9 +941,9 @@ def test_file_derived_names_are_plain_text_in_figures(records):
     """issue 11, item 7: a data file named like prof_$\\foo$.csv names data sets and parameters; mathtext would
     fail on it (and did, after the whole computation)."""
     name = r"prof_$\foo$"
-    fit, data = records.fit, records.fit.posterior.datasets[0]
+    fit, data = records.fit, records.fit.datasets[0]
     hostile = _tagged(data, tag=name)
-    pred = figures_inference.predictive(fit, data)
+    pred = fit.figure_draws.predictive[data.tag]
     for ax in (figures_inference.plot_predictive(hostile, pred, 1),
                figures_inference.plot_residuals(hostile, pred, 1, 0.5),
                figures_inference.plot_trace(fit.result.chain[:, :4, 0], f"noise_um:{name}", fit.result.burn)):
