@@ -24,6 +24,8 @@ from topomod.files import to_json
 from topomod.locks import output_lock, remove_orphans
 from topomod.model.errors import ModelInputError
 from topomod.progress import Reporter, interrupts_kept
+from topomod.study.report.text import (format_allocation, format_binding, format_evaluate, format_fit,
+                                       format_simulated, format_tolerance)
 from topomod.study.tolerance.executors import SCHEDULER_TIMEOUT
 from topomod.study.tolerance.limits import check_design_limits
 
@@ -52,37 +54,6 @@ def _add_study(parser, set_option=True):
                             help="override a study key, e.g. options.clearance_model=paper (repeatable)")
 
 
-def _format_text(s: dict) -> str:
-    """Human-readable summary of ``evaluate``."""
-    fmt = lambda v, spec: "null" if v is None else format(v, spec)
-    lines = [f"study {s['study']}: clearance model {s['clearance_model']}, Hertz {s['hertz']}, "
-             f"approach {s['approach']}, K1 = {s['K1']:.6f}, crank phase {s['phase_deg']:g} deg",
-             f"  free angle per side (right, left)  {fmt(s['free_angle_per_side_arcmin'], '.4f')}'  "
-             f"{fmt(s['free_angle_left_arcmin'], '.4f')}'",
-             f"  dead band / backlash / lost motion  {fmt(s['dead_band_arcmin'], '.4f')}'  "
-             f"{fmt(s['backlash_arcmin'], '.4f')}'  {fmt(s['lost_motion_arcmin'], '.4f')}'"]
-    if s["interference"]:
-        lines.append("  INTERFERENCE: the disc does not fit (negative dead band); no load results")
-    else:
-        lines += [f"  teeth in contact  {s['teeth_in_contact']} (pins {s['first_pin']}..{s['last_pin']})",
-                  f"  F_max (at r'_c) {s['max_contact_force_N']:.2f} N, max pin force {s['max_pin_force_N']:.2f} N, "
-                  f"max deformation {s['max_deformation_um']:.3f} um, max stress {s['max_contact_stress_MPa']:.1f} MPa",
-                  f"  torsional stiffness (50-100 % rated) {fmt(s['torsional_stiffness_Nm_per_arcmin'], '.1f')} N*m/arcmin, "
-                  f"in the lost-motion band {fmt(s['band_stiffness_Nm_per_arcmin'], '.1f')} N*m/arcmin (output side, "
-                  f"mesh only)",
-                  f"  transmission error (peak-to-peak over {s['transmission_error_period_deg']:g} deg of crank, "
-                  f"{s['transmission_error_phases']} phases) loaded {fmt(s['transmission_error_arcsec'], '.4f')}\", "
-                  f"kinematic {fmt(s['kinematic_transmission_error_arcsec'], '.4f')}\" "
-                  f"(at {s['kinematic_disc_torque_Nm']:.3g} N*m on one disc)"]
-    lines.append("  pin  phi[deg]  clearance[um]  force[N]")
-    forces = s["contact_forces_N"] or [None] * len(s["pins"])
-    for pin, phi, clr, force in zip(s["pins"], s["pin_angles_deg"], s["clearance_um"], forces):
-        lines.append(f"  {pin:3d}  {phi:8.3f}  {fmt(clr, '13.4f')}  {fmt(force, '8.2f')}")
-    if not s["converged"]:
-        lines.append("  WARNING: an iterative solver did not converge")
-    return "\n".join(lines)
-
-
 def cmd_evaluate(args) -> int:
     from topomod.study.studyfile.schema import load_study
 
@@ -95,7 +66,7 @@ def cmd_evaluate(args) -> int:
     if args.json:
         args.stdout.write(to_json(record))
     else:
-        print(_format_text(record))
+        print(format_evaluate(record))
     return EXIT_OK
 
 
@@ -166,51 +137,11 @@ def cmd_tolerance(args) -> int:
                                executor=executor, stop_halfwidth=args.stop_halfwidth or mc.stop_halfwidth,
                                sobol_samples=args.sobol_samples or mc.sobol_samples, sobol=not args.no_sobol,
                                progress=args.progress)
-    s = result.summary
     if args.json:
-        args.stdout.write(to_json(s))
-        return EXIT_OK
-    rounded = (f" ({s['samples_requested']} requested, rounded up to a power of two)"
-               if s["method"] == "qmc" and s["samples"] != s["samples_requested"] else "")
-    print(f"study {s['study']}: {s['samples']} samples{rounded} x {s['phases']} crank phases ({s['method']}, "
-          f"{s['clearance_model']} clearance), interval {s['interval']}")
-    print(f"  interference  p = {s['interference']['p']:.5f}  {_interval(s['interference'])}")
-    for name, r in s["requirements"].items():
-        print(f"  {name} {r['sense']} {r['limit']:g}: p = {r['p']:.5f}  {_interval(r)}")
-    print(f"  any requirement: p = {s['any_violation']['p']:.5f}  {_interval(s['any_violation'])}")
-    if (a := s.get("as_ground")) is not None:
-        posterior = ", ".join(f"{n} {p['mean']:.5g} (sd {p['sd']:.3g})" for n, p in a["parameters"].items())
-        print(f"  as-ground modification: {a['posterior_rows']} posterior rows of {a['path']} (sha256 "
-              f"{a['sha256'][:12]}.., status {a['status']}): {posterior}"
-              + (f"; its share of each output's spread is the group '{a['group']}' of the Sobol table" if "sobol" in s
-                 else ""))
-    print("  output                        mean        sd       p01       p50       p99")
-    for name, o in s["outputs"].items():
-        cells = "".join(f"{o[k]:10.4g}" if o.get(k) is not None else f"{'-':>10}" for k in
-                        ("mean", "sd", "p01", "p50", "p99"))
-        print(f"  {name:26s}{cells}")
-    if "sobol" in s:
-        print("\n".join(_sobol_text(s["sobol"], s["sobol_samples"])))
+        args.stdout.write(to_json(result.summary))
+    else:
+        print(format_tolerance(result.summary))
     return EXIT_OK
-
-
-def _sobol_text(sobol: dict, rows: int) -> list[str]:
-    """The Sobol table of ``tolerance``: per output and group the total and first order with their intervals."""
-    cell = lambda v: f"{v:7.3f}" if v is not None else f"{'-':>7}"
-    pair = lambda lo, hi: f"[{cell(lo)}, {cell(hi)}]"
-    lines = [f"  Sobol indices ({rows} rows, 95 % bootstrap intervals; first order is noise where its interval "
-             f"holds 0)", f"  {'output / group':32s}{'total':>7}  {'interval':18s}  {'first':>7}  interval"]
-    for output, groups in sobol.items():
-        lines.append(f"  {output}")
-        for group, v in groups.items():
-            lines.append(f"    {group:30s}{cell(v['total_order'])}  {pair(v['total_low'], v['total_high'])}  "
-                         f"{cell(v['first_order'])}  {pair(v['first_low'], v['first_high'])}")
-    return lines
-
-
-def _interval(record) -> str:
-    low, high = record["interval"]
-    return f"[{low:.5f}, {high:.5f}]"
 
 
 def cmd_allocate(args) -> int:
@@ -239,46 +170,20 @@ def cmd_allocate(args) -> int:
         text = mf.dumps(record)
         if args.out is not None:
             mf.write_text_atomic(args.out, text)
+    requirements = {r.output: {"sense": r.sense, "limit": r.limit} for r in study.requirements}
     if args.json:
         args.stdout.write(text)
     else:
-        print(f"allocation ({record['optimiser']}, {record['evaluations']} evaluations of {record['samples']} "
-              f"samples): cost {record['cost_before']:.4g} -> {record['cost_after']:.4g}, "
-              f"{'feasible' if result.feasible else 'INFEASIBLE'}")
-        for t in record["tolerances"]:
-            print(f"  {t['name']:24s} {t['stated']:8.4g} -> {t['allocated']:8.4g} {t['unit']} (x{t['scale']:.3f})")
-        for r in record["requirements"]:
-            print(f"  {r['output']:24s} target {r['target']:.4g}: fresh {record['verify_samples']} samples "
-                  f"p = {r['verified']:.5f} (upper95 {r['verified_upper95']:.5f})")
-        print(f"  verification {'passed' if result.passed else 'FAILED'}; binding requirement: "
-              f"{_binding_text(study, record)}")
+        print(format_allocation(record, requirements))
     if not result.feasible:
-        print(f"topomod: the allocation is infeasible: {_binding_text(study, record)}; the best allocation found is "
-              f"marked infeasible", file=sys.stderr)
+        print(f"topomod: the allocation is infeasible: {format_binding(record, requirements)}; the best allocation "
+              f"found is marked infeasible", file=sys.stderr)
         return EXIT_INFEASIBLE
     if not result.passed:
         print("topomod: the allocation met its smoothed constraints but the fresh verification run misses a "
               "target; it is written with passed = false", file=sys.stderr)
         return EXIT_INFEASIBLE
     return EXIT_OK
-
-
-def _binding_text(study, record) -> str:
-    """The binding requirement and why, e.g. 'backlash_arcmin (violated at the nominal design: 3.04 > 2.8)'."""
-    name, reason = record["binding"], record["binding_reason"]
-    if name is None:
-        return f"none ({reason})"
-    if reason == "violated at the nominal design":
-        reqs = {r.output: r for r in study.requirements}
-        shown = [f"{n} = {_number(record['nominal'][n])} {'>' if reqs[n].sense == 'max' else '<'} {reqs[n].limit:g}"
-                 for n in record["violated_at_nominal"]]
-        return f"{name} (violated at the nominal design, every error at its centre: {'; '.join(shown)})"
-    others = [n for n in record["active"] if n != name]
-    return f"{name} ({reason}{'; also active: ' + ', '.join(others) if others else ''})"
-
-
-def _number(value) -> str:
-    return "null (interference)" if value is None or not math.isfinite(value) else f"{value:.4g}"
 
 
 def cmd_simulate(args) -> int:
@@ -312,7 +217,7 @@ def cmd_simulate(args) -> int:
         meta["command"] = " ".join(mf.command_line(args.argv))
         meta["code"] = json.dumps(mf.git_commit())
         (write_profile_csv if args.kind == "profile" else write_lost_motion_csv)(args.out, data, meta)
-    print(f"wrote {args.out}")
+    print(format_simulated(args.out))
     return EXIT_OK
 
 
@@ -348,19 +253,7 @@ def cmd_fit(args) -> int:
     if args.json:
         args.stdout.write(to_json(outcome.record))
         return EXIT_OK
-    d = outcome.record["diagnostics"]
-    print(f"fit of {study.name} to {', '.join(x['path'] for x in outcome.record['data'])}: status {d['status']}, "
-          f"{d['n_steps']} steps x {d['n_walkers']} walkers, acceptance {d['acceptance']:.2f}, "
-          f"tau_max {max(d['tau']):.1f}, ESS min {min(d['ess']):.0f}")
-    print("  parameter                                   mean          sd         q05         q95   informed")
-    for name, p in outcome.record["parameters"].items():
-        if p.get("fixed"):
-            continue
-        print(f"  {name:40s}{p['mean']:12.5g}{p['sd']:12.4g}{p['q05']:12.5g}{p['q95']:12.5g}   "
-              f"{'yes' if p.get('informed') else 'NO (prior)'}")
-    for note in outcome.record["notes"]:
-        print(f"  note: {note}")
-    print(f"  results: {out / 'fit.json'}")
+    print(format_fit(outcome.record, out / "fit.json"))
     return EXIT_OK
 
 
