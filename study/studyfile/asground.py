@@ -211,7 +211,7 @@ def attach_as_ground(tolerances, as_ground: AsGround, *, pins: int, teeth: int, 
     A study that gives tolerances of the rotation, the clearances or the exponent is refused: the posterior
     already holds the uncertainty of the as-ground values, and a tolerance about the nominal ones would count it
     twice (a working_segment tolerance stays: the fit does not identify the segment)."""
-    from topomod.study.studyfile.tolerances import ToleranceModel
+    from topomod.study.tolerance.errors import ToleranceModel
 
     if tolerances is None:
         return ToleranceModel((), pins, teeth, as_ground=as_ground)

@@ -253,7 +253,7 @@ class Study:
     monte_carlo: "MonteCarloOptions" = None      # [monte_carlo]
     allocation: "AllocationOptions" = None       # [allocation] with [allocation.cost]
     inference: InferenceOptions = None           # [inference] with [inference.priors] and [inference.data]
-    tolerances: object = None    # topomod.study.studyfile.tolerances.ToleranceModel, None without [tolerances]
+    tolerances: object = None    # topomod.study.tolerance.errors.ToleranceModel, None without [tolerances]
     requirements: tuple = ()     # topomod.study.studyfile.tolerances.Requirement entries
 
 
@@ -485,7 +485,8 @@ def _build(values: dict, fname: str) -> dict:
 
 def _build_extensions(document: dict, values: dict, parts: dict, fname: str, base: Path | None = None) -> dict:
     """Tolerances, correlations, requirements and allocation costs (topomod.study.studyfile.tolerances)."""
-    from topomod.study.studyfile.tolerances import ERRORS, parse_requirements, parse_tolerances
+    from topomod.study.studyfile.tolerances import parse_requirements, parse_tolerances
+    from topomod.study.tolerance.errors import ERRORS
 
     alloc = values["allocation"]
     tolerances = parse_tolerances(document.get("tolerances"), document.get("correlations"), parts, fname)

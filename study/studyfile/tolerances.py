@@ -19,27 +19,25 @@ Study-file tables (units in the key names, SPEC section 5 for the meanings):
   allowed violation probability for the allocation (default ``[allocation] target``).
 
 Every sample draws its uniform numbers u in [0, 1)^D from a plain or scrambled-Sobol
-stream; :meth:`ToleranceModel.errors` turns them into model inputs through the
-copula and the inverse CDFs, optionally with every width scaled (common random
-numbers for the allocation).
+stream; the tolerance model that turns them into model inputs (the sampling half,
+:class:`~topomod.study.tolerance.errors.ToleranceModel`, with the registry of errors
+:data:`ERRORS`) lives in :mod:`topomod.study.tolerance.errors`; this module builds it.
 """
 
 from __future__ import annotations
 
-import dataclasses
 import difflib
 import math
 from dataclasses import dataclass
 
 import numpy as np
 
-from topomod.model.deviations import Deviations
 from topomod.model.errors import ModelInputError
 from topomod.model.units import ARCMIN_PER_RAD, RAD_PER_ARCMIN, RAD_PER_ARCSEC, RAD_PER_DEG
-from topomod.study.studyfile.asground import GROUP as ASGROUND_GROUP, NAME as ASGROUND_NAME
+from topomod.study.tolerance.errors import ERRORS, ToleranceModel
 
-__all__ = ["ERRORS", "UNITS", "MAX_ERROR", "REQUIREMENT_OUTPUTS", "Tolerance", "Requirement", "ToleranceModel",
-           "parse_tolerances", "parse_requirements"]
+__all__ = ["UNITS", "MAX_ERROR", "REQUIREMENT_OUTPUTS", "Tolerance", "Requirement", "parse_tolerances",
+           "parse_requirements"]
 
 
 class ToleranceError(ModelInputError):
@@ -58,25 +56,6 @@ UNITS = {
 #: section 5's widths are a few micrometres or arcseconds; 1 mm is also the bound of a measured deviation,
 #: topomod.inference.io.MAX_POINT_DEVIATION).
 MAX_ERROR = {"length": 1.0, "angle": RAD_PER_DEG, "per_rad": 100.0}
-
-#: Errors by name: (kind of unit, allowed `per`, default `per`, components, bounds of the nominal + value).
-ERRORS = {
-    "pin_radius": ("length", ("pin", "all"), "pin", 1, None),
-    "pin_radial_position": ("length", ("pin", "all"), "pin", 1, None),
-    "pin_angular_position": ("angle", ("pin", "all"), "pin", 1, None),
-    "housing_offset": ("length", ("all",), "all", 2, None),  # x and y, independent, same distribution
-    "eccentricity": ("length", ("all",), "all", 1, None),
-    "crank_phase": ("length", ("all",), "all", 1, None),  # tangential shift d_t of the disc centre
-    "crank_bearing_clearance": ("length", ("all",), "all", 1, (0.0, None)),
-    "profile_size": ("length", ("all",), "all", 1, None),
-    "profile_shift": ("length", ("all",), "all", 1, None),
-    "tooth_pitch": ("angle", ("tooth", "all"), "tooth", 1, None),
-    "rotation": ("angle", ("all",), "all", 1, (0.0, None)),
-    "root_clearance": ("length", ("all",), "all", 1, (0.0, None)),
-    "tip_clearance": ("length", ("all",), "all", 1, (0.0, None)),
-    "exponent": ("per_rad", ("all",), "all", 1, (0.0, None)),
-    "working_segment": ("angle", ("all",), "all", 2, (0.0, math.pi)),  # start and end, independent
-}
 
 #: Outputs a requirement may name: JSON key -> (worst case over crank phases, factor from internal units).
 REQUIREMENT_OUTPUTS = {
@@ -282,152 +261,6 @@ def parse_requirements(raw, where: str, default_target=None) -> tuple[Requiremen
             _fail(f"[requirements] {name} target = {target!r} in {where}; allowed: 0 < target < 1")
         out.append(Requirement(name, sense, float(limit), None if target is None else float(target)))
     return tuple(out)
-
-
-@dataclass(frozen=True)
-class ToleranceModel:
-    """The tolerances of a study and the layout of their uniform draws."""
-
-    tolerances: tuple
-    """Tolerance entries in study order."""
-    pins: int
-    teeth: int
-    correlations: tuple = ()
-    """(name_a, name_b, rho) pairs."""
-    max_scales: dict = dataclasses.field(default_factory=dict)
-    """name -> largest width factor that keeps nominal + error physical (bounded errors only)."""
-    as_ground: object = None
-    """topomod.study.studyfile.asground.AsGround: posterior rows that replace the nominal modification in every
-    sample (one uniform column, the last, picks the row), or None."""
-
-    def columns(self, tol: Tolerance) -> int:
-        """Number of uniform draws one sample needs for this error."""
-        count = {"pin": self.pins, "tooth": self.teeth, "all": 1}[tol.per]
-        return count * ERRORS[tol.name][3]
-
-    @property
-    def layout(self) -> dict:
-        """name -> slice of the draw columns; the as-ground row's uniform last (asground.NAME)."""
-        out, start = {}, 0
-        for tol in self.tolerances:
-            out[tol.name] = slice(start, start + self.columns(tol))
-            start += self.columns(tol)
-        if self.as_ground is not None:
-            out[ASGROUND_NAME] = slice(start, start + 1)
-        return out
-
-    @property
-    def value_layout(self) -> dict:
-        """name -> slice of the columns of the error values (:meth:`values` side by side, in layout order): the
-        as-ground row has one column per fitted parameter, every error as many as its draws."""
-        out, start = {}, 0
-        for name, cols in self.layout.items():
-            width = len(self.as_ground.names) if name == ASGROUND_NAME else cols.stop - cols.start
-            out[name] = slice(start, start + width)
-            start += width
-        return out
-
-    @property
-    def dimension(self) -> int:
-        return sum(self.columns(t) for t in self.tolerances) + (self.as_ground is not None)
-
-    @property
-    def groups(self) -> list:
-        """Independent groups for sensitivity: (label, [names]); correlated errors share one."""
-        parent = {t.name: t.name for t in self.tolerances}
-
-        def root(n):
-            while parent[n] != n:
-                n = parent[n]
-            return n
-        for a, b, _ in self.correlations:
-            parent[root(b)] = root(a)
-        groups = {}
-        for t in self.tolerances:
-            groups.setdefault(root(t.name), []).append(t.name)
-        out = [("+".join(names), names) for names in groups.values()]
-        return out + ([(ASGROUND_GROUP, [ASGROUND_NAME])] if self.as_ground is not None else [])
-
-    def _correlate(self, u: np.ndarray) -> np.ndarray:
-        """Gaussian copula: correlate the normal scores of the paired errors, column by column."""
-        if not self.correlations:
-            return u
-        from scipy import special  # see Tolerance.ppf
-
-        layout = self.layout
-        z = special.ndtri(np.clip(u, 1e-16, 1 - 1e-16))
-        for label, members in self.groups:
-            if len(members) < 2:
-                continue
-            corr = np.eye(len(members))
-            for a, b, rho in self.correlations:
-                if a in members:
-                    i, j = members.index(a), members.index(b)
-                    corr[i, j] = corr[j, i] = rho
-            w, v = np.linalg.eigh(corr)
-            root_c = v * np.sqrt(np.clip(w, 0.0, None))
-            block = np.stack([z[:, layout[m]] for m in members], axis=-1)  # (n, cols, members)
-            mixed = block @ root_c.T
-            for k, m in enumerate(members):
-                z[:, layout[m]] = mixed[..., k]
-        out = u.copy()
-        for label, members in self.groups:
-            if len(members) > 1:
-                for m in members:
-                    out[:, layout[m]] = special.ndtr(z[:, layout[m]])
-        return out
-
-    def values(self, u: np.ndarray, scales=None) -> dict:
-        """Error values in internal units: name -> ``(n, columns)``; ``scales`` name -> width factor.  The as-ground
-        modification (asground.NAME) is a posterior row per sample, ``(n, parameters)``; a factor 0 for it gives
-        every sample the posterior mean (the centre design of the allocation)."""
-        u = self._correlate(np.asarray(u, float))
-        scales = scales or {}
-        layout = self.layout
-        out = {t.name: t.ppf(u[:, layout[t.name]], scales.get(t.name, 1.0)) for t in self.tolerances}
-        if self.as_ground is not None:
-            ag = self.as_ground
-            out[ASGROUND_NAME] = (np.broadcast_to(ag.mean, (u.shape[0], len(ag.names))).copy()
-                                  if scales.get(ASGROUND_NAME, 1.0) == 0.0 else ag.values(u[:, layout[ASGROUND_NAME]][:, 0]))
-        return out
-
-    def errors(self, u: np.ndarray, study, scales=None):
-        """Model inputs for draws ``u`` ``(n, D)``: (Deviations, as-ground Modification, crank-bearing clearance)."""
-        v = self.values(u, scales)
-        n = u.shape[0]
-        def common(name):
-            return v[name][:, 0] if name in v else 0.0
-
-        def per(name):
-            if name not in v:
-                return 0.0
-            return v[name] if v[name].shape[1] > 1 else v[name][:, 0]
-        dev = Deviations(pin_radius=per("pin_radius"), pin_radial=per("pin_radial_position"),
-                         pin_angular=per("pin_angular_position"),
-                         housing_offset_x=v["housing_offset"][:, 0] if "housing_offset" in v else 0.0,
-                         housing_offset_y=v["housing_offset"][:, 1] if "housing_offset" in v else 0.0,
-                         eccentricity=common("eccentricity"), disc_shift=common("crank_phase"),
-                         profile_size=common("profile_size"), profile_shift=common("profile_shift"),
-                         tooth_pitch=per("tooth_pitch"))
-        mod = study.modification
-        if ASGROUND_NAME in v:  # the posterior row replaces the nominal rotation and relief (asground.py)
-            mod = self.as_ground.modification(mod, v[ASGROUND_NAME])
-        changes = {}
-        if "rotation" in v:
-            changes["rotation"] = mod.rotation + v["rotation"][:, 0]
-        relief = mod.relief
-        if relief is not None and {"root_clearance", "tip_clearance", "exponent", "working_segment"} & set(v):
-            seg = relief.working_segment
-            if "working_segment" in v:
-                seg = (seg[0] + v["working_segment"][:, 0], seg[1] + v["working_segment"][:, 1])
-            relief = dataclasses.replace(relief, root_clearance=relief.root_clearance + common("root_clearance"),
-                                         tip_clearance=relief.tip_clearance + common("tip_clearance"),
-                                         exponent=relief.exponent + common("exponent"), working_segment=seg)
-            changes["relief"] = relief
-        as_ground = dataclasses.replace(mod, **changes) if changes else mod
-        clearance = study.load.crank_bearing_clearance + (v["crank_bearing_clearance"][:, 0]
-                                                          if "crank_bearing_clearance" in v else np.zeros(n))
-        return dev, as_ground, clearance
 
 
 def parse_tolerances(raw_tolerances, raw_correlations, study_parts: dict, where: str) -> ToleranceModel | None:
