@@ -32,6 +32,7 @@ from topomod.model.stage import stage_arguments
 
 from .identifiability import combinations
 from .io import read_data
+from .parameters import RELIEF_PARAMETERS
 from .posterior import OBSERVATION_MODEL_REVISION, PARAMETERS, build_posterior
 from .priors import prior_from_spec
 from .sampler import check_resume, map_estimate, run_emcee
@@ -276,7 +277,7 @@ def fit_data(design, data_paths, options, *, source, kind=None, walkers=None, st
             entry["informed"] = bool(entry["sd"] < PRIOR_ONLY_RATIO * entry["prior"]["sd"])
         parameters[name] = entry
     # the global parameters this data cannot inform keep their prior (e.g. the relief from lost motion)
-    for name in ("root_clearance_mm", "tip_clearance_mm", "exponent_per_rad"):
+    for name in RELIEF_PARAMETERS:
         if name not in parameters and design.modification.relief is not None:
             spec = opts.priors.get(name, PARAMETERS[name][1])
             prior = prior_from_spec(name, spec)

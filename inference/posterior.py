@@ -25,7 +25,7 @@ from scipy import special
 
 from topomod.model.errors import ModelInputError
 
-from .parameters import PARAMETERS, VALID
+from .parameters import MODIFICATION_FIELDS, PARAMETERS, RELIEF_PARAMETERS, VALID
 from .lost_motion_model import branches_from_sequence, lost_motion_angle, windup_table
 from .priors import PriorSet, prior_from_spec
 from .profile_model import profile_deviation_at, trace_points
@@ -99,11 +99,9 @@ class Posterior:
         """The as-ground modification of every row of full parameter vectors ``(W, P_all)``."""
         mod = self.design.modification
         changes = {"rotation": self._value(full, "rotation_rad", mod.rotation)}
-        if mod.relief is not None and "root_clearance_mm" in self.priors.names:
+        if mod.relief is not None and RELIEF_PARAMETERS[0] in self.priors.names:  # fitted together (build_posterior)
             changes["relief"] = dataclasses.replace(
-                mod.relief, root_clearance=self._column(full, "root_clearance_mm"),
-                tip_clearance=self._column(full, "tip_clearance_mm"),
-                exponent=self._column(full, "exponent_per_rad"))
+                mod.relief, **{MODIFICATION_FIELDS[n]: self._column(full, n) for n in RELIEF_PARAMETERS})
         return dataclasses.replace(mod, **changes)
 
     def predict(self, full, data) -> np.ndarray:
@@ -193,7 +191,7 @@ def build_posterior(design, datasets, *, priors: dict | None = None, noise: str 
     spec = lambda name: priors.get(name, PARAMETERS[name][1])
     chosen = {"rotation_rad": prior_from_spec("rotation_rad", spec("rotation_rad"))}
     if "profile" in kinds and design.modification.relief is not None:
-        for name in ("root_clearance_mm", "tip_clearance_mm", "exponent_per_rad"):
+        for name in RELIEF_PARAMETERS:
             chosen[name] = prior_from_spec(name, spec(name))
     tables = {}
     for d in tagged:

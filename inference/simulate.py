@@ -22,6 +22,7 @@ import numpy as np
 
 from .io import LostMotionData, ProfileData
 from .lost_motion_model import lost_motion_angle, windup_table
+from .parameters import MODIFICATION_FIELDS, RELIEF_PARAMETERS
 from .profile_model import profile_deviation
 from topomod import __version__
 from topomod.model.units import MM_PER_UM, NMM_PER_NM, RAD_PER_ARCMIN, RAD_PER_ARCSEC
@@ -45,10 +46,8 @@ def _truth(design):
     mod = design.modification
     truth = {"truth_rotation_rad": float(mod.rotation)}
     if mod.relief is not None:
-        truth |= {"truth_root_clearance_mm": float(mod.relief.root_clearance),
-                  "truth_tip_clearance_mm": float(mod.relief.tip_clearance),
-                  "truth_exponent_per_rad": float(mod.relief.exponent),
-                  "truth_working_segment_deg": [round(math.degrees(float(p)), 9) for p in mod.relief.working_segment],
+        truth |= {f"truth_{name}": float(getattr(mod.relief, MODIFICATION_FIELDS[name])) for name in RELIEF_PARAMETERS}
+        truth |= {"truth_working_segment_deg": [round(math.degrees(float(p)), 9) for p in mod.relief.working_segment],
                   "truth_fit": mod.relief.fit}
     return truth
 

@@ -30,7 +30,7 @@ from pathlib import Path
 import numpy as np
 
 from topomod.files import table_digest
-from topomod.inference.parameters import VALID
+from topomod.inference.parameters import MODIFICATION_FIELDS, MODIFICATION_PARAMETERS, RELIEF_PARAMETERS, VALID
 from topomod.model.errors import ModelInputError
 
 __all__ = ["NAME", "GROUP", "OUTPUTS", "AsGround", "modification_parameters", "load_as_ground", "attach_as_ground",
@@ -44,8 +44,7 @@ GROUP = "as-ground modification"
 OUTPUTS = ("backlash_arcmin", "lost_motion_arcmin", "teeth_in_contact", "max_contact_stress_MPa")
 #: Fit parameters of the modification -> field of Modification or Relief (the scale of each in
 #: topomod.inference.parameters.PARAMETERS is 1: the file's values are in internal units).
-_FIELDS = {"rotation_rad": "rotation", "root_clearance_mm": "root_clearance", "tip_clearance_mm": "tip_clearance",
-           "exponent_per_rad": "exponent"}
+_FIELDS = MODIFICATION_FIELDS
 #: The tolerances the posterior replaces: a study may not also give them.
 _REPLACES = tuple(_FIELDS.values())
 
@@ -56,8 +55,7 @@ class AsGroundError(ModelInputError):
 
 def modification_parameters(modification) -> tuple[str, ...]:
     """The fit parameters of a study's modification: the rotation, and the relief's three with a relief."""
-    return ("rotation_rad",) + (("root_clearance_mm", "tip_clearance_mm", "exponent_per_rad")
-                                if modification.relief is not None else ())
+    return tuple(n for n in MODIFICATION_PARAMETERS if modification.relief is not None or n not in RELIEF_PARAMETERS)
 
 
 @dataclass(frozen=True, eq=False)

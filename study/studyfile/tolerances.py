@@ -34,7 +34,7 @@ import numpy as np
 
 from topomod.model.errors import ModelInputError
 from topomod.model.units import ARCMIN_PER_RAD, RAD_PER_ARCMIN, RAD_PER_ARCSEC, RAD_PER_DEG
-from topomod.study.tolerance.errors import ERRORS, ToleranceModel
+from topomod.study.tolerance.errors import ERRORS, RELIEF_ERRORS, ToleranceModel
 
 __all__ = ["UNITS", "MAX_ERROR", "REQUIREMENT_OUTPUTS", "Tolerance", "Requirement", "parse_tolerances",
            "parse_requirements"]
@@ -278,11 +278,9 @@ def parse_tolerances(raw_tolerances, raw_correlations, study_parts: dict, where:
     gear, mod, load = study_parts["gear"], study_parts["modification"], study_parts["load"]
     relief = mod.relief
     nominal = {"rotation": float(mod.rotation), "crank_bearing_clearance": load.crank_bearing_clearance}
-    if relief is not None:
-        nominal |= {"root_clearance": float(relief.root_clearance), "tip_clearance": float(relief.tip_clearance),
-                    "exponent": float(relief.exponent),
-                    "working_segment": [float(x) for x in relief.working_segment]}
-    for name in ("root_clearance", "tip_clearance", "exponent", "working_segment"):
+    if relief is not None:  # a float, or a list of floats for a pair (the working segment)
+        nominal |= {name: np.asarray(getattr(relief, name), float).tolist() for name in RELIEF_ERRORS}
+    for name in RELIEF_ERRORS:
         if name in raw_tolerances and relief is None:
             _fail(f"[tolerances.{name}] in {where} needs a [modification.relief] table")
     if "crank_bearing_clearance" in raw_tolerances and load.crank_circle_radius is None:

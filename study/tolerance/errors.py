@@ -19,12 +19,13 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from topomod.model.deviations import Deviations
+from topomod.model.params import Relief
 from topomod.study.studyfile.asground import GROUP as ASGROUND_GROUP, NAME as ASGROUND_NAME
 
 if TYPE_CHECKING:  # the parsed entries; the study file imports this module, not the other way
     from topomod.study.studyfile.tolerances import Tolerance
 
-__all__ = ["ERRORS", "ToleranceModel"]
+__all__ = ["ERRORS", "RELIEF_ERRORS", "ToleranceModel"]
 
 #: Errors by name: (kind of unit, allowed `per`, default `per`, components, bounds of the nominal + value).
 ERRORS = {
@@ -44,6 +45,10 @@ ERRORS = {
     "exponent": ("per_rad", ("all",), "all", 1, (0.0, None)),
     "working_segment": ("angle", ("all",), "all", 2, (0.0, math.pi)),  # start and end, independent
 }
+
+
+#: The errors of the relief: those named as a field of topomod.model.params.Relief, in ERRORS order.
+RELIEF_ERRORS = tuple(name for name in ERRORS if name in {f.name for f in dataclasses.fields(Relief)})
 
 
 @dataclass(frozen=True)
@@ -178,14 +183,11 @@ class ToleranceModel:
         if "rotation" in v:
             changes["rotation"] = mod.rotation + v["rotation"][:, 0]
         relief = mod.relief
-        if relief is not None and {"root_clearance", "tip_clearance", "exponent", "working_segment"} & set(v):
-            seg = relief.working_segment
-            if "working_segment" in v:
-                seg = (seg[0] + v["working_segment"][:, 0], seg[1] + v["working_segment"][:, 1])
-            relief = dataclasses.replace(relief, root_clearance=relief.root_clearance + common("root_clearance"),
-                                         tip_clearance=relief.tip_clearance + common("tip_clearance"),
-                                         exponent=relief.exponent + common("exponent"), working_segment=seg)
-            changes["relief"] = relief
+        drawn = [name for name in RELIEF_ERRORS if name in v]
+        if relief is not None and drawn:  # each drawn field: nominal + error (a pair: each component its own)
+            changes["relief"] = dataclasses.replace(relief, **{
+                name: (tuple(x + v[name][:, k] for k, x in enumerate(getattr(relief, name)))
+                       if ERRORS[name][3] > 1 else getattr(relief, name) + v[name][:, 0]) for name in drawn})
         as_ground = dataclasses.replace(mod, **changes) if changes else mod
         clearance = study.load.crank_bearing_clearance + (v["crank_bearing_clearance"][:, 0]
                                                           if "crank_bearing_clearance" in v else np.zeros(n))
