@@ -35,7 +35,8 @@ def format_evaluate(s: dict) -> str:
         lines += [f"  teeth in contact  {s['teeth_in_contact']} (pins {s['first_pin']}..{s['last_pin']})",
                   f"  F_max (at r'_c) {s['max_contact_force_N']:.2f} N, max pin force {s['max_pin_force_N']:.2f} N, "
                   f"max deformation {s['max_deformation_um']:.3f} um, max stress {s['max_contact_stress_MPa']:.1f} MPa",
-                  f"  torsional stiffness (50-100 % rated) {fmt(s['torsional_stiffness_Nm_per_arcmin'], '.1f')} N*m/arcmin, "
+                  f"  torsional stiffness (50-100 % rated) {fmt(s['torsional_stiffness_Nm_per_arcmin'], '.1f')} "
+                  f"N*m/arcmin, "
                   f"in the lost-motion band {fmt(s['band_stiffness_Nm_per_arcmin'], '.1f')} N*m/arcmin (output side, "
                   f"mesh only)",
                   f"  transmission error (peak-to-peak over {s['transmission_error_period_deg']:g} deg of crank, "

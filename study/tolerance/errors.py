@@ -155,7 +155,8 @@ class ToleranceModel:
         if self.as_ground is not None:
             ag = self.as_ground
             out[ASGROUND_NAME] = (np.broadcast_to(ag.mean, (u.shape[0], len(ag.names))).copy()
-                                  if scales.get(ASGROUND_NAME, 1.0) == 0.0 else ag.values(u[:, layout[ASGROUND_NAME]][:, 0]))
+                                  if scales.get(ASGROUND_NAME, 1.0) == 0.0
+                                  else ag.values(u[:, layout[ASGROUND_NAME]][:, 0]))
         return out
 
     def errors(self, u: np.ndarray, study, scales=None):

@@ -25,7 +25,8 @@ GOLDEN = Path(__file__).resolve().parents[2] / "reference" / "text_summaries.txt
 
 EVALUATE = {
     "study": "seed", "clearance_model": "exact", "hertz": "corrected", "approach": "puttock-thwaite",
-    "K1": 0.7685589519650655, "phase_deg": 4.5, "free_angle_per_side_arcmin": 0.80128, "free_angle_left_arcmin": 0.80131,
+    "K1": 0.7685589519650655, "phase_deg": 4.5, "free_angle_per_side_arcmin": 0.80128,
+    "free_angle_left_arcmin": 0.80131,
     "dead_band_arcmin": 1.60259, "backlash_arcmin": 1.60259, "lost_motion_arcmin": 1.6071, "interference": False,
     "teeth_in_contact": 14, "first_pin": 3, "last_pin": 16, "max_contact_force_N": 337.4189,
     "max_pin_force_N": 336.6222, "max_deformation_um": 1.48142, "max_contact_stress_MPa": 701.63,
@@ -77,7 +78,8 @@ ALLOCATION = {
     "nominal": {"backlash_arcmin": 1.6026, "teeth_in_contact": 14.0}, "violated_at_nominal": [],
 }
 INFEASIBLE = ALLOCATION | {
-    "feasible": False, "passed": False, "binding": "backlash_arcmin", "binding_reason": "violated at the nominal design",
+    "feasible": False, "passed": False, "binding": "backlash_arcmin",
+    "binding_reason": "violated at the nominal design",
     "nominal": {"backlash_arcmin": 3.04123, "teeth_in_contact": None},
     "violated_at_nominal": ["backlash_arcmin", "teeth_in_contact"],
 }
