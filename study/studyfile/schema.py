@@ -31,6 +31,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Collection, Iterable, Mapping
 
+from topomod.inference.options import InferenceOptions
 from topomod.model.stage import (APPROACH_NAMES, CLEARANCE_MODEL_NAMES, HERTZ_NAMES, TORQUE_SPLIT_NAMES,
                                  LoadCase, StageOptions)
 from topomod.model.errors import ModelInputError
@@ -254,8 +255,8 @@ class Study:
     rotation_value: float        # its value as given, in its unit [rad or mm]
     monte_carlo: "MonteCarloOptions" = None      # [monte_carlo]
     allocation: "AllocationOptions" = None       # [allocation] with [allocation.cost]
-    inference: "InferenceOptions" = None         # [inference] with [inference.priors] and [inference.data]
-    tolerances: object = None    # topomod.study.studyfile.tolerances.ToleranceModel, None without [tolerances]
+    inference: InferenceOptions = None           # [inference] with [inference.priors] and [inference.data]
+    tolerances: object = None    # topomod.study.tolerance.errors.ToleranceModel, None without [tolerances]
     requirements: tuple = ()     # topomod.study.studyfile.tolerances.Requirement entries
 
 
@@ -272,22 +273,6 @@ class MonteCarloOptions:
     clearance_model: str
     modification_from: str | None = None
     """The fit file of the as-ground modification as the study names it (resolved: Study.tolerances.as_ground)."""
-
-
-@dataclass(frozen=True, kw_only=True)
-class InferenceOptions:
-    """[inference]: sampler settings, noise model, priors ([inference.priors]) and data files."""
-
-    walkers: int
-    steps: int
-    seed: int
-    noise: str
-    student_dof: float
-    map_starts: int
-    check_every: int
-    priors: dict = field(default_factory=dict)
-    data: tuple = ()
-    """Data files named by the study ([inference.data] files = [...]), resolved against its folder."""
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -503,7 +488,8 @@ def _build(values: dict, fname: str) -> dict:
 
 def _build_extensions(document: dict, values: dict, parts: dict, fname: str, base: Path | None = None) -> dict:
     """Tolerances, correlations, requirements and allocation costs (topomod.study.studyfile.tolerances)."""
-    from topomod.study.studyfile.tolerances import ERRORS, parse_requirements, parse_tolerances
+    from topomod.study.studyfile.tolerances import parse_requirements, parse_tolerances
+    from topomod.study.tolerance.errors import ERRORS
 
     alloc = values["allocation"]
     tolerances = parse_tolerances(document.get("tolerances"), document.get("correlations"), parts, fname)
