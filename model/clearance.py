@@ -19,12 +19,13 @@ import numpy as np
 from . import mesh
 from .batch import column
 from .exact import exact_clearance
+from .exact_kernel import exact_clearance as compiled_exact_clearance
 from .params import Gear, Modification, choose
 from .relief import fit_relief, relief_offset
 from .stage import CLEARANCE_MODEL_NAMES
 from .takeup import INTERFERENCE_TOL, Clearance, flank_minimum  # noqa: F401 (INTERFERENCE_TOL re-exported)
 
-__all__ = ["Clearance", "CLEARANCE_MODELS", "clearance", "closed_form_gap", "side_clearance", "radial_clearance"]
+__all__ = ["Clearance", "CLEARANCE_MODELS", "ENGINES", "clearance", "closed_form_gap", "side_clearance", "radial_clearance"]
 
 
 def mirrored_phi(phi, flank):
@@ -127,10 +128,13 @@ def _paper(gear: Gear, mod: Modification, phase=0.0, extra_gap=None) -> Clearanc
                      clearance=clear, converged=np.ones(shape[:-1], bool), model="paper")
 
 
-def _exact(gear: Gear, mod: Modification, phase=0.0, extra_gap=None, **kwargs) -> Clearance:
+def _exact(gear: Gear, mod: Modification, phase=0.0, extra_gap=None, *, engine: str = "compiled",
+           **kwargs) -> Clearance:
     if extra_gap is not None:
         raise NotImplementedError("the exact path takes errors as geometry, not as extra gaps")
-    return exact_clearance(gear, mod, phase, **kwargs)
+    if engine == "numpy":
+        return exact_clearance(gear, mod, phase, **kwargs)
+    return compiled_exact_clearance(gear, mod, phase, **kwargs)
 
 
 #: Clearance models by name (SPEC section 2, names and order from :data:`topomod.model.stage.CLEARANCE_MODEL_NAMES`);
@@ -138,6 +142,17 @@ def _exact(gear: Gear, mod: Modification, phase=0.0, extra_gap=None, **kwargs) -
 CLEARANCE_MODELS = dict(zip(CLEARANCE_MODEL_NAMES, (_exact, _consistent, _paper), strict=True))
 
 
-def clearance(gear: Gear, mod: Modification, phase=0.0, *, model: str = "exact", **kwargs) -> Clearance:
-    """Clearance of every pin at crank phase ``phase`` (``()`` or ``(S,)``) [rad] by the named model."""
-    return choose(model, CLEARANCE_MODELS, "clearance_model")(gear, mod, phase, **kwargs)
+#: Implementations of the exact path: the compiled kernel of :mod:`topomod.model.exact_kernel` (the default) and
+#: the numpy code of :mod:`topomod.model.exact`, the reference it is tested against.  The closed forms are numpy.
+ENGINES = ("compiled", "numpy")
+
+
+def clearance(gear: Gear, mod: Modification, phase=0.0, *, model: str = "exact", engine: str = "compiled",
+              **kwargs) -> Clearance:
+    """Clearance of every pin at crank phase ``phase`` (``()`` or ``(S,)``) [rad] by the named model.
+
+    ``engine`` (a name in ENGINES) chooses the implementation of the exact path; the closed forms ignore it.
+    """
+    choose(engine, dict.fromkeys(ENGINES), "engine")
+    fn = choose(model, CLEARANCE_MODELS, "clearance_model")
+    return fn(gear, mod, phase, engine=engine, **kwargs) if fn is _exact else fn(gear, mod, phase, **kwargs)

@@ -46,6 +46,12 @@ from .takeup import Clearance, flank_minimum
 
 __all__ = ["ClosedProfile", "close_profile", "pin_gaps", "exact_clearance"]
 
+#: The take-up of a flank is settled when its smallest clearance is below this [mm] (``tol`` of exact_clearance).
+TAKE_UP_TOL = 1e-11
+
+#: Iteration cap of the take-up of each flank (``max_iter`` of exact_clearance).
+TAKE_UP_ITERATIONS = 30
+
 #: Secant iterations for the closing angle of every pin (refine_closing); a pin still 1e-8 mm off is NaN.
 CLOSING_ITERATIONS = 10
 
@@ -447,9 +453,9 @@ def _disc_frame(cx, cy, angle):
     return cx * c - cy * s, cx * s + cy * c
 
 
-def exact_clearance(gear: Gear, mod: Modification, phase=0.0, *, tol: float = 1e-11, max_iter: int = 30,
-                    refine_closing: bool = True, pin_dx=0.0, pin_dy=0.0, pin_radius_delta=0.0,
-                    disc_dx=0.0, disc_dy=0.0, pin_rotation=0.0) -> Clearance:
+def exact_clearance(gear: Gear, mod: Modification, phase=0.0, *, tol: float = TAKE_UP_TOL,
+                    max_iter: int = TAKE_UP_ITERATIONS, refine_closing: bool = True, pin_dx=0.0, pin_dy=0.0,
+                    pin_radius_delta=0.0, disc_dx=0.0, disc_dy=0.0, pin_rotation=0.0) -> Clearance:
     """Exact clearance of every pin at crank phase ``phase`` (``()`` or ``(S,)``) [rad].
 
     ``pin_dx, pin_dy`` (``batch + (z_p,)`` or broadcastable) move the pin centres in
@@ -482,21 +488,33 @@ def exact_clearance(gear: Gear, mod: Modification, phase=0.0, *, tol: float = 1e
     gap0, guess = gaps(np.zeros((size, zp)), None)
     # A flank whose pins still overlap the disc after turning it back by a quarter of a tooth pitch is
     # jammed: no rotation frees it (the tooth space is narrower than the pin); its free angle is -inf.
-    theta, clear, converged, guess = _take_up(gaps, pins, gap0, guess, jam_limit=-0.5 * np.pi / gear.teeth,
-                                              tol=tol, max_iter=max_iter)
-    if not converged.all():
-        warnings.warn(f"exact take-up did not converge in {max_iter} iterations for "
-                      f"{int((~converged).sum())} of {size} samples", ConvergenceWarning, stacklevel=2)
+    theta, clear, converged, guess = _take_up(gaps, pins, gap0, guess, jam_limit=jam_limit(gear), tol=tol,
+                                              max_iter=max_iter)
     on = pins.flank != 0
-    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
-        beta = np.where(on, _per_pin(theta, pins.flank) + clear / pins.lever, np.nan)
     if refine_closing:
+        with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+            beta = np.where(on, _per_pin(theta, pins.flank) + clear / pins.lever, np.nan)
         beta = _closing_angles(gaps, pins, theta, clear, beta, guess, tol=tol)
     else:  # not computed: only the pins that set the free angle are known (beta_i = theta)
         beta = np.where(on & (np.abs(clear) < tol), _per_pin(theta, pins.flank), np.nan)
+    return clearance_result(pins, gap0, clear, beta, theta, converged, max_iter=max_iter)
+
+
+def jam_limit(gear: Gear) -> float:
+    """A flank still overlapping after the disc is turned back past this is jammed: -pi/(2 z_c) [rad]."""
+    return -0.5 * np.pi / gear.teeth
+
+
+def clearance_result(pins: _Pins, gap0, clear, beta, theta, converged, *, max_iter: int) -> Clearance:
+    """The :class:`Clearance` of the exact path from the per-pin results ``(n, z_p)`` of either engine
+    (NaN for pins of neither flank), with the ConvergenceWarning of samples whose take-up did not converge."""
+    if not converged.all():
+        warnings.warn(f"exact take-up did not converge in {max_iter} iterations for "
+                      f"{int((~converged).sum())} of {converged.size} samples", ConvergenceWarning, stacklevel=3)
+    on = pins.flank != 0
     gap0 = np.where(on, gap0, np.nan)
     clear = np.where(on, clear, np.nan)
-    batch, shape = pins.batch, pins.batch + (zp,)
+    batch, shape = pins.batch, pins.batch + (pins.phi.shape[-1],)
     return Clearance(phi=pins.phi.reshape(shape), arm=pins.arm.reshape(shape), flank=pins.flank.reshape(shape),
                      gap=gap0.reshape(shape), closing_angle=beta.reshape(shape),
                      free_angle=theta.reshape(batch + (2,)), clearance=clear.reshape(shape),

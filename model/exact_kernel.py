@@ -1,0 +1,340 @@
+"""Compiled kernel of the exact clearance (numba): :func:`topomod.model.exact.exact_clearance`, per sample.
+
+The same geometry and the same steps as the numpy implementation in :mod:`topomod.model.exact` (which stays
+the reference of the tests), one sample at a time instead of one batch at a time: the closed right flank of
+tooth 1 (:func:`topomod.model.trace_kernel._close`, the transcription of ``exact.close_profile`` that the
+profile-trace kernel uses), then for every pin of each flank the gap before take-up, the take-up of the flank
+(Newton on the free angle with secant slopes per pin, the jammed-flank rule) and, if asked, each pin's own
+closing angle by the secant method.  Every gap is the folded point-to-profile distance of ``exact.pin_gaps``:
+the nearest point on each smooth piece by the bracketed Newton of ``exact._nearest_on_pieces`` (warm-started
+from the pin's previous call, as there), then the closing segments.
+
+The pins are placed in numpy by ``exact._place_pins`` and the generating motion and relief coefficients by
+``exact._generating_motion`` and ``exact._relief_pieces`` (one definition of each); the kernel gets plain
+arrays and returns the per-pin gaps, clearances and closing angles, the free angles and the flags, which
+``exact.clearance_result`` turns into the :class:`~topomod.model.takeup.Clearance` of the numpy path.
+
+Two differences from the numpy code, both at the level of rounding: the pin centre turned with the disc and
+folded into the wedge is computed from its polar angle (one sine and cosine per evaluation instead of a
+rotation, an ``arctan2`` and a ``hypot``), and the piece points use the angle-difference identity of
+``trace_kernel._curve``.  Tolerances and iteration caps are those of the numpy code, so the two agree to
+rounding (tests/model/test_exact_kernel.py).  The samples are independent, so the result does not depend on
+the number of threads; as in :mod:`topomod.model.load_kernel`, large batches called from the main thread run
+the parallel loop, the others the serial one.
+"""
+
+from __future__ import annotations
+
+import math
+import threading
+
+import numba
+import numpy as np
+
+from .batch import batch_shape
+from .exact import (CLOSING_ITERATIONS, PARAM_TOL, TAKE_UP_ITERATIONS, TAKE_UP_TOL, _generating_motion,
+                    _place_pins, _relief_pieces, clearance_result, jam_limit, refuse_rotation)
+from .takeup import Clearance
+from .trace_kernel import _close
+
+__all__ = ["exact_clearance"]
+
+#: Samples per block of the parallel loop: each block allocates its scratch arrays once.
+BLOCK = 64
+
+#: Smallest batch given to the parallel loop (below it there are at most two blocks to share).
+PARALLEL_MIN = 2 * BLOCK
+
+#: Iteration cap of the nearest-point Newton on one piece (``max_iter`` of exact._nearest_on_pieces).
+NEAREST_ITERATIONS = 40
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _curve2(t, radius, ecc, k1, ratio, offset, d_offset, dd_offset, rotation):
+    """Point and first two derivatives in t of the profile family (model.profile.curve, derivatives=2)."""
+    cos_t, sin_t = math.cos(t), math.sin(t)
+    q = 1.0 / math.sqrt(1.0 + k1 * k1 - 2.0 * k1 * cos_t)
+    w = offset * q
+    theta = ratio * t + rotation
+    big_a = radius - w
+    big_b = ecc - k1 * w
+    st, ct = math.sin(theta), math.cos(theta)
+    sa, ca = sin_t * ct - cos_t * st, cos_t * ct + sin_t * st  # alpha = t - theta (trace_kernel._curve)
+    p = 1.0 - ratio
+    ds = 2.0 * k1 * sin_t
+    q3 = q * q * q
+    dq = -0.5 * q3 * ds
+    dw = d_offset * q + offset * dq
+    da, db = -dw, -k1 * dw
+    x = big_a * sa + big_b * st
+    y = big_a * ca - big_b * ct
+    dx = da * sa + big_a * p * ca + db * st + big_b * ratio * ct
+    dy = da * ca - big_a * p * sa - db * ct + big_b * ratio * st
+    dds = 2.0 * k1 * cos_t
+    ddq = 0.75 * q3 * q * q * ds * ds - 0.5 * q3 * dds
+    ddw = dd_offset * q + 2.0 * d_offset * dq + offset * ddq
+    dda, ddb = -ddw, -k1 * ddw
+    ddx = (dda * sa + 2.0 * da * p * ca - big_a * p * p * sa
+           + ddb * st + 2.0 * db * ratio * ct - big_b * ratio * ratio * st)
+    ddy = (dda * ca - 2.0 * da * p * sa - big_a * p * p * ca
+           - ddb * ct + 2.0 * db * ratio * st + big_b * ratio * ratio * ct)
+    return x, y, dx, dy, ddx, ddy
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _piece2(phi, motion, kappa, c0, big1, big2):
+    """Right-flank point of one relief piece with two derivatives (model.exact._piece_point, derivatives=2)."""
+    radius, ecc, k1, ratio, rotation, base = motion
+    if big1 == 0.0 and big2 == 0.0:  # the working segment: no exponentials
+        return _curve2(phi, radius, ecc, k1, ratio, base + c0, 0.0, 0.0, rotation)
+    up = math.exp(kappa * (phi - math.pi))
+    down = math.exp(-kappa * phi)
+    offset = base + c0 + big1 * up + big2 * down
+    d1 = kappa * (big1 * up - big2 * down)
+    d2 = kappa * kappa * (big1 * up + big2 * down)
+    return _curve2(phi, radius, ecc, k1, ratio, offset, d1, d2, rotation)
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _nearest_on_piece(qx, qy, j, guess, motion, kappa, coef, lo, hi, ends):
+    """Squared distance from (qx, qy) to piece j and the parameter of its nearest point (exact._nearest_on_pieces):
+    the nearer end, or an interior minimum by Newton in a shrinking bracket with a regula falsi fallback."""
+    ex0, ey0, tx0, ty0 = ends[j, 0, 0], ends[j, 0, 1], ends[j, 0, 2], ends[j, 0, 3]
+    ex1, ey1, tx1, ty1 = ends[j, 1, 0], ends[j, 1, 1], ends[j, 1, 2], ends[j, 1, 3]
+    da = 2.0 * ((ex0 - qx) * tx0 + (ey0 - qy) * ty0)
+    db = 2.0 * ((ex1 - qx) * tx1 + (ey1 - qy) * ty1)
+    d2a = (ex0 - qx) ** 2 + (ey0 - qy) ** 2
+    d2b = (ex1 - qx) ** 2 + (ey1 - qy) ** 2
+    best, arg = (d2b, hi[j]) if d2b < d2a else (d2a, lo[j])
+    if not (da < 0.0 and db > 0.0):
+        return best, arg
+    a, b = lo[j], hi[j]
+    ga, gb = 0.5 * da, 0.5 * db  # g = (P - C).P' at the bracket ends: ga < 0 < gb
+    x = guess if a < guess < b else 0.5 * (a + b)
+    c0, big1, big2 = coef[j, 0], coef[j, 1], coef[j, 2]
+    d2 = math.inf
+    for _ in range(NEAREST_ITERATIONS):
+        px, py, dpx, dpy, ddpx, ddpy = _piece2(x, motion, kappa, c0, big1, big2)
+        rx, ry = px - qx, py - qy
+        d2 = rx * rx + ry * ry
+        g = rx * dpx + ry * dpy
+        h = dpx * dpx + dpy * dpy + rx * ddpx + ry * ddpy
+        if g < 0.0:
+            a, ga = x, g
+        if g > 0.0:
+            b, gb = x, g
+        newton = x - g / h
+        falsi = a - ga * (b - a) / (gb - ga)
+        width = b - a
+        if not math.isfinite(falsi):
+            falsi = 0.5 * (a + b)
+        falsi = min(max(falsi, a + 0.05 * width), b - 0.05 * width)
+        inside = h > 0.0 and a < newton < b
+        new = newton if inside else falsi
+        stop = (inside and abs(new - x) < PARAM_TOL) or width < PARAM_TOL or g == 0.0
+        x = new
+        if stop:
+            break
+    # the distance at the last point evaluated (the numpy code evaluates the curve once more, at the step just
+    # taken): after a step below PARAM_TOL it exceeds the minimum by ~|P'|^2 step^2 / 2, below 1e-12 mm^2
+    if d2 < best:
+        return d2, x
+    return best, arg
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _segment_d2(px, py, segs, k):
+    """Squared distance from (px, py) to closing segment k (exact._segment_d2)."""
+    ax, ay, bx, by = segs[k, 0], segs[k, 1], segs[k, 2], segs[k, 3]
+    ex, ey = bx - ax, by - ay
+    ll = ex * ex + ey * ey
+    s = ((px - ax) * ex + (py - ay) * ey) / ll if ll > 0.0 else 0.0
+    s = min(max(s, 0.0), 1.0)
+    dx, dy = ax + s * ex - px, ay + s * ey - py
+    return dx * dx + dy * dy
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _gap(radius, polar, turn, pin_radius, w, guess, motion, kappa, coef, lo, hi, ends, segs, seg_ok):
+    """Gap of a pin at distance ``radius`` from O_c and clockwise polar angle ``polar`` in the crank frame, with the
+    disc turned clockwise by ``turn``: folded into the wedge (exact._fold), distance to the closed flank (pieces,
+    then segments) minus ``pin_radius`` [mm].  ``guess`` (3,) is the warm start of each piece, updated."""
+    b = (polar - turn) % (2.0 * w)  # the disc turned clockwise by ``turn`` sees the pin turned back by it
+    folded = b - 2.0 * w if b > w else -b
+    qx, qy = radius * math.sin(folded), radius * math.cos(folded)
+    best = math.inf
+    for j in range(3):
+        if not hi[j] > lo[j]:
+            continue
+        d2, arg = _nearest_on_piece(qx, qy, j, guess[j], motion, kappa, coef, lo, hi, ends)
+        guess[j] = arg
+        best = min(best, d2)
+    for k in range(4):
+        if seg_ok[k]:
+            best = min(best, _segment_d2(qx, qy, segs, k))
+    return math.sqrt(best) - pin_radius
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _flank_min(values, flank, sense):
+    """Minimum of ``values`` over the pins of a flank, inf if it has none, NaN if one is NaN (np.min)."""
+    out = math.inf
+    for i in range(values.size):
+        if flank[i] == sense:
+            v = values[i]
+            if math.isnan(v):
+                return math.nan
+            out = min(out, v)
+    return out
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _sample(s, geo, pins, tol, max_iter, jam, refine, scratch, gap0, clear, beta, theta, converged):
+    """One sample into row s of the outputs; ``geo`` its closed flank, ``pins`` its pin arrays (exact_clearance)."""
+    motion, kappa, coef, w, lo, hi, ends, segs, seg_ok = geo
+    radius, polar, r_pin, flank, lever, base, phi = pins
+    guess, current, prev_gap, step = scratch
+    zp = flank.size
+    for i in range(zp):  # first start of every piece's Newton: the pin's own contact parameter, folded onto
+        # the right flank of tooth 1 (the numpy code starts mid-piece; both converge to the piece's minimum)
+        m = phi[i] % (2.0 * math.pi)
+        guess[i, :] = m if m <= math.pi else 2.0 * math.pi - m
+    evaluate = lambda i, turn: _gap(radius[i], polar[i], base[i] + flank[i] * turn, r_pin[i], w, guess[i], motion,
+                                    kappa, coef, lo, hi, ends, segs, seg_ok)
+    for i in range(zp):
+        gap0[s, i] = evaluate(i, 0.0) if flank[i] != 0 else math.nan
+        current[i] = gap0[s, i] / lever[i] if flank[i] != 0 else math.nan
+    ok = True
+    for f in range(2):  # the take-up of each flank (exact._take_up): right (sense +1), then left (-1)
+        sense = 1 - 2 * f
+        th = _flank_min(current, flank, sense)
+        settled = False
+        prev_at = 0.0
+        for i in range(zp):
+            prev_gap[i] = gap0[s, i]
+        for _ in range(max_iter):
+            at = th if math.isfinite(th) else 0.0
+            for i in range(zp):
+                if flank[i] == sense:
+                    clear[s, i] = evaluate(i, at)
+            worst = _flank_min(clear[s], flank, sense)
+            if abs(worst) < tol:
+                settled = True
+            elif worst < 0.0 and th < jam:  # jammed: no rotation frees the flank
+                th, settled = -math.inf, True
+            if settled:
+                break
+            for i in range(zp):  # secant slope of each pin's gap in the rotation; the nominal arm without one
+                if flank[i] != sense:
+                    continue
+                slope = (prev_gap[i] - clear[s, i]) / (at - prev_at)
+                if not (slope > 0.1 * lever[i] and slope < 10.0 * lever[i]):
+                    slope = lever[i]
+                step[i] = clear[s, i] / slope
+                prev_gap[i] = clear[s, i]
+            prev_at = at
+            th = th + _flank_min(step, flank, sense)
+        theta[s, f] = th
+        ok = ok and settled
+    converged[s] = ok
+    for i in range(zp):
+        if flank[i] == 0:
+            clear[s, i], beta[s, i] = math.nan, math.nan
+            continue
+        th = theta[s, 0] if flank[i] > 0 else theta[s, 1]
+        if not refine:  # only the pins that set the free angle are known (beta_i = theta)
+            beta[s, i] = th if abs(clear[s, i]) < tol else math.nan
+            continue
+        # each pin's own closing angle by the secant method (exact._closing_angles)
+        b0, g_prev = (th if math.isfinite(th) else 0.0), clear[s, i]
+        b = th + clear[s, i] / lever[i]
+        if not math.isfinite(b):
+            b = 0.0
+        g = math.nan
+        for _ in range(CLOSING_ITERATIONS):
+            g = evaluate(i, b)
+            if abs(g) < tol:
+                break
+            slope = (g_prev - g) / (b - b0)
+            if not (math.isfinite(slope) and slope > 0.0):
+                slope = lever[i]
+            b0, g_prev = b, g
+            b = b + g / slope
+        beta[s, i] = b if math.isfinite(th) and abs(g) < 1e3 * tol else math.nan
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _block(start, stop, motion_table, ratio, kappa, coef, phi1, phi2, has_relief, rows, teeth, radius, polar, r_pin,
+           flank, lever, base, phi, tol, max_iter, jam, refine, gap0, clear, beta, theta, converged, geometry_ok):
+    """Samples start ... stop - 1 (see :func:`_kernel_serial`)."""
+    zp = flank.shape[1]
+    w = math.pi / teeth
+    lo, hi = np.empty(3), np.empty(3)
+    ends, segs, seg_ok = np.empty((3, 2, 4)), np.empty((4, 4)), np.empty(4, np.bool_)
+    scratch = (np.empty((zp, 3)), np.empty(zp), np.empty(zp), np.empty(zp))
+    for s in range(start, stop):
+        r = rows[s]
+        motion = (motion_table[r, 0], motion_table[r, 1], motion_table[r, 2], ratio, motion_table[r, 3],
+                  motion_table[r, 4])
+        geometry_ok[s] = _close(motion, kappa[r], coef[r], phi1[r], phi2[r], has_relief, w, lo, hi, ends, segs,
+                                seg_ok)
+        if not geometry_ok[s]:
+            continue
+        _sample(s, (motion, kappa[r], coef[r], w, lo, hi, ends, segs, seg_ok),
+                (radius[s], polar[s], r_pin[s], flank[s], lever[s], base[s], phi[s]), tol, max_iter, jam, refine, scratch,
+                gap0, clear, beta, theta, converged)
+
+
+@numba.njit(cache=True, error_model="numpy", parallel=True)
+def _kernel_parallel(motion_table, ratio, kappa, coef, phi1, phi2, has_relief, rows, teeth, radius, polar, r_pin,
+                     flank, lever, base, phi, tol, max_iter, jam, refine, gap0, clear, beta, theta, converged,
+                     geometry_ok):
+    """:func:`_block` over blocks of BLOCK samples in parallel (the samples are independent)."""
+    n = flank.shape[0]
+    for k in numba.prange((n + BLOCK - 1) // BLOCK):
+        _block(k * BLOCK, min(n, (k + 1) * BLOCK), motion_table, ratio, kappa, coef, phi1, phi2, has_relief, rows,
+               teeth, radius, polar, r_pin, flank, lever, base, phi, tol, max_iter, jam, refine, gap0, clear, beta,
+               theta, converged, geometry_ok)
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _kernel_serial(motion_table, ratio, kappa, coef, phi1, phi2, has_relief, rows, teeth, radius, polar, r_pin,
+                   flank, lever, base, phi, tol, max_iter, jam, refine, gap0, clear, beta, theta, converged, geometry_ok):
+    """All samples in this thread.  Design arrays (D rows): ``motion_table`` (D, 5) radius, eccentricity, K1',
+    rotation, base offset; ``kappa``, ``phi1``, ``phi2`` (D,), ``coef`` (D, 3, 3); sample s has design ``rows[s]``.
+    Pin arrays (n, z_p): distance from O_c and clockwise polar angle of the centre in the crank frame, radius,
+    flank, |l_i|, disc rotation before take-up, mesh angle.  Outputs (n, z_p): gap0, clear, beta; (n, 2) theta; (n,) flags."""
+    _block(0, flank.shape[0], motion_table, ratio, kappa, coef, phi1, phi2, has_relief, rows, teeth, radius, polar,
+           r_pin, flank, lever, base, phi, tol, max_iter, jam, refine, gap0, clear, beta, theta, converged, geometry_ok)
+
+
+def exact_clearance(gear, mod, phase=0.0, *, tol: float = TAKE_UP_TOL, max_iter: int = TAKE_UP_ITERATIONS,
+                    refine_closing: bool = True, pin_dx=0.0, pin_dy=0.0, pin_radius_delta=0.0, disc_dx=0.0,
+                    disc_dy=0.0, pin_rotation=0.0, parallel: bool | None = None) -> Clearance:
+    """:func:`topomod.model.exact.exact_clearance` by the compiled kernel: the same arguments and result.
+
+    ``parallel`` None: the parallel loop for batches of PARALLEL_MIN samples or more called from the main
+    thread, else the serial one (the same bits).  Raises GeometryError as :func:`topomod.model.exact.close_profile`.
+    """
+    pins = _place_pins(gear, mod, phase, pin_dx=pin_dx, pin_dy=pin_dy, pin_radius_delta=pin_radius_delta,
+                       disc_dx=disc_dx, disc_dy=disc_dy, pin_rotation=pin_rotation)
+    size, zp = pins.phi.shape
+    design = batch_shape(gear, mod)
+    motion = _generating_motion(gear, mod, design)
+    kappa, coef, phi1, phi2 = _relief_pieces(mod, design)
+    table = np.column_stack([motion[k] for k in ("radius", "ecc", "k1", "rotation", "base")])
+    rows = np.arange(size) if motion["radius"].size == size else np.zeros(size, np.int64)
+    full = lambda v, dtype=np.float64: np.ascontiguousarray(np.broadcast_to(v, (size, zp)), dtype=dtype)
+    polar = full(np.arctan2(pins.cx, pins.cy))  # clockwise from +y, as exact._fold
+    gap0, clear, beta = np.empty((size, zp)), np.empty((size, zp)), np.empty((size, zp))
+    theta, converged, geometry_ok = np.empty((size, 2)), np.zeros(size, bool), np.empty(size, bool)
+    if parallel is None:
+        parallel = size >= PARALLEL_MIN and threading.current_thread() is threading.main_thread()
+    kernel = _kernel_parallel if parallel else _kernel_serial
+    kernel(table, float(motion["ratio"]), kappa, np.ascontiguousarray(coef), phi1, phi2, mod.relief is not None,
+           rows, int(gear.teeth), full(np.hypot(pins.cx, pins.cy)), polar, full(pins.r_pin),
+           full(pins.flank, np.int64), full(pins.lever), full(pins.base_angle), full(pins.phi), float(tol), int(max_iter),
+           float(jam_limit(gear)), bool(refine_closing), gap0, clear, beta, theta, converged, geometry_ok)
+    if not geometry_ok.all():
+        refuse_rotation(motion["rotation"][rows[~geometry_ok]], np.pi / gear.teeth)
+    return clearance_result(pins, gap0, clear, beta, theta, converged, max_iter=max_iter)

@@ -1,0 +1,243 @@
+"""The compiled exact clearance against the numpy reference of topomod.model.exact, and against the
+independent geometric oracle of tests/model/conftest.py (issue 8, items 1-2).
+
+The kernel repeats the numpy steps per sample, so the two must agree to rounding: gaps, clearances within
+1e-9 mm; free angles and closing angles within 1e-9 relative (plus 1e-9 mm / r'_c, the same length at the
+largest arm, for angles near zero); which pins have a closing angle, the jammed flanks (free angle -inf),
+the interference and convergence flags exactly; on jammed flanks and unconverged samples see :func:`_assert_same`.
+On > 10^4 random designs: perturbed gears, rotation,
+shift, equidistant (interference and jammed flanks included), relief of every fit and none, manufacturing
+errors of SPEC section 5 as geometry (model.deviations.exact_arguments: pin positions and radii, housing
+offset, eccentricity, disc shift, profile size and shift, per-tooth pitch errors), random crank phases.
+"""
+
+from __future__ import annotations
+
+import math
+import threading
+import warnings
+
+import numba
+import numpy as np
+import pytest
+
+from topomod.model.clearance import clearance
+from topomod.model.deviations import Deviations, exact_arguments
+from topomod.model.errors import ConvergenceWarning, GeometryError, ModelInputError
+from topomod.model.exact_kernel import exact_clearance as compiled
+from topomod.model.params import Gear, Modification, Relief
+
+LENGTH = 1e-9  # mm
+REL = 1e-9
+ANGLE = 1e-9 / 85.8  # rad: 1e-9 mm at the arm r'_c of the seed
+DESIGNS = 2600  # per relief fit (three) and without relief: 4 x 2600 > 10^4
+
+
+def _random_case(rng, size, fit):
+    """Perturbed seed gears, modifications and manufacturing errors at random phases, as exact_clearance arguments."""
+    gear = Gear(pins=40, teeth=39, pin_circle_radius=rng.uniform(114.4, 114.6, size),
+                pin_radius=rng.uniform(4.98, 5.02, size), eccentricity=rng.uniform(2.19, 2.21, size), face_width=10.0)
+    relief = None
+    if fit is not None:
+        phi1 = np.radians(rng.uniform(15.0, 45.0, size))
+        relief = Relief(working_segment=(phi1, phi1 + np.radians(rng.uniform(60.0, 120.0, size))),
+                        root_clearance=rng.uniform(0.0, 0.06, size), tip_clearance=rng.uniform(0.0, 0.06, size),
+                        exponent=rng.uniform(2.0, 15.0, size), fit=fit)
+    # equidistant down to -10 um: interference on part of the batch; on a twentieth -50 ... -20 um: jammed flanks
+    equidistant = np.where(rng.random(size) < 0.05, rng.uniform(-0.05, -0.02, size), rng.uniform(-0.01, 0.02, size))
+    mod = Modification(rotation=rng.uniform(0.0, 5e-4, size), shift=rng.uniform(-0.01, 0.01, size),
+                       equidistant=equidistant, relief=relief)
+    dev = Deviations(pin_radius=rng.normal(0.0, 2e-3, (size, 40)), pin_radial=rng.normal(0.0, 3e-3, (size, 40)),
+                     pin_angular=rng.normal(0.0, 2e-5, (size, 40)), housing_offset_x=rng.normal(0.0, 3e-3, size),
+                     housing_offset_y=rng.normal(0.0, 3e-3, size), eccentricity=rng.normal(0.0, 2e-3, size),
+                     disc_shift=rng.normal(0.0, 2e-3, size), profile_size=rng.normal(0.0, 3e-3, size),
+                     profile_shift=rng.normal(0.0, 2e-3, size), tooth_pitch=rng.normal(0.0, 1.5e-5, (size, 39)))
+    phase = rng.uniform(0.0, 2.0 * np.pi, size)
+    as_ground, kwargs = exact_arguments(gear, mod, dev, phase)
+    return gear, as_ground, phase, kwargs
+
+
+def _assert_same(kernel, reference, loose: float = 1e-5):
+    """The agreement of the module docstring; returns the per-pin mask of the strict comparison.
+
+    Strict on the pins of every flank that settled in a converged sample.  The others are a jammed flank (its
+    clearances are those of the iterate that passed the jam limit, -0.04 ... -0.2 rad, where the two engines'
+    rounding differences grow: up to 1.4e-6 mm measured) or a sample stopped at the iteration cap (3e-11 mm at
+    the default cap, 1e-9 mm at a cap of 3): there the flags and the -inf free angles are compared exactly, the
+    clearances and finite free angles within ``loose`` [mm] (at r'_c for angles), the closing angles (a secant
+    iteration started from that state, hundreds of rad where it runs away) not at all.  Downstream such a design
+    is interference (its loads are NaN) or carries converged = False.
+    """
+    assert np.array_equal(kernel.flank, reference.flank)
+    assert np.array_equal(kernel.converged, reference.converged)
+    assert np.array_equal(kernel.interference, reference.interference)
+    theta_k, theta_r = kernel.free_angle, reference.free_angle
+    assert np.array_equal(np.isneginf(theta_k), np.isneginf(theta_r))
+    settled = np.isfinite(theta_r) & reference.converged[..., None]
+    assert np.all(np.abs(theta_k[settled] - theta_r[settled]) <= REL * np.abs(theta_r[settled]) + ANGLE)
+    other = np.isfinite(theta_r) & ~settled
+    assert np.all(np.abs(theta_k[other] - theta_r[other]) <= loose / 85.8)
+    flank = reference.flank
+    strict = np.where(flank > 0, settled[..., :1], np.where(flank < 0, settled[..., 1:], False))
+    gap_k, gap_r = kernel.gap, reference.gap  # before take-up: no iteration involved
+    assert np.array_equal(np.isnan(gap_k), np.isnan(gap_r)) and np.array_equal(np.isnan(gap_r), flank == 0)
+    assert np.nanmax(np.abs(gap_k - gap_r)) < LENGTH
+    for name in ("clearance", "closing_angle"):
+        a, b = getattr(kernel, name)[strict], getattr(reference, name)[strict]
+        assert np.array_equal(np.isnan(a), np.isnan(b)), name
+        ok = ~np.isnan(b)
+        tol = LENGTH if name == "clearance" else REL * np.abs(b[ok]) + ANGLE
+        assert np.all(np.abs(a[ok] - b[ok]) <= tol), name
+    rest = (flank != 0) & ~strict
+    a, b = kernel.clearance[rest], reference.clearance[rest]
+    assert np.array_equal(np.isnan(a), np.isnan(b))
+    assert np.nanmax(np.abs(a - b), initial=0.0) < loose
+    return strict
+
+
+@pytest.mark.parametrize("fit", ["lsq", "endpoints", "continuous", None])
+def test_kernel_equals_the_numpy_reference_on_random_designs(fit):
+    rng = np.random.default_rng([8, {"lsq": 1, "endpoints": 2, "continuous": 3, None: 4}[fit]])
+    gear, mod, phase, kwargs = _random_case(rng, DESIGNS, fit)
+    with warnings.catch_warnings():  # a few jammed designs do not converge (both engines; asserted below)
+        warnings.simplefilter("ignore", ConvergenceWarning)
+        kernel = clearance(gear, mod, phase, **kwargs)
+        reference = clearance(gear, mod, phase, engine="numpy", **kwargs)
+    strict = _assert_same(kernel, reference)
+    # not vacuous: fitting and interfering designs, jammed flanks, pins with and without a closing angle
+    assert np.mean(reference.converged) > 0.98 and np.mean(strict[reference.flank != 0]) > 0.5
+    assert np.isneginf(reference.free_angle).any(axis=-1).mean() > 0.1
+    assert 0.05 < np.mean(reference.interference) < 0.9
+    on = reference.flank != 0
+    assert 0.5 < np.mean(np.isfinite(reference.closing_angle[on])) < 1.0
+
+
+def test_monte_carlo_call_without_closing_angles():
+    """refine_closing=False (the Monte Carlo path): only the pins that set the free angle have one, in both."""
+    rng = np.random.default_rng(86)
+    gear, mod, phase, kwargs = _random_case(rng, 3000, "lsq")
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", ConvergenceWarning)
+        kernel = clearance(gear, mod, phase, refine_closing=False, **kwargs)
+        reference = clearance(gear, mod, phase, refine_closing=False, engine="numpy", **kwargs)
+    _assert_same(kernel, reference)
+    assert 0.0 < np.mean(np.isfinite(reference.closing_angle[reference.flank != 0])) < 0.5
+
+
+@pytest.mark.parametrize("max_iter", [1, 2, 3])
+def test_non_convergence_flags_are_equal(max_iter):
+    """An iteration cap that stops part of the batch: the same flags and unfinished values, a warning each."""
+    rng = np.random.default_rng([87, max_iter])
+    gear, mod, phase, kwargs = _random_case(rng, 1000, "continuous")
+    results = []
+    for engine in ("compiled", "numpy"):
+        with pytest.warns(ConvergenceWarning, match="exact take-up did not converge"):
+            results.append(clearance(gear, mod, phase, engine=engine, max_iter=max_iter, **kwargs))
+    _assert_same(*results, loose=1e-7)
+    assert not results[1].converged.all() and (results[1].converged.any() or max_iter == 1)
+
+
+def test_shapes_of_scalar_and_shared_design_calls(seed):
+    """An unbatched call, one design at batched phases (the kernel's design rows), per-pin errors of one design."""
+    phases = np.linspace(0.0, 2 * np.pi / 40, 7)
+    rng = np.random.default_rng(88)
+    cases = [dict(phase=0.1), dict(phase=phases),
+             dict(phase=0.2, pin_dx=rng.normal(0, 2e-3, 40), pin_radius_delta=rng.normal(0, 1e-3, (5, 40)))]
+    for kw in cases:
+        phase = kw.pop("phase")
+        kernel = clearance(seed.gear, seed.topological, phase, **kw)
+        reference = clearance(seed.gear, seed.topological, phase, engine="numpy", **kw)
+        assert kernel.gap.shape == reference.gap.shape and kernel.free_angle.shape == reference.free_angle.shape
+        _assert_same(kernel, reference)
+
+
+# the designs of tests/model/test_exact.py against the brute-force oracle, now through the kernel
+def _mixed():
+    rel = Relief(working_segment=(0.4, 2.3), root_clearance=0.03, tip_clearance=0.05, exponent=6.0, fit="continuous")
+    return Modification(rotation=1e-3, equidistant=0.004, shift=-0.003, relief=rel)
+
+
+ORACLE_DESIGNS = {
+    "topological": lambda s: (s.gear, s.topological, 0.0),
+    "classical-band": lambda s: (s.gear, s.classical, 0.1319),  # the phase band of defect F1
+    "e1-unmodified": lambda s: (s.gear_e1, Modification(), 0.0),
+    "mixed-phase": lambda s: (s.gear, _mixed(), 0.037),
+}
+
+
+@pytest.mark.parametrize("name", sorted(ORACLE_DESIGNS))
+def test_kernel_matches_the_geometric_oracle(name, seed, oracle_for):
+    """gap_i(0) and Delta_i = gap_i(theta) of every other flank pin against the brute-force oracle (SPEC
+    section 2, exact definition), which calls no model function; 1e-9 mm as in test_exact.py."""
+    gear, mod, psi = ORACLE_DESIGNS[name](seed)
+    c = clearance(gear, mod, psi)
+    oracle = oracle_for(gear, mod)
+    checked = 0
+    for i in range(0, 40, 2):
+        f = c.flank[i]
+        if f == 0:
+            continue
+        theta = c.free_angle[0 if f > 0 else 1]
+        assert abs(c.gap[i] - oracle.gap(i, 0.0, psi)) < LENGTH, (name, i, "g0")
+        assert abs(c.clearance[i] - oracle.gap(i, theta, psi)) < LENGTH, (name, i, "Delta")
+        checked += 1
+    assert checked >= 18
+
+
+def test_kernel_error_hooks_and_closing_angles_match_the_oracle(seed, oracle_for):
+    """Moved pins, radii and disc centre at a non-zero phase against the oracle fed the same geometry; and the
+    closing angle of relief pins (the root of gap_i(beta) = 0) against Brent on the oracle (1e-9 relative)."""
+    rng = np.random.default_rng(11)
+    dx, dy, dr = (rng.uniform(-3e-3, 3e-3, 40) for _ in range(3))
+    mod, psi = Modification(equidistant=0.02, shift=-0.01), 0.07
+    c = clearance(seed.gear, mod, psi, pin_dx=dx, pin_dy=dy, pin_radius_delta=dr, disc_dx=2e-3, disc_dy=-1e-3)
+    oracle = oracle_for(seed.gear, mod)
+    for i in range(1, 40, 5):
+        theta = c.free_angle[0 if c.flank[i] > 0 else 1]
+        kw = dict(dx=dx[i], dy=dy[i], radius_delta=dr[i], disc_dx=2e-3, disc_dy=-1e-3)
+        assert abs(c.gap[i] - oracle.gap(i, 0.0, psi, **kw)) < LENGTH, i
+        assert abs(c.clearance[i] - oracle.gap(i, theta, psi, **kw)) < LENGTH, i
+    top = clearance(seed.gear, seed.topological)
+    oracle = oracle_for(seed.gear, seed.topological)
+    for i in (1, 3, 17, 19):
+        assert top.closing_angle[i] == pytest.approx(oracle.closing_angle(i), rel=1e-9), i
+
+
+def test_same_bits_on_one_or_two_threads_and_off_the_main_thread():
+    """The samples are independent: 1 or 2 numba threads, the serial loop and a call from another thread (which
+    takes the serial loop) give the same bits."""
+    if numba.config.NUMBA_NUM_THREADS < 2:
+        pytest.skip("numba has one thread on this machine")
+    rng = np.random.default_rng(89)
+    gear, mod, phase, kwargs = _random_case(rng, 1500, "lsq")
+    run = lambda **kw: compiled(gear, mod, phase, **kwargs, **kw)
+    before = numba.get_num_threads()
+    warnings.simplefilter("ignore", ConvergenceWarning)  # 5 jammed samples of 1500 (pytest restores the filters)
+    try:
+        runs = []
+        for threads in (1, 2):
+            numba.set_num_threads(threads)
+            runs.append(run(parallel=True))
+    finally:
+        numba.set_num_threads(before)
+    runs.append(run(parallel=False))
+    worker = threading.Thread(target=lambda: runs.append(run()))
+    worker.start()
+    worker.join()
+    assert len(runs) == 4
+    fields = ("gap", "clearance", "closing_angle", "free_angle", "converged")
+    for other in runs[1:]:
+        for name in fields:
+            assert np.array_equal(getattr(runs[0], name), getattr(other, name), equal_nan=name != "converged"), name
+
+
+def test_compiled_refuses_what_the_reference_refuses():
+    """A rotation past pi/z_c (possible only with many teeth) and an unknown engine."""
+    gear = Gear(pins=200, teeth=199, pin_circle_radius=114.5, pin_radius=0.8, eccentricity=0.4, face_width=10.0)
+    too_far = Modification(rotation=np.array([2e-4, 0.0199]))
+    for engine in ("compiled", "numpy"):
+        with pytest.raises(GeometryError, match=r"first values \[0\.0199\]\) rad turns a flank past"):
+            clearance(gear, too_far, engine=engine)
+    with pytest.raises(ModelInputError, match="engine = 'fortran' is not known"):
+        clearance(gear, Modification(), engine="fortran")
+    assert math.isfinite(clearance(gear, Modification(rotation=2e-4)).free_angle[0])
