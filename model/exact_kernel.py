@@ -95,7 +95,7 @@ def _piece2(phi, motion, kappa, c0, big1, big2):
     return _curve2(phi, radius, ecc, k1, ratio, offset, d1, d2, rotation)
 
 
-@numba.njit(cache=True, error_model="numpy")
+@numba.njit(cache=True, error_model="numpy", inline="always")
 def _nearest_on_piece(qx, qy, j, guess, motion, kappa, coef, lo, hi, ends):
     """Squared distance from (qx, qy) to piece j and the parameter of its nearest point (exact._nearest_on_pieces):
     the nearer end, or an interior minimum by Newton in a shrinking bracket with a regula falsi fallback."""
@@ -107,18 +107,19 @@ def _nearest_on_piece(qx, qy, j, guess, motion, kappa, coef, lo, hi, ends):
     d2b = (ex1 - qx) ** 2 + (ey1 - qy) ** 2
     best, arg = (d2b, hi[j]) if d2b < d2a else (d2a, lo[j])
     if not (da < 0.0 and db > 0.0):
-        return best, arg
+        return best, arg, 0.0
     a, b = lo[j], hi[j]
     ga, gb = 0.5 * da, 0.5 * db  # g = (P - C).P' at the bracket ends: ga < 0 < gb
     x = guess if a < guess < b else 0.5 * (a + b)
     c0, big1, big2 = coef[j, 0], coef[j, 1], coef[j, 2]
-    d2 = math.inf
+    d2, rate = math.inf, 0.0
     for _ in range(NEAREST_ITERATIONS):
         px, py, dpx, dpy, ddpx, ddpy = _piece2(x, motion, kappa, c0, big1, big2)
         rx, ry = px - qx, py - qy
         d2 = rx * rx + ry * ry
         g = rx * dpx + ry * dpy
         h = dpx * dpx + dpy * dpy + rx * ddpx + ry * ddpy
+        rate = (dpx * qy - dpy * qx) / h  # dt/df at the minimum: h dt = P'.dQ, dQ/df = (qy, -qx)
         if g < 0.0:
             a, ga = x, g
         if g > 0.0:
@@ -138,11 +139,11 @@ def _nearest_on_piece(qx, qy, j, guess, motion, kappa, coef, lo, hi, ends):
     # the distance at the last point evaluated (the numpy code evaluates the curve once more, at the step just
     # taken): after a step below PARAM_TOL it exceeds the minimum by ~|P'|^2 step^2 / 2, below 1e-12 mm^2
     if d2 < best:
-        return d2, x
-    return best, arg
+        return d2, x, rate
+    return best, arg, 0.0
 
 
-@numba.njit(cache=True, error_model="numpy")
+@numba.njit(cache=True, error_model="numpy", inline="always")
 def _segment_d2(px, py, segs, k):
     """Squared distance from (px, py) to closing segment k (exact._segment_d2)."""
     ax, ay, bx, by = segs[k, 0], segs[k, 1], segs[k, 2], segs[k, 3]
@@ -154,11 +155,12 @@ def _segment_d2(px, py, segs, k):
     return dx * dx + dy * dy
 
 
-@numba.njit(cache=True, error_model="numpy")
+@numba.njit(cache=True, error_model="numpy", inline="always")
 def _gap(radius, polar, turn, pin_radius, w, guess, motion, kappa, coef, lo, hi, ends, segs, seg_ok):
     """Gap of a pin at distance ``radius`` from O_c and clockwise polar angle ``polar`` in the crank frame, with the
     disc turned clockwise by ``turn``: folded into the wedge (exact._fold), distance to the closed flank (pieces,
-    then segments) minus ``pin_radius`` [mm].  ``guess`` (3,) is the warm start of each piece, updated."""
+    then segments) minus ``pin_radius`` [mm].  ``guess`` (3, 3) is the warm start of each piece, updated: the
+    parameter of its last nearest point, its rate dt/df in the folded polar angle f of the pin, and that f."""
     b = (polar - turn) % (2.0 * w)  # the disc turned clockwise by ``turn`` sees the pin turned back by it
     folded = b - 2.0 * w if b > w else -b
     qx, qy = radius * math.sin(folded), radius * math.cos(folded)
@@ -166,8 +168,9 @@ def _gap(radius, polar, turn, pin_radius, w, guess, motion, kappa, coef, lo, hi,
     for j in range(3):
         if not hi[j] > lo[j]:
             continue
-        d2, arg = _nearest_on_piece(qx, qy, j, guess[j], motion, kappa, coef, lo, hi, ends)
-        guess[j] = arg
+        start = guess[j, 0] + guess[j, 1] * (folded - guess[j, 2])  # the last minimum moved to first order
+        d2, arg, rate = _nearest_on_piece(qx, qy, j, start, motion, kappa, coef, lo, hi, ends)
+        guess[j, 0], guess[j, 1], guess[j, 2] = arg, rate, folded
         best = min(best, d2)
     for k in range(4):
         if seg_ok[k]:
@@ -175,7 +178,7 @@ def _gap(radius, polar, turn, pin_radius, w, guess, motion, kappa, coef, lo, hi,
     return math.sqrt(best) - pin_radius
 
 
-@numba.njit(cache=True, error_model="numpy")
+@numba.njit(cache=True, error_model="numpy", inline="always")
 def _flank_min(values, flank, sense):
     """Minimum of ``values`` over the pins of a flank, inf if it has none, NaN if one is NaN (np.min)."""
     out = math.inf
@@ -198,7 +201,9 @@ def _sample(s, geo, pins, tol, max_iter, jam, refine, scratch, gap0, clear, beta
     for i in range(zp):  # first start of every piece's Newton: the pin's own contact parameter, folded onto
         # the right flank of tooth 1 (the numpy code starts mid-piece; both converge to the piece's minimum)
         m = phi[i] % (2.0 * math.pi)
-        guess[i, :] = m if m <= math.pi else 2.0 * math.pi - m
+        guess[i, :, 0] = m if m <= math.pi else 2.0 * math.pi - m
+        guess[i, :, 1] = 0.0
+        guess[i, :, 2] = 0.0
     evaluate = lambda i, turn: _gap(radius[i], polar[i], base[i] + flank[i] * turn, r_pin[i], w, guess[i], motion,
                                     kappa, coef, lo, hi, ends, segs, seg_ok)
     for i in range(zp):
@@ -271,7 +276,7 @@ def _block(start, stop, motion_table, ratio, kappa, coef, phi1, phi2, has_relief
     w = math.pi / teeth
     lo, hi = np.empty(3), np.empty(3)
     ends, segs, seg_ok = np.empty((3, 2, 4)), np.empty((4, 4)), np.empty(4, np.bool_)
-    scratch = (np.empty((zp, 3)), np.empty(zp), np.empty(zp), np.empty(zp))
+    scratch = (np.empty((zp, 3, 3)), np.empty(zp), np.empty(zp), np.empty(zp))
     for s in range(start, stop):
         r = rows[s]
         motion = (motion_table[r, 0], motion_table[r, 1], motion_table[r, 2], ratio, motion_table[r, 3],

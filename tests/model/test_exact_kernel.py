@@ -21,6 +21,7 @@ import numba
 import numpy as np
 import pytest
 
+from topomod.model.batch import take
 from topomod.model.clearance import clearance
 from topomod.model.deviations import Deviations, exact_arguments
 from topomod.model.errors import ConvergenceWarning, GeometryError, ModelInputError
@@ -133,8 +134,16 @@ def test_non_convergence_flags_are_equal(max_iter):
     for engine in ("compiled", "numpy"):
         with pytest.warns(ConvergenceWarning, match="exact take-up did not converge"):
             results.append(clearance(gear, mod, phase, engine=engine, max_iter=max_iter, **kwargs))
-    _assert_same(*results, loose=1e-7)
-    assert not results[1].converged.all() and (results[1].converged.any() or max_iter == 1)
+    kernel, reference = results
+    # a flag may differ only where a flank's smallest clearance after the last allowed step is within rounding of
+    # the tolerance 1e-11 mm (measured: one sample of 1000 at a cap of 3, 0.99947e-11 against 1.00258e-11 mm)
+    differ = kernel.converged != reference.converged
+    assert differ.mean() < 0.005
+    for s in np.flatnonzero(differ):
+        worst = [np.nanmin(np.abs(c.clearance[s][c.flank[s] == sense])) for c in results for sense in (1, -1)]
+        assert any(abs(v - 1e-11) < 1e-13 for v in worst), worst
+    _assert_same(take(kernel, ~differ), take(reference, ~differ), loose=1e-7)
+    assert not reference.converged.all() and (reference.converged.any() or max_iter == 1)
 
 
 def test_shapes_of_scalar_and_shared_design_calls(seed):
