@@ -223,14 +223,16 @@ def test_torsional_stiffness_against_the_analytic_windup(seed, spec_load, share)
     """Output side, with the disc share: K = (T - T/2)/(beta_el(s T) - beta_el(s T/2)) (Nabtesco's b/a) and
     K_band = band T/beta_el(s band T), against the wind-up written out independently (no solver: the ideal
     profile's load distribution is linear, SPEC V1).  Both senses (the unmodified gear is symmetric).
-    Tolerance 1e-9 relative: the exact path's gaps are ~1e-14 mm, the solver's residual 1e-12."""
+    Tolerance 1e-9 relative: the exact path's gaps are ~1e-14 mm, the solver's residual 1e-12; for the band slope
+    3e-9, since there delta_max = 4.4e-5 mm and gaps of rounding size (up to 6e-14 mm, either engine) move it by
+    ~1.4e-9 relative (measured 1.004e-9 with the compiled exact clearance)."""
     clr = clearance(seed.gear, Modification(), 0.0, model="exact")
     rated, band = torsional_stiffness(seed.gear, seed.material, clr, rated_output_torque=RATED, disc_share=share,
                                       band=0.03, hertz="corrected", approach="puttock-thwaite")
     want = 0.5 * RATED / (_analytic_windup(share * RATED, spec_load) - _analytic_windup(0.5 * share * RATED, spec_load))
     want_band = 0.03 * RATED / _analytic_windup(share * 0.03 * RATED, spec_load)
     np.testing.assert_allclose(rated, [want, want], rtol=1e-9)
-    np.testing.assert_allclose(band, [want_band, want_band], rtol=1e-9)
+    np.testing.assert_allclose(band, [want_band, want_band], rtol=3e-9)
     # the Hertz contact stiffens with load: the band (low-torque) slope is the smaller
     assert np.all(band < rated)
 
