@@ -192,11 +192,22 @@ def _flank_min(values, flank, sense):
 
 
 @numba.njit(cache=True, error_model="numpy")
-def _sample(s, geo, pins, tol, max_iter, jam, refine, scratch, gap0, clear, beta, theta, converged):
-    """One sample into row s of the outputs; ``geo`` its closed flank, ``pins`` its pin arrays (exact_clearance)."""
+def _evaluate(geo, pins, guess, turns, active, out):
+    """Gaps of the pins with ``active[i]`` at disc rotations ``turns[i]`` in each pin's closing sense, into ``out[i]``
+    [mm] (the one place that calls :func:`_gap`, which is inlined here)."""
     motion, kappa, coef, w, lo, hi, ends, segs, seg_ok = geo
     radius, polar, r_pin, flank, lever, base, phi = pins
-    guess, current, prev_gap, step = scratch
+    for i in range(flank.size):
+        if active[i]:
+            out[i] = _gap(radius[i], polar[i], base[i] + flank[i] * turns[i], r_pin[i], w, guess[i], motion, kappa,
+                          coef, lo, hi, ends, segs, seg_ok)
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _sample(s, geo, pins, tol, max_iter, jam, refine, scratch, gap0, clear, beta, theta, converged):
+    """One sample into row s of the outputs; ``geo`` its closed flank, ``pins`` its pin arrays (exact_clearance)."""
+    radius, polar, r_pin, flank, lever, base, phi = pins
+    guess, current, prev_gap, step, turns, active = scratch
     zp = flank.size
     for i in range(zp):  # first start of every piece's Newton: the pin's own contact parameter, folded onto
         # the right flank of tooth 1 (the numpy code starts mid-piece; both converge to the piece's minimum)
@@ -204,10 +215,11 @@ def _sample(s, geo, pins, tol, max_iter, jam, refine, scratch, gap0, clear, beta
         guess[i, :, 0] = m if m <= math.pi else 2.0 * math.pi - m
         guess[i, :, 1] = 0.0
         guess[i, :, 2] = 0.0
-    evaluate = lambda i, turn: _gap(radius[i], polar[i], base[i] + flank[i] * turn, r_pin[i], w, guess[i], motion,
-                                    kappa, coef, lo, hi, ends, segs, seg_ok)
+        turns[i], active[i] = 0.0, flank[i] != 0
+    _evaluate(geo, pins, guess, turns, active, gap0[s])
     for i in range(zp):
-        gap0[s, i] = evaluate(i, 0.0) if flank[i] != 0 else math.nan
+        if flank[i] == 0:
+            gap0[s, i] = math.nan
         current[i] = gap0[s, i] / lever[i] if flank[i] != 0 else math.nan
     ok = True
     for f in range(2):  # the take-up of each flank (exact._take_up): right (sense +1), then left (-1)
@@ -217,11 +229,11 @@ def _sample(s, geo, pins, tol, max_iter, jam, refine, scratch, gap0, clear, beta
         prev_at = 0.0
         for i in range(zp):
             prev_gap[i] = gap0[s, i]
+            active[i] = flank[i] == sense
         for _ in range(max_iter):
             at = th if math.isfinite(th) else 0.0
-            for i in range(zp):
-                if flank[i] == sense:
-                    clear[s, i] = evaluate(i, at)
+            turns[:] = at
+            _evaluate(geo, pins, guess, turns, active, clear[s])
             worst = _flank_min(clear[s], flank, sense)
             if abs(worst) < tol:
                 settled = True
@@ -243,29 +255,42 @@ def _sample(s, geo, pins, tol, max_iter, jam, refine, scratch, gap0, clear, beta
         ok = ok and settled
     converged[s] = ok
     for i in range(zp):
-        if flank[i] == 0:
-            clear[s, i], beta[s, i] = math.nan, math.nan
-            continue
+        on = flank[i] != 0
         th = theta[s, 0] if flank[i] > 0 else theta[s, 1]
+        if not on:
+            clear[s, i] = math.nan
         if not refine:  # only the pins that set the free angle are known (beta_i = theta)
-            beta[s, i] = th if abs(clear[s, i]) < tol else math.nan
+            beta[s, i] = th if on and abs(clear[s, i]) < tol else math.nan
             continue
-        # each pin's own closing angle by the secant method (exact._closing_angles)
-        b0, g_prev = (th if math.isfinite(th) else 0.0), clear[s, i]
-        b = th + clear[s, i] / lever[i]
-        if not math.isfinite(b):
-            b = 0.0
-        g = math.nan
-        for _ in range(CLOSING_ITERATIONS):
-            g = evaluate(i, b)
-            if abs(g) < tol:
-                break
-            slope = (g_prev - g) / (b - b0)
+        # start of each pin's own closing angle by the secant method (exact._closing_angles): step = b0, prev_gap
+        step[i], prev_gap[i] = (th if math.isfinite(th) else 0.0), clear[s, i]
+        turns[i] = th + clear[s, i] / lever[i] if on else 0.0
+        if not math.isfinite(turns[i]):
+            turns[i] = 0.0
+        active[i], current[i] = on, math.nan
+    if not refine:
+        return
+    for _ in range(CLOSING_ITERATIONS):
+        _evaluate(geo, pins, guess, turns, active, current)
+        going = False
+        for i in range(zp):
+            if not active[i]:
+                continue
+            if abs(current[i]) < tol:
+                active[i] = False
+                continue
+            slope = (prev_gap[i] - current[i]) / (turns[i] - step[i])
             if not (math.isfinite(slope) and slope > 0.0):
                 slope = lever[i]
-            b0, g_prev = b, g
-            b = b + g / slope
-        beta[s, i] = b if math.isfinite(th) and abs(g) < 1e3 * tol else math.nan
+            step[i], prev_gap[i] = turns[i], current[i]
+            turns[i] = turns[i] + current[i] / slope
+            going = True
+        if not going:
+            break
+    for i in range(zp):
+        th = theta[s, 0] if flank[i] > 0 else theta[s, 1]
+        ok = flank[i] != 0 and math.isfinite(th) and abs(current[i]) < 1e3 * tol
+        beta[s, i] = turns[i] if ok else math.nan
 
 
 @numba.njit(cache=True, error_model="numpy")
@@ -276,7 +301,7 @@ def _block(start, stop, motion_table, ratio, kappa, coef, phi1, phi2, has_relief
     w = math.pi / teeth
     lo, hi = np.empty(3), np.empty(3)
     ends, segs, seg_ok = np.empty((3, 2, 4)), np.empty((4, 4)), np.empty(4, np.bool_)
-    scratch = (np.empty((zp, 3, 3)), np.empty(zp), np.empty(zp), np.empty(zp))
+    scratch = (np.empty((zp, 3, 3)), np.empty(zp), np.empty(zp), np.empty(zp), np.empty(zp), np.empty(zp, np.bool_))
     for s in range(start, stop):
         r = rows[s]
         motion = (motion_table[r, 0], motion_table[r, 1], motion_table[r, 2], ratio, motion_table[r, 3],
