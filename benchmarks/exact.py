@@ -27,6 +27,7 @@ import functools
 import io
 import os
 import time
+from pathlib import Path
 
 os.environ.setdefault("OMP_NUM_THREADS", "1")
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
@@ -43,6 +44,7 @@ from topomod.model.evaluate import stage_outputs
 from topomod.study.cli import main as cli
 
 TARGET = 1e5  # exact whole stage, samples/s on one core (issue 8)
+SEED = Path(__file__).resolve().parents[1] / "study" / "seed.toml"
 
 
 def errors(count: int, seed: int = 2):
@@ -87,7 +89,7 @@ def numpy_exact():
 
 
 def tolerance_seconds(model: str, samples: int, numpy_engine: bool = False) -> float:
-    argv = ["tolerance", "study/seed.toml", "--samples", str(samples), "--phases", "8", "--no-sobol", "--quiet",
+    argv = ["tolerance", str(SEED), "--samples", str(samples), "--phases", "8", "--no-sobol", "--quiet",
             "--set", f"monte_carlo.clearance_model={model}"]
     start = time.perf_counter()
     with (numpy_exact() if numpy_engine else contextlib.nullcontext()), contextlib.redirect_stdout(io.StringIO()):
@@ -96,7 +98,6 @@ def tolerance_seconds(model: str, samples: int, numpy_engine: bool = False) -> f
 
 
 def main():
-    os.chdir(os.path.join(os.path.dirname(os.path.abspath(__file__)), ".."))
     big, ref_n, loop_n = 20_000, 4096, 100
     gear, mod = designs(big)
     dev, phase = errors(big)
