@@ -34,7 +34,6 @@ import warnings
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.optimize import elementwise
 
 from . import mesh
 from .batch import batch_shape, batch_size, flatten
@@ -328,6 +327,10 @@ def _bracketed(func, need, args, size, start):
         active = active[~done]
         if active.size == 0:
             return x
+    # scipy.optimize is imported here, for the rare samples the cap leaves, and not with the module: it takes
+    # 0.3-0.6 s, which every process that evaluates a clearance (topomod evaluate) would otherwise pay
+    from scipy.optimize import elementwise
+
     a_sub = tuple(v[active] if isinstance(v, np.ndarray) and v.shape == (n,) else v for v in sub)
     res = elementwise.find_root(func, (lo[active], hi[active]), args=a_sub,
                                 tolerances=dict(xatol=1e-15, xrtol=1e-15))

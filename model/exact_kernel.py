@@ -354,7 +354,8 @@ def exact_clearance(gear, mod, phase=0.0, *, tol: float = TAKE_UP_TOL, max_iter:
     kappa, coef, phi1, phi2 = _relief_pieces(mod, design)
     table = np.column_stack([motion[k] for k in ("radius", "ecc", "k1", "rotation", "base")])
     rows = np.arange(size) if motion["radius"].size == size else np.zeros(size, np.int64)
-    full = lambda v, dtype=np.float64: np.ascontiguousarray(np.broadcast_to(v, (size, zp)), dtype=dtype)
+    # always a fresh writable array: a read-only view is another numba type, i.e. another compilation of the kernel
+    full = lambda v, dtype=np.float64: np.array(np.broadcast_to(v, (size, zp)), dtype=dtype, order="C")
     polar = full(np.arctan2(pins.cx, pins.cy))  # clockwise from +y, as exact._fold
     gap0, clear, beta = np.empty((size, zp)), np.empty((size, zp)), np.empty((size, zp))
     theta, converged, geometry_ok = np.empty((size, 2)), np.zeros(size, bool), np.empty(size, bool)
