@@ -6,21 +6,24 @@ tooth 1 (:func:`topomod.model.trace_kernel._close`, the transcription of ``exact
 profile-trace kernel uses), then for every pin of each flank the gap before take-up, the take-up of the flank
 (Newton on the free angle with secant slopes per pin, the jammed-flank rule) and, if asked, each pin's own
 closing angle by the secant method.  Every gap is the folded point-to-profile distance of ``exact.pin_gaps``:
-the nearest point on each smooth piece by the bracketed Newton of ``exact._nearest_on_pieces`` (warm-started
-from the pin's previous call, as there), then the closing segments.
+the nearest point on each smooth piece by the bracketed Newton of ``exact._nearest_on_pieces``, then the
+closing segments.
 
 The pins are placed in numpy by ``exact._place_pins`` and the generating motion and relief coefficients by
 ``exact._generating_motion`` and ``exact._relief_pieces`` (one definition of each); the kernel gets plain
 arrays and returns the per-pin gaps, clearances and closing angles, the free angles and the flags, which
 ``exact.clearance_result`` turns into the :class:`~topomod.model.takeup.Clearance` of the numpy path.
 
-Two differences from the numpy code, both at the level of rounding: the pin centre turned with the disc and
-folded into the wedge is computed from its polar angle (one sine and cosine per evaluation instead of a
-rotation, an ``arctan2`` and a ``hypot``), and the piece points use the angle-difference identity of
-``trace_kernel._curve``.  Tolerances and iteration caps are those of the numpy code, so the two agree to
-rounding (tests/model/test_exact_kernel.py).  The samples are independent, so the result does not depend on
-the number of threads; as in :mod:`topomod.model.load_kernel`, large batches called from the main thread run
-the parallel loop, the others the serial one.
+Differences from the numpy code, all at the level of rounding (docs/model.md section 6.5): the pin centre
+turned with the disc and folded into the wedge is computed from its polar angle (one sine and cosine per
+evaluation instead of a rotation, an ``arctan2`` and a ``hypot``); the piece points use the angle-difference
+identity of ``trace_kernel._curve``; each piece's Newton starts from the pin's mesh angle the first time and
+then from its last nearest point moved to first order in the pin's folded angle (numpy: mid-piece, then the
+last point); the distance is that of the last point evaluated (numpy evaluates once more after the last step
+below PARAM_TOL).  Tolerances and iteration caps are those of the numpy code, so the two agree to rounding
+(tests/model/test_exact_kernel.py).  Each sample is computed on its own, so the result depends neither on the
+batch nor on the number of threads; as in :mod:`topomod.model.load_kernel`, batches of PARALLEL_MIN samples or
+more called from the main thread run the parallel loop, the others the serial one.
 """
 
 from __future__ import annotations
