@@ -61,7 +61,8 @@ def main() -> None:
     full = time.process_time() - start
     print(f"{SAMPLES} samples, CPU time: one disc (stage_outputs) {one:.2f} s, two discs (evaluate_reducer) "
           f"{two:.2f} s, ratio {two / one:.1f}; {two / SAMPLES * 1e3:.2f} ms per sample; unit_outputs {full:.2f} s")
-    print("unit_outputs: teeth in contact of the heavier disc p01 %.0f p50 %.0f; largest F_max p50 %.1f p99 %.1f N"
+    print("unit_outputs, clockwise: teeth in contact of the heavier disc p01 %.0f p50 %.0f; larger F_max p50 %.1f "
+          "p99 %.1f N"
           % tuple(np.nanpercentile(outputs["teeth_in_contact"], [1, 50]).tolist()
                   + np.nanpercentile(outputs["max_contact_force"], [50, 99]).tolist()))
     ok = ~unit.interference

@@ -44,7 +44,8 @@ from . import backlash as bl
 from .batch import batch_shape, batch_size, chunked, take
 from .deviations import Deviations
 from .errors import ModelInputError
-from .evaluate import STIFFNESS_RANGE, flank_load, flank_windup
+from .evaluate import OUTPUTS, STIFFNESS_RANGE, flank_load, flank_windup
+from .stage import SENSE_SUFFIXES
 from .params import Gear, Material, Modification
 from .takeup import INTERFERENCE_TOL, Clearance
 from .transmission import (PHASES_PER_MESH, TransmissionError, _repeat, clearance_with_errors, fundamental_order,
@@ -171,6 +172,9 @@ class ReducerResult:
     """Output-side slope from the unit's free angle to the band torque, ``batch + (2,)`` [N*mm/rad]."""
     disc_torque: np.ndarray
     """Torque of disc A and disc B at the load case's output torque, ``batch + (2, 2)`` (sense, disc) [N*mm]."""
+    load_angle: np.ndarray
+    """Common disc rotation at the load case's output torque in each sense's closing direction, free angle
+    included, ``batch + (2,)`` [rad]."""
     band_share: np.ndarray
     """Share of disc A at the band torque, ``batch + (2,)`` [-]."""
     rated_share: np.ndarray
@@ -253,7 +257,8 @@ def _evaluate(gear, material, modification, *, output_torque, rated_output_torqu
     options = dict(hertz=hertz, approach=approach)
     angle = lambda torque, sense: split_torque(gear, material, clearances, torque, sense, **options)
     low, high = (f * rated for f in STIFFNESS_RANGE)
-    figures = {name: [] for name in ("rated", "band", "load", "band_share", "rated_share", "stiff", "band_stiff")}
+    figures = {name: [] for name in ("rated", "band", "load", "load_angle", "band_share", "rated_share", "stiff",
+                                     "band_stiff")}
     converged = clearances[0].converged & clearances[1].converged
     for column, sense in enumerate(SENSES):
         at = {name: angle(torque, sense) for name, torque in
@@ -261,6 +266,7 @@ def _evaluate(gear, material, modification, *, output_torque, rated_output_torqu
         converged = converged & np.logical_and.reduce([s.converged | bad for s in at.values()])
         figures["band"].append(at["band"].angle)
         figures["load"].append(at["load"].torque)
+        figures["load_angle"].append(at["load"].angle)
         figures["band_share"].append(at["band"].share)
         figures["rated_share"].append(at["high"].share)
         figures["stiff"].append(bl.secant_stiffness(low, high, at["low"].angle, at["high"].angle))
@@ -271,15 +277,15 @@ def _evaluate(gear, material, modification, *, output_torque, rated_output_torqu
                          play=play, backlash=bl.backlash(theta, play),
                          lost_motion=nan(figures["band"][0] + figures["band"][1] + 2.0 * play),
                          stiffness=stack("stiff"), band_stiffness=stack("band_stiff"), disc_torque=stack("load"),
+                         load_angle=stack("load_angle"),
                          band_share=stack("band_share"), rated_share=stack("rated_share"), interference=bad,
                          converged=converged)
 
 
 #: Per-sample scalars of :func:`unit_outputs`, internal units (rad, N*mm/rad, N, MPa, count, share): the keys of
-#: topomod.model.evaluate.OUTPUTS (so that a Monte Carlo can read either) and the unit's stiffness and split.
-UNIT_OUTPUTS = ("free_angle_right", "free_angle_left", "dead_band", "backlash", "lost_motion", "teeth_in_contact",
-                "max_contact_force", "max_pin_force", "max_contact_stress", "interference", "converged",
-                "torsional_stiffness", "band_stiffness", "heavier_share")
+#: topomod.model.evaluate.OUTPUTS (so that a Monte Carlo can read either: the clockwise sense unsuffixed, the
+#: counterclockwise one with ``_counterclockwise``) and the unit's band stiffness and split.
+UNIT_OUTPUTS = (*OUTPUTS, "band_stiffness", "heavier_share")
 
 
 def unit_outputs(gear: Gear, material: Material, modification: Modification, **kwargs) -> dict:
@@ -287,12 +293,13 @@ def unit_outputs(gear: Gear, material: Material, modification: Modification, **k
     model a Monte Carlo of two discs calls per (sample, crank phase) row, with the keyword arguments of
     :func:`evaluate_reducer`.
 
-    Free angles, dead band, backlash, lost motion: the unit's.  Stiffnesses: the smaller sense.  heavier_share: the
-    larger of the two discs' shares at ``output_torque`` over both senses.  Loads: each disc's load distribution
-    (topomod.model.evaluate.flank_load) at its computed torque at ``output_torque``, both senses;
-    max_contact_force, max_pin_force and max_contact_stress are the largest over discs and senses,
-    teeth_in_contact the count of the heavier disc of each sense, the smaller of the senses.  NaN (interference
-    True) where :func:`evaluate_reducer` flags interference.
+    Free angles, dead band, backlash, lost motion: the unit's.  Per sense (clockwise unsuffixed, counterclockwise
+    ``_counterclockwise``, as topomod.model.evaluate.stage_outputs): the torsional stiffness; the loaded output
+    angle s*(beta_s + u/R_k) at ``output_torque``; the loads, each disc's load distribution
+    (topomod.model.evaluate.flank_load) at its computed torque at ``output_torque``: max_contact_force,
+    max_pin_force and max_contact_stress the larger of the two discs, teeth_in_contact the count of the heavier
+    disc.  band_stiffness: the smaller sense.  heavier_share: the larger of the two discs' shares at
+    ``output_torque`` over both senses.  NaN (interference True) where :func:`evaluate_reducer` flags interference.
     """
     shape = batch_shape(gear, material, modification, *kwargs.values())
     unit = evaluate_reducer(gear, material, modification, **kwargs)
@@ -321,13 +328,17 @@ def unit_outputs(gear: Gear, material: Material, modification: Modification, **k
     nan = lambda v: np.where(bad, np.nan, v)
     free = flat(unit.free_angle)
     out = {"free_angle_right": free[:, 0], "free_angle_left": free[:, 1], "dead_band": flat(unit.dead_band),
-           "backlash": flat(unit.backlash), "lost_motion": flat(unit.lost_motion),
-           "teeth_in_contact": nan(np.min(heavier_teeth, axis=-1)),
-           "max_contact_force": nan(np.max(force, axis=(1, 2))), "max_pin_force": nan(np.max(pin_force, axis=(1, 2))),
-           "max_contact_stress": nan(np.max(stress, axis=(1, 2))), "interference": bad,
-           "converged": flat(unit.converged), "torsional_stiffness": np.min(flat(unit.stiffness), axis=-1),
-           "band_stiffness": np.min(flat(unit.band_stiffness), axis=-1),
+           "backlash": flat(unit.backlash), "lost_motion": flat(unit.lost_motion), "interference": bad,
+           "converged": flat(unit.converged), "band_stiffness": np.min(flat(unit.band_stiffness), axis=-1),
            "heavier_share": nan(np.max(np.maximum(share, 1.0 - share), axis=-1))}
+    stiffness, angle, play = flat(unit.stiffness), flat(unit.load_angle), np.broadcast_to(flat(unit.play), (n,))
+    for column, (sense, suffix) in enumerate(zip(SENSES, SENSE_SUFFIXES)):
+        out |= {"teeth_in_contact" + suffix: nan(heavier_teeth[:, column]),
+                "max_contact_force" + suffix: nan(np.max(force[:, column], axis=-1)),
+                "max_pin_force" + suffix: nan(np.max(pin_force[:, column], axis=-1)),
+                "max_contact_stress" + suffix: nan(np.max(stress[:, column], axis=-1)),
+                "torsional_stiffness" + suffix: stiffness[:, column],
+                "output_angle" + suffix: nan(sense * (angle[:, column] + play))}
     return {k: v.reshape(shape) for k, v in out.items()}
 
 

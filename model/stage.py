@@ -10,20 +10,29 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-__all__ = ["CLEARANCE_MODEL_NAMES", "HERTZ_NAMES", "APPROACH_NAMES", "TORQUE_SPLIT_NAMES", "LoadCase", "StageOptions",
-           "stage_arguments"]
+__all__ = ["CLEARANCE_MODEL_NAMES", "EXACT", "CONSISTENT", "PAPER", "HERTZ_NAMES", "APPROACH_NAMES", "SENSES",
+           "SENSE_NAMES", "SENSE_SUFFIXES", "TORQUE_SPLIT_NAMES", "LoadCase", "StageOptions", "stage_arguments"]
 
 #: Names of the clearance models, the first the default (SPEC section 2).  The functions are
 #: ``topomod.model.clearance.CLEARANCE_MODELS``, one per name in this order; the names live here, apart from them,
 #: so that reading a study file does not import the exact geometry and its scipy.optimize (about 0.5 s of every
 #: refused command).
 CLEARANCE_MODEL_NAMES = ("exact", "consistent", "paper")
+#: The three names, for code that treats one model apart (the exact path's options, the errors each one takes).
+EXACT, CONSISTENT, PAPER = CLEARANCE_MODEL_NAMES
 
 #: Names of the Hertz constants and of the approach forms of the load distribution, the first the default (SPEC
 #: section 3); the registries are ``topomod.model.load.HERTZ_CONSTANTS`` and ``APPROACHES``, one entry per name in
 #: this order.  Here for the same reason: topomod.model.load imports its numba kernel (and numba, scipy).
 HERTZ_NAMES = ("corrected", "seed")
 APPROACH_NAMES = ("puttock-thwaite", "johnson")
+
+#: The two senses of torque (SPEC section 0): +1 clockwise, closing the right flank; -1 counterclockwise, the left
+#: flank.  Their names, and the suffix of each sense's per-sample outputs of ``topomod.model.evaluate.stage_outputs``
+#: (the clockwise sense unsuffixed, as ``StageResult.load`` and ``topomod evaluate --json``).
+SENSES = (1, -1)
+SENSE_NAMES = ("clockwise", "counterclockwise")
+SENSE_SUFFIXES = ("", "_" + SENSE_NAMES[1])
 
 #: How the output torque splits between the two discs of the unit, the first the default (issue 12 item 6):
 #: ``fixed``, one disc carries ``disc_share`` of it (the seed's strength convention); ``computed``, the split that

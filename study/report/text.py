@@ -80,7 +80,8 @@ def format_tolerance(s: dict) -> str:
              f"{s['clearance_model']} clearance), interval {s['interval']}",
              f"  interference  p = {s['interference']['p']:.5f}  {format_interval(s['interference'])}"]
     for name, r in s["requirements"].items():
-        lines.append(f"  {name} {r['sense']} {r['limit']:g}: p = {r['p']:.5f}  {format_interval(r)}")
+        sense = f" ({r['torque_sense']} sense)" if r.get("torque_sense") else ""
+        lines.append(f"  {name} {r['sense']} {r['limit']:g}{sense}: p = {r['p']:.5f}  {format_interval(r)}")
     lines.append(f"  any requirement: p = {s['any_violation']['p']:.5f}  {format_interval(s['any_violation'])}")
     if (a := s.get("as_ground")) is not None:
         posterior = ", ".join(f"{n} {p['mean']:.5g} (sd {p['sd']:.3g})" for n, p in a["parameters"].items())
@@ -88,11 +89,12 @@ def format_tolerance(s: dict) -> str:
                      f"{a['sha256'][:12]}.., status {a['status']}): {posterior}"
                      + (f"; its share of each output's spread is the group '{a['group']}' of the Sobol table"
                         if "sobol" in s else ""))
-    lines.append("  output                        mean        sd       p01       p50       p99")
+    width = max(26, *(len(name) + 1 for name in s["outputs"]))
+    lines.append(f"  {'output':{width + 4}s}mean        sd       p01       p50       p99")
     for name, o in s["outputs"].items():
         cells = "".join(f"{o[k]:10.4g}" if o.get(k) is not None else f"{'-':>10}" for k in
                         ("mean", "sd", "p01", "p50", "p99"))
-        lines.append(f"  {name:26s}{cells}")
+        lines.append(f"  {name:{width}s}{cells}")
     if "sobol" in s:
         lines.append(format_sobol(s["sobol"], s["sobol_samples"]))
     return "\n".join(lines)

@@ -263,3 +263,62 @@ def test_torsional_stiffness_is_nan_where_the_disc_interferes(seed):
     rated, band = torsional_stiffness(seed.gear, seed.material, clr, rated_output_torque=RATED, disc_share=0.55,
                                       band=0.03, hertz="corrected", approach="puttock-thwaite")
     assert np.all(np.isfinite(rated[0])) and np.all(np.isnan(rated[1])) and np.all(np.isnan(band[1]))
+
+
+@pytest.mark.parametrize("model", ["consistent", "exact"])
+def test_the_two_senses_mirror_each_other_on_a_symmetric_design(seed, model):
+    """Issue 12 item 4: stage_outputs solves both senses.  A design without per-pin errors is symmetric about the
+    eccentric axis (the left flank is the mirror of the right, SPEC section 2), and the pins at crank phase psi are
+    the mirror of those at -psi: so the counterclockwise loads at psi are the clockwise ones at -psi (an analytic
+    symmetry, 1e-9 relative; teeth in contact exactly), and at psi = 0 the two senses are equal.  Random
+    modifications and phases, with enough clearance spread that the senses differ at one phase."""
+    from topomod.model.evaluate import SENSE_SUFFIXES, stage_outputs
+
+    rng = np.random.default_rng(12)
+    size = 64 if model == "consistent" else 12
+    relief = Relief(working_segment=(math.radians(30.0), math.radians(135.0)), root_clearance=rng.uniform(0, 0.05, size),
+                    tip_clearance=rng.uniform(0, 0.05, size), exponent=7.0710678)
+    mod = Modification(rotation=rng.uniform(1e-4, 3e-4, size), equidistant=rng.uniform(0.0, 0.005, size),
+                       shift=rng.uniform(-0.005, 0.0, size), relief=relief)
+    psi = rng.uniform(0.0, 2 * np.pi / 40, size)
+    psi[:4] = 0.0
+    kw = dict(disc_torque=seed.disc_torque, band_torque=seed.band_torque, clearance_model=model,
+              rated_output_torque=418.18e3, disc_share=0.55)
+    here, mirror = (stage_outputs(seed.gear, seed.material, mod, phase=p, **kw) for p in (psi, -psi))
+    cw, ccw = SENSE_SUFFIXES
+    for name in ("max_contact_force", "max_pin_force", "max_contact_stress", "torsional_stiffness"):
+        np.testing.assert_allclose(here[name + ccw], mirror[name + cw], rtol=1e-9, err_msg=name)
+        np.testing.assert_allclose(here[name + ccw][:4], here[name + cw][:4], rtol=1e-9, err_msg=name)
+    assert np.array_equal(here["teeth_in_contact" + ccw], mirror["teeth_in_contact" + cw])
+    assert not here["interference"].any() and here["converged"].all()
+    # not vacuous: away from psi = 0 the two senses of one phase differ
+    assert np.mean(np.abs(here["max_contact_force" + ccw] / here["max_contact_force"] - 1)[4:] > 1e-6) > 0.5
+
+
+@pytest.mark.parametrize("model, size", [("consistent", 400), ("paper", 400), ("exact", 16)])
+def test_the_two_entries_of_the_pipeline_agree(seed, model, size):
+    """Issue 7: evaluate_stage (per-pin arrays) and stage_outputs (per-sample scalars) are one pipeline.  The
+    scalars of stage_outputs are the reductions of evaluate_stage's per-pin results, written out here, for both
+    senses; for the exact path stage_outputs skips the per-pin closing angles (refine_closing=False), which must
+    change neither the free angles nor the loads (bit for bit; the exact path's own tolerance is 1e-11 mm).  Random
+    modifications down to -8 um equidistant, so part of the batch interferes (NaN loads in both)."""
+    from topomod.model.evaluate import stage_outputs
+
+    rng = np.random.default_rng([7, size])
+    mod = Modification(rotation=rng.uniform(0.0, 3e-4, size), equidistant=rng.uniform(-0.008, 0.01, size),
+                       relief=seed.relief)
+    psi = rng.uniform(0.0, 2 * np.pi / 40, size)
+    kw = dict(disc_torque=seed.disc_torque, band_torque=seed.band_torque, phase=psi, clearance_model=model)
+    full, scalars = evaluate_stage(seed.gear, seed.material, mod, **kw), stage_outputs(seed.gear, seed.material, mod,
+                                                                                         **kw)
+    bad = full.interference
+    assert np.array_equal(scalars["interference"], bad) and 0 < bad.sum() < size
+    assert np.array_equal(scalars["free_angle_right"], full.clearance.free_angle[:, 0])
+    assert np.array_equal(scalars["lost_motion"], full.lost_motion, equal_nan=True)
+    for suffix, load in (("", full.load), ("_counterclockwise", full.load_negative)):
+        teeth = np.where(bad, np.nan, load.contact.sum(axis=-1))
+        assert np.array_equal(scalars["teeth_in_contact" + suffix], teeth, equal_nan=True)
+        assert np.array_equal(scalars["max_contact_force" + suffix], load.reference_force, equal_nan=True)
+        stress = np.where(bad, np.nan, np.where(load.contact, load.stress, 0.0).max(axis=-1))
+        assert np.array_equal(scalars["max_contact_stress" + suffix], stress, equal_nan=True)
+    assert np.array_equal(scalars["converged"], full.converged)

@@ -252,11 +252,16 @@ def test_unit_outputs_loads_are_each_discs_at_its_torque(seed, case):
     assert set(OUTPUTS) <= set(out) and set(out) == set(UNIT_OUTPUTS)
     one = evaluate_stage(seed.gear, seed.material, seed.topological, disc_torque=disc, band_torque=BAND * disc,
                          phase=np.radians(2.0), clearance_model="consistent", **OPTS)
-    loads = (one.load, one.load_negative)
-    assert out["max_contact_force"] == pytest.approx(max(float(x.reference_force) for x in loads), rel=REL)
-    assert out["max_pin_force"] == pytest.approx(max(float(x.max_pin_force) for x in loads), rel=REL)
-    assert out["max_contact_stress"] == pytest.approx(max(float(x.max_stress) for x in loads), rel=REL)
-    assert out["teeth_in_contact"] == min(int(x.teeth_in_contact) for x in loads)
+    for suffix, x in (("", one.load), ("_counterclockwise", one.load_negative)):  # each sense as stage_outputs
+        assert out["max_contact_force" + suffix] == pytest.approx(float(x.reference_force), rel=REL)
+        assert out["max_pin_force" + suffix] == pytest.approx(float(x.max_pin_force), rel=REL)
+        assert out["max_contact_stress" + suffix] == pytest.approx(float(x.max_stress), rel=REL)
+        assert out["teeth_in_contact" + suffix] == int(x.teeth_in_contact)
+    # the loaded output angle: one disc's free angle and wind-up at its torque, signed by the sense
+    rc = float(seed.gear.pitch_radius)
+    for column, (suffix, x) in enumerate((("", one.load), ("_counterclockwise", one.load_negative))):
+        expected = (1 - 2 * column) * (float(one.clearance.free_angle[column]) + float(x.max_deformation) / rc)
+        assert out["output_angle" + suffix] == pytest.approx(expected, rel=1e-9)
     assert out["heavier_share"] == pytest.approx(0.5 if case == "identical" else 1.0, rel=REL)
     assert out["backlash"] == pytest.approx(float(one.backlash), rel=REL) and not out["interference"]
 
