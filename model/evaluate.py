@@ -195,7 +195,8 @@ def evaluate_stage(gear: Gear, material: Material, mod: Modification, *, disc_to
     phase : ``()`` or ``(S,)``
         Crank phase psi [rad].
     engine : ``"compiled"`` or ``"numpy"``
-        Implementation of the load solves (topomod.model.load.ENGINES); the clearance is numpy in both.
+        Implementation of the load solves (topomod.model.load.ENGINES); the clearance runs on the default engine of
+        :func:`topomod.model.clearance.clearance` (the compiled exact kernel) in both.
     clearance_kwargs
         Options of the clearance model (the exact path's ``refine_closing`` is True here: every pin's closing angle).
 
