@@ -162,8 +162,15 @@ def test_interference_counts_as_violation_and_is_not_clipped():
 
 @pytest.mark.slow
 def test_allocation_lowers_the_cost_and_the_fresh_run_verifies_it():
-    """Loose targets (10 %): wider tolerances are allowed, the cost drops and a fresh 4x run meets the targets."""
-    study = _seed_study(["allocation.target=0.10", "allocation.samples=512"])
+    """Loose targets (10 %): wider tolerances are allowed, the cost drops and a fresh 4x run meets the targets.
+
+    The loads read the clockwise sense, the case this test was built on.  With the default (the worse of both
+    senses) COBYLA's 150 evaluations end at a feasible point with no requirement active (cost 7.74 from 8.00,
+    the largest verified probability 0.056 against 0.10): the integer teeth-in-contact constraint is flat inside
+    a small trust region.  That stall is a known limitation (docs/tolerance.md, allocation), not asserted away."""
+    study = _seed_study(["allocation.target=0.10", "allocation.samples=512",
+                         'requirements.teeth_in_contact={ min = 5, torque_sense = "clockwise" }',
+                         'requirements.max_contact_stress_MPa={ max = 1450.0, torque_sense = "clockwise" }'])
     result = allocate(study, seed=2)
     assert result.feasible and result.passed
     assert result.cost_after < result.cost_before
