@@ -47,6 +47,8 @@ class StageResult:
     """Dead band plus series play [rad]."""
     lost_motion: np.ndarray
     """Lost motion at +-band of rated torque [rad]."""
+    windup_converged: np.ndarray
+    """Both band wind-up solves (+B, -B) converged."""
 
     @property
     def interference(self) -> np.ndarray:
@@ -58,7 +60,8 @@ class StageResult:
 
     @property
     def converged(self) -> np.ndarray:
-        return self.clearance.converged & self.load.converged & self.load_negative.converged
+        return (self.clearance.converged & self.load.converged & self.load_negative.converged
+                & self.windup_converged)
 
 
 def flank_load(gear: Gear, material: Material, clr: Clearance, torque, sense: int, *, hertz, approach,
@@ -73,12 +76,14 @@ def flank_load(gear: Gear, material: Material, clr: Clearance, torque, sense: in
 
 
 def flank_windup(gear: Gear, material: Material, clr: Clearance, torque, sense: int, *, hertz, approach,
-                 engine: str = "compiled"):
-    """Elastic wind-up beta_el = delta_max/r'_c of one sense at disc torque ``torque`` > 0 [rad]."""
+                 engine: str = "compiled", with_converged: bool = False):
+    """Elastic wind-up beta_el = delta_max/r'_c of one sense at disc torque ``torque`` > 0 [rad]; with
+    ``with_converged`` also the load solve's per-sample convergence flag, ``(beta_el, converged)``."""
     lever = np.where(clr.flank == sense, np.abs(clr.arm), 0.0)
-    delta, _ = elastic_approach(gear, material, lever, np.where(clr.flank == sense, clr.clearance, np.nan), torque,
-                                phi=clr.phi, hertz=hertz, approach=approach, engine=engine)
-    return delta / np.asarray(gear.pitch_radius)
+    delta, converged = elastic_approach(gear, material, lever, np.where(clr.flank == sense, clr.clearance, np.nan),
+                                        torque, phi=clr.phi, hertz=hertz, approach=approach, engine=engine)
+    windup = delta / np.asarray(gear.pitch_radius)
+    return (windup, converged) if with_converged else windup
 
 
 def _errors_as_geometry(gear: Gear, mod: Modification, deviations, phase):
@@ -119,15 +124,18 @@ STIFFNESS_RANGE = (0.5, 1.0)
 
 
 def flank_stiffness(gear: Gear, material: Material, clr: Clearance, sense: int, *, rated_output_torque, disc_share,
-                    hertz, approach, engine: str = "compiled") -> np.ndarray:
+                    hertz, approach, engine: str = "compiled", with_converged: bool = False):
     """Output-side torsional stiffness of one sense, the secant slope of the torque-angle curve between the
     fractions :data:`STIFFNESS_RANGE` of the rated output torque [N*mm/rad], ``batch`` (one disc carries
-    ``disc_share`` of the output torque; the free angle and the series play cancel in the slope)."""
+    ``disc_share`` of the output torque; the free angle and the series play cancel in the slope); with
+    ``with_converged`` also whether both wind-up solves converged, ``(slope, converged)``."""
     share = np.asarray(disc_share, float)
     low, high = (f * np.asarray(rated_output_torque, float) for f in STIFFNESS_RANGE)
-    windup = lambda output: flank_windup(gear, material, clr, output * share, sense, hertz=hertz, approach=approach,
-                                         engine=engine)
-    return bl.secant_stiffness(low, high, windup(low), windup(high))
+    (w_low, ok_low), (w_high, ok_high) = (
+        flank_windup(gear, material, clr, output * share, sense, hertz=hertz, approach=approach, engine=engine,
+                     with_converged=True) for output in (low, high))
+    slope = bl.secant_stiffness(low, high, w_low, w_high)
+    return (slope, ok_low & ok_high) if with_converged else slope
 
 
 def torsional_stiffness(gear: Gear, material: Material, clr: Clearance, *, rated_output_torque, disc_share,
@@ -195,8 +203,9 @@ def evaluate_stage(gear: Gear, material: Material, mod: Modification, *, disc_to
     phase : ``()`` or ``(S,)``
         Crank phase psi [rad].
     engine : ``"compiled"`` or ``"numpy"``
-        Implementation of the load solves (topomod.model.load.ENGINES); the clearance runs on the default engine of
-        :func:`topomod.model.clearance.clearance` (the compiled exact kernel) in both.
+        Implementation of the load solves (topomod.model.load.ENGINES).  The clearance does not follow it: the
+        exact model runs on the default engine of :func:`topomod.model.clearance.clearance` (the compiled kernel),
+        the closed forms are numpy.
     clearance_kwargs
         Options of the clearance model (the exact path's ``refine_closing`` is True here: every pin's closing angle).
 
@@ -253,13 +262,18 @@ def _stage(gear: Gear, material: Material, mod: Modification, *, per_pin: bool, 
     play = bl.series_play(crank_bearing_clearance, crank_circle_radius)
     solve = dict(hertz=hertz, approach=approach, engine=engine)
     loads = [_mask(flank_load(gear, material, clr, disc_torque, s, **solve), bad) for s in SENSES]
-    windup = np.stack([flank_windup(gear, material, clr, band_torque, s, **solve) for s in SENSES], axis=-1)
-    windup = np.where(bad[..., None], np.nan, windup)
+    windups = [flank_windup(gear, material, clr, band_torque, s, **solve, with_converged=True) for s in SENSES]
+    windup = np.where(bad[..., None], np.nan, np.stack([w for w, _ in windups], axis=-1))
+    # every solve of the sample converged: the clearance, both load senses and both band wind-ups (a wind-up of an
+    # interfering design is masked, NaN, and its flag not read: the loads' flags there are as before)
+    windup_ok = windups[0][1] & windups[1][1] | bad
+    converged = clr.converged & loads[0].converged & loads[1].converged & windup_ok
     lost = bl.lost_motion(clr.free_angle, windup[..., 0], windup[..., 1], play)
     backlash = bl.backlash(clr.free_angle, play)
     if per_pin:
         return StageResult(clearance=clr, load=loads[0], load_negative=loads[1], windup_band=windup,
-                           play=np.asarray(play), backlash=backlash, lost_motion=lost)
+                           play=np.asarray(play), backlash=backlash, lost_motion=lost,
+                           windup_converged=windup_ok)
     out = {"free_angle_right": clr.free_angle[..., 0], "free_angle_left": clr.free_angle[..., 1],
            "dead_band": clr.dead_band, "backlash": backlash, "lost_motion": lost}
     for suffix, load in zip(SENSE_SUFFIXES, loads):
@@ -272,10 +286,11 @@ def _stage(gear: Gear, material: Material, mod: Modification, *, per_pin: bool, 
     elastic = [load.max_deformation / np.asarray(gear.pitch_radius) for load in loads]
     for suffix, s in zip(SENSE_SUFFIXES, SENSES):
         out["output_angle" + suffix] = bl.torque_angle(s * np.asarray(disc_torque), clr.free_angle, *elastic, play)
-    out |= {"interference": bad, "converged": clr.converged & loads[0].converged & loads[1].converged}
     if rated_output_torque is not None:
         for suffix, s in zip(SENSE_SUFFIXES, SENSES):
-            slope = flank_stiffness(gear, material, clr, s, rated_output_torque=rated_output_torque,
-                                    disc_share=disc_share, **solve)
+            slope, ok = flank_stiffness(gear, material, clr, s, rated_output_torque=rated_output_torque,
+                                        disc_share=disc_share, **solve, with_converged=True)
             out["torsional_stiffness" + suffix] = np.where(bad, np.nan, slope)
+            converged = converged & (ok | bad)
+    out |= {"interference": bad, "converged": converged}
     return out

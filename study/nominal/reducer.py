@@ -3,7 +3,7 @@
 The load case's output torque is T = T_c/disc_share (``[load] disc_torque_Nm`` / ``disc_share``: the torque at
 which the fixed share gives T_c; 418.18 N*m for the seed).  The study gives one design for both discs, so disc A (at
 psi) and disc B (at psi + pi) differ only by their phase; :func:`split_records` also shows the split when disc B is
-ground larger by a profile-size error (a looser disc).  ``[load] torque_split``:
+ground smaller by a profile-size error (+ removes material: a looser disc).  ``[load] torque_split``:
 
 * ``fixed`` (default): every one-disc figure (load distribution at T_c, lost-motion band, stiffness, transmission
   error at disc_share) is as before; the computed split and the unit's figures are reported beside them;

@@ -328,7 +328,7 @@ def _two_disc_blocks(rec) -> list:
         ("table", ["quantity", one, "two-disc unit (computed split)"], rows),
         ("p", "The study gives one design for both discs, so they differ only by their phase (for an even z_p the "
               "same mesh: split 0.5). How far a difference between the discs moves the split: disc B ground "
-              "larger by a profile-size error (+ removes material, a looser disc), nominal otherwise, at crank "
+              "smaller by a profile-size error (+ removes material: a looser disc), nominal otherwise, at crank "
               "phase 0; the heavier share is the larger of the two discs' shares over both senses."),
         ("table", ["disc B profile size [um]", "share of disc A at T (cw)", "heavier share at T",
                    "heavier share at the band", "unit lost motion [arcmin]", "unit stiffness [N*m/arcmin]",

@@ -322,3 +322,29 @@ def test_the_two_entries_of_the_pipeline_agree(seed, model, size):
         stress = np.where(bad, np.nan, np.where(load.contact, load.stress, 0.0).max(axis=-1))
         assert np.array_equal(scalars["max_contact_stress" + suffix], stress, equal_nan=True)
     assert np.array_equal(scalars["converged"], full.converged)
+
+
+def test_a_wind_up_that_does_not_converge_clears_the_converged_flag(seed, monkeypatch):
+    """The band and stiffness wind-ups are load solves too: a sample whose wind-up solve reports no convergence
+    is not converged in evaluate_stage or stage_outputs (their flags once covered the clearance and the two
+    T_c loads only).  The solve is made to fail on the second sample of three by wrapping elastic_approach."""
+    import topomod.model.evaluate as ev
+
+    real = ev.elastic_approach
+
+    def failing(*args, **kwargs):
+        delta, ok = real(*args, **kwargs)
+        ok = np.array(ok, copy=True)
+        ok[..., 1] = False
+        return delta, ok
+
+    mod = Modification(rotation=np.full(3, 2e-4), relief=seed.relief)
+    kw = dict(disc_torque=seed.disc_torque, band_torque=seed.band_torque, clearance_model="consistent")
+    assert ev.evaluate_stage(seed.gear, seed.material, mod, **kw).converged.all()
+    assert ev.stage_outputs(seed.gear, seed.material, mod, **kw, rated_output_torque=4.18e5,
+                            disc_share=0.55)["converged"].all()
+    monkeypatch.setattr(ev, "elastic_approach", failing)
+    assert ev.evaluate_stage(seed.gear, seed.material, mod, **kw).converged.tolist() == [True, False, True]
+    for extra in ({}, {"rated_output_torque": 4.18e5, "disc_share": 0.55}):
+        assert ev.stage_outputs(seed.gear, seed.material, mod, **kw, **extra)["converged"].tolist() == \
+            [True, False, True]

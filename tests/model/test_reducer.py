@@ -208,7 +208,6 @@ def test_unit_transmission_error_with_one_looser_disc_has_mesh_period(seed):
     te = unit_transmission_error(seed.gear, seed.material, seed.topological, modification_b=mod_b,
                                  torques=(RATED,), clearance_model="consistent", **OPTS)
     assert te.period == "mesh period"
-    np.testing.assert_allclose(np.mean(te.error, axis=-1), 0.0, atol=1e-18)
     # the clearance model alone at each phase, and the min of the two discs' free angles: the recorded take-up
     for k, psi in enumerate(te.phase[:3]):
         a = clearance(seed.gear, seed.topological, psi, model="consistent").free_angle

@@ -87,7 +87,7 @@ def test_interference_gives_null_unit_keys(capsys):
 
 
 def test_split_records_looser_disc_b_carries_less():
-    """The report's table: disc B ground larger carries less, monotone in the profile-size error, and a disc B that
+    """The report's table: disc B ground smaller (looser) carries less, monotone in the profile-size error, and a disc B that
     never closes leaves the unit's lost motion that of disc A alone at the whole band torque."""
     from topomod.model.evaluate import evaluate_stage
     from topomod.study.nominal.reducer import SPLIT_PROFILE_SIZE_UM, split_records

@@ -47,6 +47,7 @@ from topomod.study.report import inference as report_inference
 from topomod.study.report import tolerance as report_tolerance
 from topomod.study.run import build_records
 from topomod.study.studyfile.schema import load_study, load_study_text
+from topomod.study.studyfile.tolerances import SENSED_OUTPUTS
 
 ROOT = Path(__file__).resolve().parents[3]
 SEED = ROOT / "study" / "seed.toml"
@@ -469,8 +470,7 @@ def test_tolerance_sections_follow_the_records(records):
         sign = "\\<=" if r.sense == "max" else ">="
         # the loads: the torque sense the requirement reads (the seed's: the worse of the two, by default)
         sense = {"worse": " (worse of both senses)"}.get(r.torque_sense, f" ({r.torque_sense})") \
-            if r.output in ("teeth_in_contact", "max_contact_force_N", "max_pin_force_N", "max_contact_stress_MPa",
-                            "torsional_stiffness_Nm_per_arcmin") else ""
+            if r.output in SENSED_OUTPUTS else ""
         cells = _cells(text, r.output, f"{sign} {r.limit:g}{sense}", width=8)
         assert cells[2] == f"{a['violations']} / {a['samples']}" and cells[5] == f"{b['violations']} / {b['samples']}"
         assert _shows(cells[3], a["p"], 100.0) and _shows_interval(cells[4], a["interval"]), r.output
