@@ -11,7 +11,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 __all__ = ["CLEARANCE_MODEL_NAMES", "EXACT", "CONSISTENT", "PAPER", "HERTZ_NAMES", "APPROACH_NAMES", "SENSES",
-           "SENSE_NAMES", "SENSE_SUFFIXES", "TORQUE_SPLIT_NAMES", "LoadCase", "StageOptions", "stage_arguments"]
+           "SENSE_NAMES", "SENSE_SUFFIXES", "TORQUE_SPLIT_NAMES", "FIXED_SPLIT", "COMPUTED_SPLIT", "LoadCase",
+           "StageOptions", "stage_arguments"]
 
 #: Names of the clearance models, the first the default (SPEC section 2).  The functions are
 #: ``topomod.model.clearance.CLEARANCE_MODELS``, one per name in this order; the names live here, apart from them,
@@ -39,6 +40,7 @@ SENSE_SUFFIXES = ("", "_" + SENSE_NAMES[1])
 #: topomod.model.reducer solves for the two discs on one rigid output.  Here so that reading a study file does not
 #: import the model.
 TORQUE_SPLIT_NAMES = ("fixed", "computed")
+FIXED_SPLIT, COMPUTED_SPLIT = TORQUE_SPLIT_NAMES
 
 
 @dataclass(frozen=True, kw_only=True)

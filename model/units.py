@@ -4,7 +4,8 @@ value in B by it to get A).  Inside, the model works in mm, rad, N, N*mm and MPa
 import math
 
 __all__ = ["ARCMIN_PER_RAD", "ARCSEC_PER_RAD", "DEG_PER_RAD", "RAD_PER_ARCMIN", "RAD_PER_ARCSEC", "RAD_PER_DEG",
-           "UM_PER_MM", "MM_PER_UM", "NMM_PER_NM", "NM_PER_NMM", "NMM_PER_KNM"]
+           "UM_PER_MM", "MM_PER_UM", "NMM_PER_NM", "NM_PER_NMM", "NMM_PER_KNM",
+           "NM_PER_ARCMIN_PER_NMM_PER_RAD"]
 
 #: Angles: 1 rad = 180/pi deg = 3437.747 arcmin = 206264.8 arcsec.
 DEG_PER_RAD = 180.0 / math.pi
@@ -24,3 +25,6 @@ NM_PER_NMM = 1e-3
 
 #: N*mm per kN*m (a compliance in arcmin per kN*m at the edge).
 NMM_PER_KNM = 1e3 * NMM_PER_NM
+
+#: A torsional stiffness: N*m/arcmin per N*mm/rad (multiply a slope in N*mm/rad by it to get N*m/arcmin).
+NM_PER_ARCMIN_PER_NMM_PER_RAD = NM_PER_NMM * RAD_PER_ARCMIN

@@ -18,7 +18,7 @@ import os
 import tempfile
 from pathlib import Path
 
-__all__ = ["write_atomic", "replacing", "to_json", "plain", "file_mode", "folder_mode", "table_digest"]
+__all__ = ["write_atomic", "replacing", "to_json", "plain", "finite", "file_mode", "folder_mode", "table_digest"]
 
 
 def _umask() -> int:
@@ -94,6 +94,11 @@ def plain(value):
     if isinstance(value, float) and not math.isfinite(value):
         return None
     return value
+
+
+def finite(x) -> float | None:
+    """``float(x)``, or None where it is NaN or infinite (a scalar of a JSON record)."""
+    return plain(float(x))
 
 
 def to_json(value, *, sort_keys: bool = False, default=None) -> str:

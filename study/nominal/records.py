@@ -11,11 +11,10 @@ carry their units in their column names.
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 import pandas as pd
 
+from topomod.files import finite
 from topomod.model import mesh
 from topomod.model.clearance import CLEARANCE_MODELS, clearance
 from topomod.model.backlash import torque_angle
@@ -24,7 +23,7 @@ from topomod.model.profile import curve, standard_profile
 from topomod.model.relief import fit_relief, relief_offset
 from topomod.model.stage import stage_arguments
 from topomod.model.trace import normal_deviation
-from topomod.model.units import ARCMIN_PER_RAD, NM_PER_NMM, RAD_PER_ARCMIN
+from topomod.model.units import ARCMIN_PER_RAD, NM_PER_ARCMIN_PER_NMM_PER_RAD
 from topomod.study.nominal.reducer import unit_summary
 from topomod.study.nominal.transmission import transmission_summary
 
@@ -37,11 +36,6 @@ def evaluate_study(study, phase=0.0, **overrides) -> StageResult:
     return evaluate_stage(study.gear, study.material, study.modification, phase=phase, **kwargs)
 
 
-def _float(x):
-    x = float(x)
-    return None if not math.isfinite(x) else x
-
-
 def stiffness(study, result: StageResult) -> dict:
     """Output-side torsional stiffness (50-100 % of the rated output torque) and band stiffness (zero to the
     lost-motion band beyond the free angle) of the design, per sense (clockwise, counterclockwise) and the
@@ -50,10 +44,9 @@ def stiffness(study, result: StageResult) -> dict:
                                       rated_output_torque=study.load.rated_output_torque,
                                       disc_share=study.load.disc_share, band=study.options.lost_motion_band,
                                       hertz=study.options.hertz, approach=study.options.approach)
-    to_edge = NM_PER_NMM * RAD_PER_ARCMIN  # N*mm/rad -> N*m/arcmin
     record = {}
     for name, value in (("torsional_stiffness", rated), ("band_stiffness", band)):
-        per_sense = [_float(v * to_edge) for v in np.asarray(value).reshape(2)]
+        per_sense = [finite(v * NM_PER_ARCMIN_PER_NMM_PER_RAD) for v in np.asarray(value).reshape(2)]
         record[f"{name}_Nm_per_arcmin"] = None if None in per_sense else min(per_sense)
         record[f"{name}_per_sense_Nm_per_arcmin"] = per_sense
     return record
@@ -75,27 +68,27 @@ def summary(study, result: StageResult, phase_deg: float = 0.0) -> dict:
         "hertz": study.options.hertz,
         "approach": study.options.approach,
         "k1_definition": study.gear.k1_definition,
-        "K1": _float(study.gear.k1),
+        "K1": finite(study.gear.k1),
         "phase_deg": float(phase_deg),
-        "rotation_rad": _float(study.modification.rotation),
-        "relief_m1_mm": None if shape is None else _float(shape.m1),
-        "relief_m2_mm": None if shape is None else _float(shape.m2),
+        "rotation_rad": finite(study.modification.rotation),
+        "relief_m1_mm": None if shape is None else finite(shape.m1),
+        "relief_m2_mm": None if shape is None else finite(shape.m2),
         "pins": [int(i) for i in right],
         "pin_angles_deg": [round(float(np.degrees(clr.phi[i])) % 360.0, 9) for i in right],
         "teeth_in_contact": nulls(int(load.teeth_in_contact)),
         "first_pin": nulls(int(first)),
         "last_pin": nulls(int(last)),
-        "max_contact_force_N": nulls(_float(load.reference_force)),
-        "max_pin_force_N": nulls(_float(load.max_pin_force)),
-        "max_deformation_um": nulls(_float(load.max_deformation * 1e3)),
-        "max_contact_stress_MPa": nulls(_float(load.max_stress)),
-        "contact_forces_N": nulls([_float(load.forces[i]) for i in right]),
-        "clearance_um": [_float(clr.clearance[i] * 1e3) for i in right],
-        "free_angle_per_side_arcmin": _float(clr.free_angle[0] * ARCMIN_PER_RAD),
-        "free_angle_left_arcmin": _float(clr.free_angle[1] * ARCMIN_PER_RAD),
-        "dead_band_arcmin": _float(result.dead_band * ARCMIN_PER_RAD),
-        "backlash_arcmin": _float(result.backlash * ARCMIN_PER_RAD),
-        "lost_motion_arcmin": nulls(_float(result.lost_motion * ARCMIN_PER_RAD)),
+        "max_contact_force_N": nulls(finite(load.reference_force)),
+        "max_pin_force_N": nulls(finite(load.max_pin_force)),
+        "max_deformation_um": nulls(finite(load.max_deformation * 1e3)),
+        "max_contact_stress_MPa": nulls(finite(load.max_stress)),
+        "contact_forces_N": nulls([finite(load.forces[i]) for i in right]),
+        "clearance_um": [finite(clr.clearance[i] * 1e3) for i in right],
+        "free_angle_per_side_arcmin": finite(clr.free_angle[0] * ARCMIN_PER_RAD),
+        "free_angle_left_arcmin": finite(clr.free_angle[1] * ARCMIN_PER_RAD),
+        "dead_band_arcmin": finite(result.dead_band * ARCMIN_PER_RAD),
+        "backlash_arcmin": finite(result.backlash * ARCMIN_PER_RAD),
+        "lost_motion_arcmin": nulls(finite(result.lost_motion * ARCMIN_PER_RAD)),
         "torsional_stiffness_Nm_per_arcmin": nulls(stiff["torsional_stiffness_Nm_per_arcmin"]),
         "band_stiffness_Nm_per_arcmin": nulls(stiff["band_stiffness_Nm_per_arcmin"]),
         # over the mesh period, whatever phase_deg says (topomod.study.nominal.transmission)
@@ -174,10 +167,10 @@ def _torque_angle(study, result: StageResult, points: int) -> tuple[pd.DataFrame
     band = opts.lost_motion_band * load.rated_output_torque
     marks = {"band": opts.lost_motion_band, "band_output_torque_Nm": band / 1e3,
              "band_disc_torque_Nm": load.band_disc_torque(opts.lost_motion_band) / 1e3,
-             "angle_plus_arcmin": _float((clr.free_angle[0] + result.windup_band[0] + result.play) * ARCMIN_PER_RAD),
-             "angle_minus_arcmin": _float(-(clr.free_angle[1] + result.windup_band[1] + result.play) * ARCMIN_PER_RAD),
-             "lost_motion_arcmin": _float(result.lost_motion * ARCMIN_PER_RAD),
-             "backlash_arcmin": _float(result.backlash * ARCMIN_PER_RAD),
+             "angle_plus_arcmin": finite((clr.free_angle[0] + result.windup_band[0] + result.play) * ARCMIN_PER_RAD),
+             "angle_minus_arcmin": finite(-(clr.free_angle[1] + result.windup_band[1] + result.play) * ARCMIN_PER_RAD),
+             "lost_motion_arcmin": finite(result.lost_motion * ARCMIN_PER_RAD),
+             "backlash_arcmin": finite(result.backlash * ARCMIN_PER_RAD),
              "stiffness_range": STIFFNESS_RANGE} | stiffness(study, result)
     return table, marks
 

@@ -22,16 +22,17 @@ import math
 import numpy as np
 import pandas as pd
 
+from topomod.files import finite
 from topomod.model.deviations import Deviations
 from topomod.model.reducer import evaluate_reducer, unit_transmission_error
-from topomod.model.units import ARCMIN_PER_RAD, ARCSEC_PER_RAD, MM_PER_UM, NM_PER_NMM, RAD_PER_ARCMIN
+from topomod.model.stage import FIXED_SPLIT
+from topomod.model.units import ARCMIN_PER_RAD, ARCSEC_PER_RAD, MM_PER_UM, NM_PER_NMM, NM_PER_ARCMIN_PER_NMM_PER_RAD
 
 __all__ = ["SPLIT_PROFILE_SIZE_UM", "evaluate_unit", "resolve_split", "unit_summary", "split_records"]
 
 #: Profile-size errors of disc B (+ removes material: a looser disc) of the report's split table [um].
 SPLIT_PROFILE_SIZE_UM = (0.0, 0.1, 0.25, 0.5, 1.0, 2.0, 3.0)
 
-_STIFFNESS_TO_EDGE = NM_PER_NMM * RAD_PER_ARCMIN  # N*mm/rad -> N*m/arcmin
 
 
 def evaluate_unit(study, phase=0.0, deviations_b: Deviations | None = None):
@@ -51,7 +52,7 @@ def resolve_split(study):
     share are disc A's computed clockwise share of the output torque T (so T stays T).  Called once, by
     ``load_study``; the study's ``document`` keeps the file's values.  Interference leaves the
     study as it is (there is no split to compute; its figures are NaN anyway)."""
-    if study.load.torque_split == "fixed":
+    if study.load.torque_split == FIXED_SPLIT:
         return study
     unit = evaluate_unit(study)
     share = float(unit.share[0])
@@ -59,11 +60,6 @@ def resolve_split(study):
         return study
     load = dataclasses.replace(study.load, disc_torque=share * study.load.output_torque, disc_share=share)
     return dataclasses.replace(study, load=load)
-
-
-def _float(x):
-    x = float(x)
-    return None if not math.isfinite(x) else x
 
 
 def _unit_te(study):
@@ -82,22 +78,22 @@ def unit_summary(study, unit=None, te=None) -> dict:
     te = _unit_te(study) if te is None else te
     bad = bool(unit.interference)
     nulls = lambda value: None if bad else value
-    angle = lambda v: _float(v * ARCMIN_PER_RAD)
+    angle = lambda v: finite(v * ARCMIN_PER_RAD)
     ptp = te.peak_to_peak * ARCSEC_PER_RAD  # (torque, sense)
     return {
         "torque_split": study.load.torque_split,
         "two_disc_output_torque_Nm": float(study.load.output_torque * NM_PER_NMM),
-        "two_disc_share": nulls([_float(v) for v in unit.share]),
-        "two_disc_band_share": nulls([_float(v) for v in unit.band_share]),
-        "two_disc_torques_Nm": nulls([_float(v * NM_PER_NMM) for v in unit.disc_torque[0]]),
+        "two_disc_share": nulls([finite(v) for v in unit.share]),
+        "two_disc_band_share": nulls([finite(v) for v in unit.band_share]),
+        "two_disc_torques_Nm": nulls([finite(v * NM_PER_NMM) for v in unit.disc_torque[0]]),
         "unit_free_angle_arcmin": [angle(v) for v in unit.free_angle],
         "unit_dead_band_arcmin": angle(unit.dead_band),
         "unit_backlash_arcmin": angle(unit.backlash),
         "unit_lost_motion_arcmin": nulls(angle(unit.lost_motion)),
-        "unit_torsional_stiffness_Nm_per_arcmin": nulls(_float(np.min(unit.stiffness) * _STIFFNESS_TO_EDGE)),
-        "unit_band_stiffness_Nm_per_arcmin": nulls(_float(np.min(unit.band_stiffness) * _STIFFNESS_TO_EDGE)),
-        "unit_transmission_error_arcsec": None if bool(te.interference) else _float(np.max(ptp[1])),
-        "unit_kinematic_transmission_error_arcsec": None if bool(te.interference) else _float(np.max(ptp[0])),
+        "unit_torsional_stiffness_Nm_per_arcmin": nulls(finite(np.min(unit.stiffness) * NM_PER_ARCMIN_PER_NMM_PER_RAD)),
+        "unit_band_stiffness_Nm_per_arcmin": nulls(finite(np.min(unit.band_stiffness) * NM_PER_ARCMIN_PER_NMM_PER_RAD)),
+        "unit_transmission_error_arcsec": None if bool(te.interference) else finite(np.max(ptp[1])),
+        "unit_kinematic_transmission_error_arcsec": None if bool(te.interference) else finite(np.max(ptp[0])),
         "two_disc_converged": bool(unit.converged) and bool(te.converged),
     }
 
@@ -115,14 +111,14 @@ def split_records(study) -> dict:
         "heavier_share": np.max(heavier, axis=-1), "heavier_band_share": np.max(heavier_band, axis=-1),
         "unit_backlash_arcmin": batch.backlash * ARCMIN_PER_RAD,
         "unit_lost_motion_arcmin": batch.lost_motion * ARCMIN_PER_RAD,
-        "unit_torsional_stiffness_Nm_per_arcmin": np.min(batch.stiffness, axis=-1) * _STIFFNESS_TO_EDGE,
-        "unit_band_stiffness_Nm_per_arcmin": np.min(batch.band_stiffness, axis=-1) * _STIFFNESS_TO_EDGE,
+        "unit_torsional_stiffness_Nm_per_arcmin": np.min(batch.stiffness, axis=-1) * NM_PER_ARCMIN_PER_NMM_PER_RAD,
+        "unit_band_stiffness_Nm_per_arcmin": np.min(batch.band_stiffness, axis=-1) * NM_PER_ARCMIN_PER_NMM_PER_RAD,
         "converged": batch.converged})
     nominal = evaluate_unit(study)
     meta = {"output_torque_Nm": float(study.load.output_torque * NM_PER_NMM),
             "torque_split": study.load.torque_split,
-            "stiffness_per_sense_Nm_per_arcmin": [_float(v * _STIFFNESS_TO_EDGE) for v in nominal.stiffness],
-            "band_stiffness_per_sense_Nm_per_arcmin": [_float(v * _STIFFNESS_TO_EDGE)
+            "stiffness_per_sense_Nm_per_arcmin": [finite(v * NM_PER_ARCMIN_PER_NMM_PER_RAD) for v in nominal.stiffness],
+            "band_stiffness_per_sense_Nm_per_arcmin": [finite(v * NM_PER_ARCMIN_PER_NMM_PER_RAD)
                                                         for v in nominal.band_stiffness],
-            "disc_torques_Nm": [[_float(v * NM_PER_NMM) for v in row] for row in nominal.disc_torque]}
+            "disc_torques_Nm": [[finite(v * NM_PER_NMM) for v in row] for row in nominal.disc_torque]}
     return {"two_disc_split": table, "two_discs": meta}

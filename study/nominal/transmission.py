@@ -9,12 +9,11 @@ need (one output turn with the seed's per-pin and per-tooth tolerances).  Units 
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 import pandas as pd
 
 from topomod import streams
+from topomod.files import finite
 from topomod.model.transmission import PHASES_PER_MESH, main_orders, transmission_error
 from topomod.model.units import ARCSEC_PER_RAD, DEG_PER_RAD, NM_PER_NMM
 
@@ -46,11 +45,6 @@ def study_transmission_error(study, *, deviations=None, modification=None, per_m
                               hertz=opts.hertz, approach=opts.approach)
 
 
-def _float(x):
-    x = float(x)
-    return None if not math.isfinite(x) else x
-
-
 def transmission_summary(study, te=None) -> dict:
     """The JSON keys of the nominal design's transmission error: peak-to-peak of the loaded and the kinematic one
     (the worse of the two senses), the amplitudes of the main orders per output turn (loaded, clockwise and
@@ -61,11 +55,11 @@ def transmission_summary(study, te=None) -> dict:
     amplitudes = te.amplitudes(orders)[1] * ARCSEC_PER_RAD  # loaded, (sense, order)
     nan = bool(te.interference)
     return {
-        "transmission_error_arcsec": None if nan else _float(np.max(ptp[1])),
-        "kinematic_transmission_error_arcsec": None if nan else _float(np.max(ptp[0])),
+        "transmission_error_arcsec": None if nan else finite(np.max(ptp[1])),
+        "kinematic_transmission_error_arcsec": None if nan else finite(np.max(ptp[0])),
         "transmission_error_orders": [int(m) for m in orders],
         "transmission_error_order_amplitudes_arcsec": None if nan else
-        [[_float(a) for a in amplitudes[:, k]] for k in range(len(orders))],
+        [[finite(a) for a in amplitudes[:, k]] for k in range(len(orders))],
         "transmission_error_period_deg": float(te.period_angle * DEG_PER_RAD),
         "transmission_error_phases": int(te.phase.size),
         "kinematic_disc_torque_Nm": float(light_disc_torque(study) * NM_PER_NMM),
@@ -130,10 +124,10 @@ def transmission_records(study, *, fast: bool, seed: int | None = None, stage=No
         meta["sampled"] = {"count": count, "period": te.period,
                            "period_deg": float(te.period_angle * DEG_PER_RAD), "phases": int(te.phase.size),
                            "per_mesh": SAMPLED_PER_MESH[fast], "clearance_model": model,
-                           "loaded_arcsec": [[_float(v) for v in row] for row in ptp[:, 1]],
-                           "kinematic_arcsec": [[_float(v) for v in row] for row in ptp[:, 0]],
+                           "loaded_arcsec": [[finite(v) for v in row] for row in ptp[:, 1]],
+                           "kinematic_arcsec": [[finite(v) for v in row] for row in ptp[:, 0]],
                            "orders": [int(m) for m in main_orders(study.gear)],
-                           "order_amplitudes_arcsec": [[_float(v) for v in row]
+                           "order_amplitudes_arcsec": [[finite(v) for v in row]
                                                        for row in te.amplitudes(main_orders(study.gear))[:, 1, 0]
                                                        * ARCSEC_PER_RAD],
                            "interference": [bool(x) for x in te.interference]}

@@ -8,7 +8,8 @@ import math
 
 import numpy as np
 
-from topomod.model.units import ARCMIN_PER_RAD
+from topomod.model.units import ARCMIN_PER_RAD, NM_PER_NMM, UM_PER_MM
+from topomod.model.stage import FIXED_SPLIT
 from topomod.study.nominal.seed_paper import SEED_PUBLISHED
 from topomod.study.report.numbers import num, toml_value
 
@@ -210,13 +211,13 @@ def _load_blocks(rec) -> list:
     s, st, p = rec.summary, rec.study, rec.pins
     rc, zp, tc = float(st.gear.pitch_radius), int(st.gear.pins), st.load.disc_torque
     moments = p.force_N.to_numpy(float) * p.arm_mm.to_numpy(float)
-    balance = float(np.nansum(moments)) / 1e3 if np.isfinite(moments).any() else None
+    balance = float(np.nansum(moments)) * NM_PER_NMM if np.isfinite(moments).any() else None
     count = s["teeth_in_contact"]
     contact = "-" if count is None else f"{count} (pins {_pins(count, s['first_pin'], s['last_pin'])})"
     return [
         ("h", 2, "Load distribution"),
         ("table", ["quantity", "value"], [
-            ["disc torque T_c", _q(tc / 1e3, ".2f", "N*m")],
+            ["disc torque T_c", _q(tc * NM_PER_NMM, ".2f", "N*m")],
             [f"F_max, reference force at the arm r'_c = {rc:.2f} mm", _q(s["max_contact_force_N"], ".2f", "N")],
             ["largest pin force max F_i", _q(s["max_pin_force_N"], ".2f", "N", _pin_of(p, "force_N"))],
             ["teeth in contact", contact],
@@ -241,10 +242,10 @@ def _backlash_blocks(rec) -> list:
             ["free angle, right flank (+)", _q(s["free_angle_per_side_arcmin"], ".4f", "arcmin")],
             ["free angle, left flank (-)", _q(s["free_angle_left_arcmin"], ".4f", "arcmin")],
             ["dead band of the mesh", _q(s["dead_band_arcmin"], ".4f", "arcmin")],
-            [f"series terms (crank bearings, u = {num(load.crank_bearing_clearance * 1e3, '.3f')} um)",
+            [f"series terms (crank bearings, u = {num(load.crank_bearing_clearance * UM_PER_MM, '.3f')} um)",
              _q(series, ".4f", "arcmin")],
             ["backlash", _q(s["backlash_arcmin"], ".4f", "arcmin")],
-            [f"band {band} of the rated output torque {num(load.rated_output_torque / 1e3, '.2f')} N*m",
+            [f"band {band} of the rated output torque {num(load.rated_output_torque * NM_PER_NMM, '.2f')} N*m",
              f"+-{num(lm['band_output_torque_Nm'], '.3f')} N*m output, "
              f"+-{num(lm['band_disc_torque_Nm'], '.3f')} N*m on one disc"],
             ["angle at +band", _q(lm["angle_plus_arcmin"], "+.4f", "arcmin")],
@@ -277,7 +278,7 @@ def _two_disc_blocks(rec) -> list:
     if meta is None:
         return []
     share = load.disc_share
-    fixed = load.torque_split == "fixed"
+    fixed = load.torque_split == FIXED_SPLIT
     one = f"one disc at share {num(share, '.4f')}"
     rows = [
         ["free angle (clockwise, counterclockwise)", _pair([s["free_angle_per_side_arcmin"],
@@ -298,7 +299,7 @@ def _two_disc_blocks(rec) -> list:
         ["transmission error, kinematic, peak-to-peak", _q(s["kinematic_transmission_error_arcsec"], ".4f", "arcsec"),
          _q(s["unit_kinematic_transmission_error_arcsec"], ".4f", "arcsec")],
         [f"torque of disc A, disc B at T = {num(meta['output_torque_Nm'], '.2f')} N*m (clockwise)",
-         f"{num(load.disc_torque / 1e3, '.2f')} N*m each", _pair(s["two_disc_torques_Nm"], ".2f", "N*m")],
+         f"{num(load.disc_torque * NM_PER_NMM, '.2f')} N*m each", _pair(s["two_disc_torques_Nm"], ".2f", "N*m")],
         ["share of disc A at T (clockwise, counterclockwise)", num(share, ".4f"), _pair(s["two_disc_share"], ".4f")],
         ["share of disc A at the band (clockwise, counterclockwise)", num(share, ".4f"),
          _pair(s["two_disc_band_share"], ".4f")]]
@@ -308,12 +309,12 @@ def _two_disc_blocks(rec) -> list:
                    num(r.unit_band_stiffness_Nm_per_arcmin, ".1f"), "yes" if r.converged else "no"]
                   for r in table.itertuples()]
     option = ("The one-disc figures of the sections above use the fixed share ([load] torque_split = \"fixed\"): "
-              f"the disc carries T_c = {num(load.disc_torque / 1e3, '.2f')} N*m and its share "
+              f"the disc carries T_c = {num(load.disc_torque * NM_PER_NMM, '.2f')} N*m and its share "
               f"{num(share, '.4f')} of the output torque sets the band, the stiffness and the transmission error."
               if fixed else
               "The one-disc figures of the sections above use the computed split ([load] torque_split = "
               f"\"computed\"): disc A's clockwise share {num(share, '.4f')} of T, i.e. "
-              f"{num(load.disc_torque / 1e3, '.2f')} N*m on the disc.")
+              f"{num(load.disc_torque * NM_PER_NMM, '.2f')} N*m on the disc.")
     return [
         ("h", 2, "Two discs, one reducer"),
         ("p", "The stage has two discs on the same pins and crankshafts, disc A at crank phase psi and disc B at "

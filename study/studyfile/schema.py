@@ -32,7 +32,7 @@ from pathlib import Path
 from typing import Any, Collection, Iterable, Mapping
 
 from topomod.inference.options import InferenceOptions
-from topomod.model.stage import (APPROACH_NAMES, CLEARANCE_MODEL_NAMES, HERTZ_NAMES, TORQUE_SPLIT_NAMES,
+from topomod.model.stage import (APPROACH_NAMES, CLEARANCE_MODEL_NAMES, HERTZ_NAMES, FIXED_SPLIT, TORQUE_SPLIT_NAMES,
                                  LoadCase, StageOptions)
 from topomod.model.errors import ModelInputError
 from topomod.model.params import K1_DEFINITIONS, PARTS, Gear, Material, Modification, Relief
@@ -659,7 +659,7 @@ def _load(data: bytes, name: str, path: Path | None, fname: str, overrides: Iter
         _fail(str(exc))
     study = Study(name=name, path=path, source_sha256=hashlib.sha256(data).hexdigest(), document=document,
                   overrides=overrides, title=values["study"]["title"] or name, **parts)
-    if study.load.torque_split != "fixed":  # the model only then: a refusal above imports none of it
+    if study.load.torque_split != FIXED_SPLIT:  # the model only then: a refusal above imports none of it
         from topomod.study.nominal.reducer import resolve_split
 
         study = resolve_split(study)

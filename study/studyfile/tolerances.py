@@ -36,7 +36,8 @@ import numpy as np
 
 from topomod.model.errors import ModelInputError
 from topomod.model.stage import SENSE_NAMES, SENSE_SUFFIXES
-from topomod.model.units import ARCMIN_PER_RAD, ARCSEC_PER_RAD, NM_PER_NMM, RAD_PER_ARCMIN, RAD_PER_ARCSEC, RAD_PER_DEG
+from topomod.model.units import (ARCMIN_PER_RAD, ARCSEC_PER_RAD, NM_PER_ARCMIN_PER_NMM_PER_RAD, RAD_PER_ARCMIN,
+                                 RAD_PER_ARCSEC, RAD_PER_DEG)
 from topomod.study.tolerance.errors import ERRORS, RELIEF_ERRORS, ToleranceModel
 
 __all__ = ["UNITS", "MAX_ERROR", "MC_OUTPUTS", "SENSED_OUTPUTS", "REQUIREMENT_OUTPUTS", "TORQUE_SENSES", "Tolerance",
@@ -63,7 +64,6 @@ MAX_ERROR = {"length": 1.0, "angle": RAD_PER_DEG, "per_rad": 100.0}
 #: The torque senses a requirement may read (``torque_sense``), the first the default: the worse of the two.
 TORQUE_SENSES = ("worse", *SENSE_NAMES)
 
-_N_MM_PER_RAD_TO_NM_PER_ARCMIN = NM_PER_NMM * RAD_PER_ARCMIN  # a torsional stiffness at the edge
 
 
 #: Outputs of one value per torque sense: (JSON name stem, unit suffix, reduction over crank phases, key of
@@ -72,7 +72,7 @@ _PER_SENSE = (("teeth_in_contact", "", "min", "teeth_in_contact", 1.0),
               ("max_contact_force", "_N", "max", "max_contact_force", 1.0),
               ("max_pin_force", "_N", "max", "max_pin_force", 1.0),
               ("max_contact_stress", "_MPa", "max", "max_contact_stress", 1.0),
-              ("torsional_stiffness", "_Nm_per_arcmin", "min", "torsional_stiffness", _N_MM_PER_RAD_TO_NM_PER_ARCMIN),
+              ("torsional_stiffness", "_Nm_per_arcmin", "min", "torsional_stiffness", NM_PER_ARCMIN_PER_NMM_PER_RAD),
               # 'ptp': the peak-to-peak over the K phases of the loaded output angle (the transmission error at T_c)
               ("transmission_error", "_arcsec", "ptp", "output_angle", ARCSEC_PER_RAD))
 
