@@ -48,7 +48,8 @@ TOLERANCE = {
     "clearance_model": "consistent", "interval": "wilson 95%",
     "interference": {"p": 0.0, "interval": [0.0, 0.00745]},
     "requirements": {"backlash_arcmin": {"sense": "max", "limit": 2.8, "p": 0.052734, "interval": [0.03649, 0.075643]},
-                     "teeth_in_contact": {"sense": "min", "limit": 5, "p": 0.021484, "interval": [0.01204, 0.03806]}},
+                     "teeth_in_contact": {"sense": "min", "limit": 5, "p": 0.021484, "interval": [0.01204, 0.03806],
+                                          "torque_sense": "clockwise"}},
     "any_violation": {"p": 0.087891, "interval": [0.06633, 0.115594]},
     "as_ground": {"path": "reports/seed/fit/fit.json", "sha256": "0123456789abcdef" * 4, "status": "converged",
                   "posterior_rows": 4096, "group": "as-ground modification",
@@ -143,7 +144,7 @@ def test_golden_lines_hold_the_records_numbers():
     assert "    3    27.000  null     61.20" in lines  # a null is not padded to its column (as before the move)
     assert "  INTERFERENCE: the disc does not fit (negative dead band); no load results" in lines
     assert "  WARNING: an iterative solver did not converge" in lines
-    assert "  teeth_in_contact min 5: p = 0.02148  [0.01204, 0.03806]" in lines
+    assert "  teeth_in_contact min 5 (clockwise sense): p = 0.02148  [0.01204, 0.03806]" in lines
     assert ("study seed: 1024 samples (1000 requested, rounded up to a power of two) x 8 crank phases (qmc, "
             "consistent clearance), interval wilson 95%") in lines
     assert "  max_contact_force_N             2031     706.5         -      1914      4033" in lines  # 2+26, 10 each
