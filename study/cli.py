@@ -125,6 +125,8 @@ def _with_tolerances(args):
 
 
 def cmd_tolerance(args) -> int:
+    if args.discs is not None:  # the study key, validated there (one line, exit 2)
+        args.overrides = [*args.overrides, f"monte_carlo.discs={args.discs}"]
     study = _with_tolerances(args)  # a bad study is refused before the Monte Carlo imports (scipy.stats: ~1.5 s)
     mc = study.monte_carlo
     check_design_limits(study, qmc=args.qmc or mc.method == "qmc", sobol=not args.no_sobol, command="tolerance")
@@ -411,6 +413,8 @@ def _setup_tolerance(p):
     p.add_argument("--sobol-samples", type=_study_size("--sobol-samples", "monte_carlo", "sobol_samples"),
                    default=None, help="rows of the Sobol-index design, a power of two >= 16")
     p.add_argument("--no-sobol", action="store_true", help="skip the Sobol indices")
+    p.add_argument("--discs", default=None, metavar="1|2",
+                   help="discs per sample: 1 at [load] disc_share, 2 the two-disc unit (default [monte_carlo] discs)")
     p.add_argument("--stop-halfwidth", type=_halfwidth, default=None,
                    help="stop once the 95 %% interval of P(any violation) is narrower than +-H")
     _add_modification_from(p)

@@ -203,7 +203,7 @@ def load_as_ground(path, *, modification, study_document: dict, where: str) -> A
     return result
 
 
-def attach_as_ground(tolerances, as_ground: AsGround, *, pins: int, teeth: int, where: str):
+def attach_as_ground(tolerances, as_ground: AsGround, *, pins: int, teeth: int, where: str, discs: int = 1):
     """The tolerance model ``tolerances`` (None: a study without [tolerances]) that also draws ``as_ground``.
 
     A study that gives tolerances of the rotation, the clearances or the exponent is refused: the posterior
@@ -212,7 +212,7 @@ def attach_as_ground(tolerances, as_ground: AsGround, *, pins: int, teeth: int, 
     from topomod.study.tolerance.errors import ToleranceModel
 
     if tolerances is None:
-        return ToleranceModel((), pins, teeth, as_ground=as_ground)
+        return ToleranceModel((), pins, teeth, as_ground=as_ground, discs=discs)
     both = [t.name for t in tolerances.tolerances if t.name in _REPLACES]
     if both:
         _fail(where, f"the study also has [tolerances.{both[0]}]; the fit's posterior replaces the as-ground "
@@ -226,4 +226,5 @@ def with_as_ground(study, path, *, where: str):
     any that the study key named)."""
     as_ground = load_as_ground(path, modification=study.modification, study_document=study.document, where=where)
     return dataclasses.replace(study, tolerances=attach_as_ground(study.tolerances, as_ground, pins=study.gear.pins,
-                                                                  teeth=study.gear.teeth, where=where))
+                                                                  teeth=study.gear.teeth, where=where,
+                                                                  discs=study.monte_carlo.discs))

@@ -194,6 +194,8 @@ SCHEMA: dict[str, Table] = {
         Key("seed", "int", 0, Range(0, None, lo_open=False), field="seed"),
         Key("clearance_model", "str", "consistent", choices={"consistent": None, "exact": None},
             field="clearance_model"),
+        # discs per sample (topomod.study.tolerance.errors.DISCS): one at the disc share, or the two-disc unit
+        Key("discs", "int", 1, Range(1, 2, lo_open=False, hi_open=False), field="discs"),
         # the as-ground modification from a fit's posterior (study/studyfile/asground.py), relative to the study
         Key("modification_from", "str", None, field="modification_from",
             allowed="the path of a fit.json of `topomod fit`, relative to the study file"),
@@ -271,6 +273,8 @@ class MonteCarloOptions:
     stop_halfwidth: float | None
     seed: int
     clearance_model: str
+    discs: int = 1
+    """1: one disc at [load] disc_share (stage_outputs); 2: the two-disc unit (model/reducer.py unit_outputs)."""
     modification_from: str | None = None
     """The fit file of the as-ground modification as the study names it (resolved: Study.tolerances.as_ground)."""
 
@@ -515,7 +519,7 @@ def _build_extensions(document: dict, values: dict, parts: dict, fname: str, bas
         path = base / given if base is not None and not Path(given).is_absolute() else Path(given)
         as_ground = load_as_ground(path, modification=parts["modification"], study_document=document, where=where)
         tolerances = attach_as_ground(tolerances, as_ground, pins=parts["gear"].pins, teeth=parts["gear"].teeth,
-                                      where=where)
+                                      where=where, discs=parts["monte_carlo"].discs)
     return dict(tolerances=tolerances, requirements=requirements, allocation=allocation,
                 inference=_inference(document, values, fname, base))
 

@@ -354,7 +354,8 @@ def parse_tolerances(raw_tolerances, raw_correlations, study_parts: dict, where:
         pairs.append((a.name, b.name, float(rho)))
     limits = {t.name: _max_scale(t, nominal.get(t.name), ERRORS[t.name][4]) for t in tols}
     model = ToleranceModel(tols, gear.pins, gear.teeth, tuple(pairs),
-                           {k: v for k, v in limits.items() if math.isfinite(v)})
+                           {k: v for k, v in limits.items() if math.isfinite(v)},
+                           discs=study_parts["monte_carlo"].discs)
     for label, members in model.groups:
         if len(members) > 1:
             corr = np.eye(len(members))

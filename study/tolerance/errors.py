@@ -25,7 +25,7 @@ from topomod.study.studyfile.asground import GROUP as ASGROUND_GROUP, NAME as AS
 if TYPE_CHECKING:  # the parsed entries; the study file imports this module, not the other way
     from topomod.study.studyfile.tolerances import Tolerance
 
-__all__ = ["ERRORS", "RELIEF_ERRORS", "ToleranceModel"]
+__all__ = ["ERRORS", "RELIEF_ERRORS", "SHARED_ERRORS", "DISCS", "ToleranceModel"]
 
 #: Errors by name: (kind of unit, allowed `per`, default `per`, components, bounds of the nominal + value).
 ERRORS = {
@@ -50,6 +50,18 @@ ERRORS = {
 #: The errors of the relief: those named as a field of topomod.model.params.Relief, in ERRORS order.
 RELIEF_ERRORS = tuple(name for name in ERRORS if name in {f.name for f in dataclasses.fields(Relief)})
 
+#: Discs per Monte Carlo sample (``[monte_carlo] discs``): 1, one disc at the fixed disc share
+#: (topomod.model.evaluate.stage_outputs); 2, the two-disc unit (topomod.model.reducer.unit_outputs).
+DISCS = (1, 2)
+
+#: The errors of the unit that both discs see (two discs): one pin set and one housing, and the one crank-bearing
+#: play that topomod.model.reducer takes for both discs.  Every other error is each disc's own.
+SHARED_ERRORS = ("pin_radius", "pin_radial_position", "pin_angular_position", "housing_offset",
+                 "crank_bearing_clearance")
+
+#: The fields of topomod.model.deviations.Deviations that the shared errors set (disc B takes disc A's).
+_SHARED_FIELDS = ("pin_radius", "pin_radial", "pin_angular", "housing_offset_x", "housing_offset_y")
+
 
 @dataclass(frozen=True)
 class ToleranceModel:
@@ -66,6 +78,9 @@ class ToleranceModel:
     as_ground: object = None
     """topomod.study.studyfile.asground.AsGround: posterior rows that replace the nominal modification in every
     sample (one uniform column, the last, picks the row), or None."""
+    discs: int = 1
+    """Discs per sample (:data:`DISCS`).  With 2, a sample's row of uniforms is disc A's :attr:`layout` followed by
+    disc B's own errors (:attr:`layout_b`: every error but :data:`SHARED_ERRORS`, and the as-ground row)."""
 
     def columns(self, tol: Tolerance) -> int:
         """Number of uniform draws one sample needs for this error."""
@@ -95,8 +110,41 @@ class ToleranceModel:
         return out
 
     @property
-    def dimension(self) -> int:
+    def disc_dimension(self) -> int:
+        """Uniforms of one disc (disc A): the columns of :attr:`layout`."""
         return sum(self.columns(t) for t in self.tolerances) + (self.as_ground is not None)
+
+    @property
+    def dimension(self) -> int:
+        """Uniforms per sample: disc A's, and with two discs disc B's own (:attr:`layout_b`)."""
+        return self.disc_dimension + sum(s.stop - s.start for s in self.layout_b.values())
+
+    @property
+    def layout_b(self) -> dict:
+        """name -> slice of disc B's own draw columns, after disc A's (empty with one disc); the shared errors
+        (:data:`SHARED_ERRORS`) have none: disc B sees disc A's."""
+        if self.discs == 1:
+            return {}
+        out, start = {}, self.disc_dimension
+        for name, cols in self.layout.items():
+            if name not in SHARED_ERRORS:
+                out[name] = slice(start, start + cols.stop - cols.start)
+                start += cols.stop - cols.start
+        return out
+
+    def draw_columns(self, name: str) -> np.ndarray:
+        """Every draw column of the error ``name``: disc A's and, with two discs, disc B's own (a Sobol group and
+        the allocation's width cover the error of both discs)."""
+        return np.concatenate([np.arange(s.start, s.stop) for s in (self.layout.get(name), self.layout_b.get(name))
+                               if s is not None])
+
+    def draws_b(self, u: np.ndarray) -> np.ndarray:
+        """Disc B's row of uniforms in disc A's :attr:`layout` (its own columns; the shared ones disc A's)."""
+        layout = self.layout
+        out = np.array(u[:, :self.disc_dimension], float)
+        for name, cols in self.layout_b.items():
+            out[:, layout[name]] = u[:, cols]
+        return out
 
     @property
     def groups(self) -> list:
@@ -193,3 +241,13 @@ class ToleranceModel:
         clearance = study.load.crank_bearing_clearance + (v["crank_bearing_clearance"][:, 0]
                                                           if "crank_bearing_clearance" in v else np.zeros(n))
         return dev, as_ground, clearance
+
+    def disc_errors(self, u: np.ndarray, study, scales=None):
+        """Model inputs of both discs for draws ``u`` ``(n, D)`` of a two-disc model: (Deviations of disc A, its
+        Modification, Deviations of disc B, its Modification, crank-bearing clearance).  Disc B's errors come from
+        :meth:`draws_b` with the same widths ``scales``; its pin and housing errors are disc A's (also where a
+        correlation with an error of its own would mix them)."""
+        dev_a, mod_a, clearance = self.errors(u, study, scales)
+        dev_b, mod_b, _ = self.errors(self.draws_b(u), study, scales)
+        dev_b = dataclasses.replace(dev_b, **{name: getattr(dev_a, name) for name in _SHARED_FIELDS})
+        return dev_a, mod_a, dev_b, mod_b, clearance

@@ -5,7 +5,9 @@ dependent on the number of workers).  Chunk ``i`` of a plain Monte Carlo run dra
 from its own stream, child ``i`` of the run's named stream (``monte_carlo``, or
 ``allocation_verification``: :mod:`topomod.streams`); chunk ``i`` of a quasi Monte
 Carlo run is the segment ``[i*CHUNK, (i+1)*CHUNK)`` of one Sobol sequence scrambled
-by its stream (``quasi_monte_carlo`` or ``allocation_draws``; ``fast_forward``).  Each sample is evaluated at K crank phases
+by its stream (``quasi_monte_carlo`` or ``allocation_draws``; ``fast_forward``).  With ``[monte_carlo] discs = 2`` a sample is the
+two-disc unit (:func:`unit_rows`): its row of uniforms holds disc B's own errors after disc A's
+(ToleranceModel.layout_b), from the same chunk stream.  Each sample is evaluated at K crank phases
 psi_k = (2 pi/z_p)(floor(k N/K) + (k + 1/2)/K), N = z_p over one crank turn or
 z_p*z_c over one output turn when tooth errors are on, and keeps its worst case.
 """
@@ -88,7 +90,11 @@ def draws(spec: ChunkSpec, index: int) -> np.ndarray:
             engine.fast_forward(index * CHUNK)
         return engine.random(n)
     rng = np.random.default_rng(streams.child(streams.stream(spec.seed, spec.random_stream), index))
-    return rng.random((n, tol.dimension))
+    first = rng.random((n, tol.disc_dimension))
+    if tol.dimension == tol.disc_dimension:
+        return first
+    # two discs: disc B's own block after disc A's, from the same stream (disc A draws what one disc would)
+    return np.concatenate([first, rng.random((n, tol.dimension - tol.disc_dimension))], axis=1)
 
 
 def model_for(study, requested=None) -> str:
@@ -105,17 +111,10 @@ def evaluate_draws(study, u: np.ndarray, phases: np.ndarray, scales=None, cleara
     errors need sample it only coarsely (a lower bound; 0 at K = 1; docs/tolerance.md section 2).  Interference at any phase makes
     the sample interfering: its load outputs are NaN.
     """
-    tol = study.tolerances
-    dev, mod, crank_clearance = tol.errors(u, study, scales)
     n, k = u.shape[0], phases.size
     rows = np.repeat(np.arange(n), k)
-    out = stage_outputs(
-        take_rows(study.gear, rows, n), study.material, take_rows(mod, rows, n),
-        deviations=take_rows(dev, rows, n), phase=np.tile(phases, n),
-        rated_output_torque=study.load.rated_output_torque, disc_share=study.load.disc_share,
-        **stage_arguments(study.load, study.options,
-                          crank_bearing_clearance=np.repeat(np.broadcast_to(crank_clearance, (n,)), k),
-                          clearance_model=model_for(study, clearance_model)))
+    out = (unit_rows if study.tolerances.discs == 2 else stage_rows)(study, u, rows, np.tile(phases, n), scales,
+                                                                      model_for(study, clearance_model))
     result = {}
     interference = out["interference"].reshape(n, k).any(axis=1)
     for name, (worst, key, factor) in MC_OUTPUTS.items():
@@ -131,6 +130,39 @@ def evaluate_draws(study, u: np.ndarray, phases: np.ndarray, scales=None, cleara
     result["interference"] = interference
     result["converged"] = out["converged"].reshape(n, k).all(axis=1)
     return result
+
+
+def stage_rows(study, u: np.ndarray, rows: np.ndarray, phase: np.ndarray, scales, clearance_model: str) -> dict:
+    """One disc at the study's disc share: topomod.model.evaluate.stage_outputs on the (sample, phase) rows ``rows``
+    of the draws ``u`` ``(n, D)``."""
+    n = u.shape[0]
+    dev, mod, crank_clearance = study.tolerances.errors(u, study, scales)
+    return stage_outputs(
+        take_rows(study.gear, rows, n), study.material, take_rows(mod, rows, n),
+        deviations=take_rows(dev, rows, n), phase=phase,
+        rated_output_torque=study.load.rated_output_torque, disc_share=study.load.disc_share,
+        **stage_arguments(study.load, study.options,
+                          crank_bearing_clearance=np.broadcast_to(crank_clearance, (n,))[rows],
+                          clearance_model=clearance_model))
+
+
+def unit_rows(study, u: np.ndarray, rows: np.ndarray, phase: np.ndarray, scales, clearance_model: str) -> dict:
+    """The two-disc unit (``[monte_carlo] discs = 2``): topomod.model.reducer.unit_outputs on the (sample, phase)
+    rows, disc A at each phase and disc B at phase + pi, each with its own errors (ToleranceModel.disc_errors) on
+    the shared pins, the output torque T_c/disc_share split between them as the model computes it."""
+    from topomod.model.reducer import unit_outputs  # scipy's elementwise root finder: only for two discs
+
+    n = u.shape[0]
+    dev_a, mod_a, dev_b, mod_b, crank_clearance = study.tolerances.disc_errors(u, study, scales)
+    load, options = study.load, study.options
+    return unit_outputs(
+        take_rows(study.gear, rows, n), study.material, take_rows(mod_a, rows, n),
+        modification_b=take_rows(mod_b, rows, n), deviations=take_rows(dev_a, rows, n),
+        deviations_b=take_rows(dev_b, rows, n), phase=phase, output_torque=load.output_torque,
+        rated_output_torque=load.rated_output_torque, band=options.lost_motion_band,
+        crank_bearing_clearance=np.broadcast_to(crank_clearance, (n,))[rows],
+        crank_circle_radius=load.crank_circle_radius, clearance_model=clearance_model, hertz=options.hertz,
+        approach=options.approach)
 
 
 def take_rows(obj, rows: np.ndarray, n: int):

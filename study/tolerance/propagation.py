@@ -116,7 +116,7 @@ def run_tolerance(study, *, samples: int, method: str = "mc", phases: int = 8, s
         "samples": record["samples"], "stopped_early": stopped_at is not None,
         "stop_halfwidth": stop_halfwidth, "phases": phases, "phases_deg": [float(np.degrees(p)) for p in psi],
         "phase_span": "output turn" if tooth else "crank turn", "chunk": CHUNK,
-        "clearance_model": model_for(study, clearance_model), "executor": repr(executor),
+        "clearance_model": model_for(study, clearance_model), "discs": tol.discs, "executor": repr(executor),
         "interval": f"{record['interval_method']} {record['confidence']:.0%}",
         "outputs": outputs, "requirements": requirements, "any_violation": violations["any"],
         "interference": violations["interference"], "not_converged": not_converged,
@@ -153,7 +153,9 @@ def as_ground_record(as_ground, summary: dict) -> dict:
 def _groups_columns(study, values: bool = False):
     """(group, columns) of the uniform draws, or with ``values`` of the error values (the regression's inputs)."""
     tol = study.tolerances
-    layout = tol.value_layout if values else tol.layout
+    if not values:  # with two discs a group holds its errors' columns of both discs (ToleranceModel.draw_columns)
+        return [(label, np.concatenate([tol.draw_columns(m) for m in members])) for label, members in tol.groups]
+    layout = tol.value_layout  # disc A's error values (two discs: the regression reads disc A's, docs/tolerance.md)
     return [(label, np.concatenate([np.arange(layout[m].start, layout[m].stop) for m in members]))
             for label, members in tol.groups]
 
