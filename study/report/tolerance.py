@@ -136,6 +136,11 @@ def _settings_blocks(rec) -> list:
         ["chunk size", f"{s['chunk']} samples"],
         ["executor", s["executor"]],
         ["stopping rule", stop]]
+    if s.get("discs", 1) == 2:  # the one-disc row is left out: the seed study's report stays as it was
+        rows.append(["discs per sample", "two discs ([monte_carlo] discs = 2): disc A at psi_k and disc B at "
+                                         "psi_k + pi on the shared pins, each with its own profile, pitch and "
+                                         "modification errors; the output torque split between them as computed "
+                                         "(model/reducer.py)"])
     if "sobol_samples" in s:
         groups = len(st.tolerances.groups)
         rows.append(["Sobol design", f"{s['sobol_samples']} rows of a scrambled Sobol pick-freeze design, "

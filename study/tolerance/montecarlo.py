@@ -5,9 +5,10 @@ dependent on the number of workers).  Chunk ``i`` of a plain Monte Carlo run dra
 from its own stream, child ``i`` of the run's named stream (``monte_carlo``, or
 ``allocation_verification``: :mod:`topomod.streams`); chunk ``i`` of a quasi Monte
 Carlo run is the segment ``[i*CHUNK, (i+1)*CHUNK)`` of one Sobol sequence scrambled
-by its stream (``quasi_monte_carlo`` or ``allocation_draws``; ``fast_forward``).  With ``[monte_carlo] discs = 2`` a sample is the
-two-disc unit (:func:`unit_rows`): its row of uniforms holds disc B's own errors after disc A's
-(ToleranceModel.layout_b), from the same chunk stream.  Each sample is evaluated at K crank phases
+by its stream (``quasi_monte_carlo`` or ``allocation_draws``; ``fast_forward``).  With
+``[monte_carlo] discs = 2`` a sample is the two-disc unit (:func:`unit_rows`): its row of uniforms holds disc
+B's own errors after disc A's (ToleranceModel.layout_b), from the same chunk stream.  Each sample is evaluated
+at K crank phases
 psi_k = (2 pi/z_p)(floor(k N/K) + (k + 1/2)/K), N = z_p over one crank turn or
 z_p*z_c over one output turn when tooth errors are on, and keeps its worst case.
 """
