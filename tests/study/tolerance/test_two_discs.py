@@ -15,6 +15,7 @@ from __future__ import annotations
 import math
 import re
 from pathlib import Path
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
@@ -22,6 +23,7 @@ import pytest
 from topomod import streams
 from topomod.model.reducer import unit_outputs
 from topomod.study.cli import main
+from topomod.study.report.tolerance import _settings_blocks
 from topomod.study.studyfile.schema import load_study, load_study_text
 from topomod.study.studyfile.tolerances import SENSED_OUTPUTS
 from topomod.study.tolerance.executors import InProcess, Processes
@@ -160,11 +162,35 @@ def test_the_two_disc_run_is_reproducible_and_the_same_with_one_or_two_workers(s
     b = run_tolerance(seed_two, executor=InProcess(), **kwargs).summary
     with Processes(2) as ex:
         c = run_tolerance(seed_two, executor=ex, **kwargs).summary
-    for s in (a, b, c):
+    one = run_tolerance(load_study(SEED), executor=InProcess(), **kwargs).summary
+    # the report's settings table says so (and only then: the one-disc report is unchanged)
+    for summary, study, expected in ((a, seed_two, 1), (one, load_study(SEED), 0)):
+        record = SimpleNamespace(study=study, tolerance=SimpleNamespace(summary=summary), tolerance_qmc=None)
+        rows = next(b for b in _settings_blocks(record) if b[0] == "table")[2]
+        assert sum(row[0] == "discs per sample" and "two discs" in row[1] for row in rows) == expected
+    for s in (a, b, c, one):
         s.pop("executor")
     assert a == b == c and a["discs"] == 2
-    one = run_tolerance(load_study(SEED), executor=InProcess(), **kwargs).summary
     assert one["discs"] == 1 and one["outputs"] != a["outputs"]
+
+
+def test_the_widths_scale_both_discs():
+    """Every width at 0 (the allocation's centre design) puts disc B at the centre too: then the seed's two discs
+    are identical and mirror each other, and the unit at disc_share 0.5 is the one-disc run, whatever the draws."""
+    one = load_study(SEED, ["load.disc_share=0.5"])
+    two = load_study(SEED, ["load.disc_share=0.5", "monte_carlo.discs=2"])
+    zero = {t.name: 0.0 for t in one.tolerances.tolerances}
+    u = np.random.default_rng(3).random((6, two.tolerances.dimension))
+    psi = crank_phases(one.gear.pins, one.gear.teeth, 2, True)
+    a = evaluate_draws(one, u[:, :one.tolerances.dimension], psi, zero)
+    b = evaluate_draws(two, u, psi, zero)
+    for name in ("backlash_arcmin", "lost_motion_arcmin", "max_contact_stress_MPa", "transmission_error_arcsec"):
+        np.testing.assert_allclose(b[name], a[name], rtol=1e-9, atol=1e-9 if name.startswith("trans") else 0,
+                                   err_msg=name)
+    widths = dict(zero, profile_size=1.0)  # disc B's own profile size at its width: the unit is no longer one disc
+    c = evaluate_draws(two, u, psi, widths)
+    assert np.all(np.abs(c["lost_motion_arcmin"] / evaluate_draws(one, u[:, :one.tolerances.dimension], psi,
+                                                                  widths)["lost_motion_arcmin"] - 1) > 1e-6)
 
 
 @pytest.mark.slow
