@@ -7,11 +7,11 @@ set seen by both discs (disc B takes disc A's pin radius, radial and angular pos
 eccentricity, crank phase, profile size and shift and tooth pitch errors and the as-ground modification are each
 disc's own.  Each sample at a uniform crank phase, `consistent` clearance.  Prints the CPU time
 (time.process_time) of
-  1. model.evaluate.stage_outputs for disc A (one disc at the study's T_c and band torque; the Monte Carlo today);
+  1. model.evaluate.stage_outputs for disc A (one disc at the study's T_c and band torque; the one-disc Monte Carlo);
   2. model.reducer.evaluate_reducer for the two discs (split at T_c/disc_share, at the band and over the stiffness
      range, both senses);
   3. model.reducer.unit_outputs (the same and each disc's load distribution at its torque, both senses: what a
-     two-disc Monte Carlo would call);
+     two-disc Monte Carlo calls: ``topomod tolerance --discs 2``, study/tolerance/montecarlo.py unit_rows);
 their ratio, and the percentiles of the share of disc A and of the heavier disc at T_c/disc_share.
 
 Run: ``.venv/bin/python benchmarks/two_discs.py``.  The load kernel's first call compiles it (a warm-up call here).
