@@ -77,7 +77,8 @@ def format_tolerance(s: dict) -> str:
     rounded = (f" ({s['samples_requested']} requested, rounded up to a power of two)"
                if s["method"] == "qmc" and s["samples"] != s["samples_requested"] else "")
     lines = [f"study {s['study']}: {s['samples']} samples{rounded} x {s['phases']} crank phases ({s['method']}, "
-             f"{s['clearance_model']} clearance), interval {s['interval']}",
+             f"{s['clearance_model']} clearance{', two discs' if s.get('discs', 1) == 2 else ''}), "
+             f"interval {s['interval']}",
              f"  interference  p = {s['interference']['p']:.5f}  {format_interval(s['interference'])}"]
     for name, r in s["requirements"].items():
         sense = f" ({r['torque_sense']} sense)" if r.get("torque_sense") else ""

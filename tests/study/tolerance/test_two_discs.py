@@ -23,6 +23,7 @@ import pytest
 from topomod import streams
 from topomod.model.reducer import unit_outputs
 from topomod.study.cli import main
+from topomod.study.report.text import format_tolerance
 from topomod.study.report.tolerance import _settings_blocks
 from topomod.study.studyfile.schema import load_study, load_study_text
 from topomod.study.studyfile.tolerances import SENSED_OUTPUTS
@@ -168,6 +169,7 @@ def test_the_two_disc_run_is_reproducible_and_the_same_with_one_or_two_workers(s
         record = SimpleNamespace(study=study, tolerance=SimpleNamespace(summary=summary), tolerance_qmc=None)
         rows = next(b for b in _settings_blocks(record) if b[0] == "table")[2]
         assert sum(row[0] == "discs per sample" and "two discs" in row[1] for row in rows) == expected
+        assert ("two discs" in format_tolerance(summary).splitlines()[0]) == bool(expected)
     for s in (a, b, c, one):
         s.pop("executor")
     assert a == b == c and a["discs"] == 2
