@@ -45,17 +45,15 @@ from .batch import batch_shape, batch_size, chunked, take
 from .deviations import Deviations
 from .errors import ModelInputError
 from .evaluate import OUTPUTS, STIFFNESS_RANGE, flank_load, flank_windup
-from .stage import SENSE_SUFFIXES
+from .stage import APPROACH_NAMES, EXACT, HERTZ_NAMES, SENSE_SUFFIXES, SENSES
 from .params import Gear, Material, Modification
 from .takeup import INTERFERENCE_TOL, Clearance
 from .transmission import (PHASES_PER_MESH, TransmissionError, _repeat, clearance_with_errors, fundamental_order,
                            period_name, period_phases)
 
-__all__ = ["SENSES", "SHARE_TOL", "Split", "disc_clearances", "split_torque", "ReducerResult", "evaluate_reducer",
+__all__ = ["SHARE_TOL", "Split", "disc_clearances", "split_torque", "ReducerResult", "evaluate_reducer",
            "UNIT_OUTPUTS", "unit_outputs", "unit_transmission_error"]
 
-#: The two senses of torque, in the order of every ``(..., 2)`` result: clockwise (+1), counterclockwise (-1).
-SENSES = (1, -1)
 
 #: Absolute tolerance of the share x = T_A/T of the root find [-] (the wind-up itself is solved to ~1e-12).
 SHARE_TOL = 1e-14
@@ -72,7 +70,7 @@ class Split:
     mismatch: np.ndarray
     """theta_A + beta_el,A(T_A) - (theta_B + beta_el,B(T_B)) where both discs carry load, else 0, ``(n,)`` [rad]."""
     converged: np.ndarray
-    """The root find converged (True where the split is at an end), ``(n,)``."""
+    """The root find and every wind-up solve in it converged (True where the split is at an end), ``(n,)``."""
 
     @property
     def share(self) -> np.ndarray:
@@ -87,13 +85,16 @@ def disc_clearances(gear: Gear, mods: tuple, phase, deviations: tuple, model: st
                  for mod, dev, shift in zip(mods, deviations, (0.0, np.pi), strict=True))
 
 
-def _windup(gear, material, clr, torque, rows, sense, options) -> np.ndarray:
-    """Wind-up of one disc at ``torque`` ``(m,)`` for the flat samples ``rows`` ``(m,)``, 0 where torque is 0 [rad]."""
+def _windup(gear, material, clr, torque, rows, sense, options, solved) -> np.ndarray:
+    """Wind-up of one disc at ``torque`` ``(m,)`` for the flat samples ``rows`` ``(m,)``, 0 where torque is 0 [rad];
+    a load solve that does not converge clears its sample's entry of ``solved`` ``(n,)``."""
     out = np.zeros(torque.shape)
     loaded = torque > 0
     if loaded.any():
         r = rows[loaded]
-        out[loaded] = flank_windup(take(gear, r), take(material, r), take(clr, r), torque[loaded], sense, **options)
+        out[loaded], ok = flank_windup(take(gear, r), take(material, r), take(clr, r), torque[loaded], sense,
+                                       **options, with_converged=True)
+        np.logical_and.at(solved, r, np.asarray(ok, bool))
     return out
 
 
@@ -110,7 +111,8 @@ def split_torque(gear: Gear, material: Material, clearances: tuple, output_torqu
     rows = np.arange(n)
     bad = clearances[0].interference | clearances[1].interference
     ok = rows[~bad]
-    wind = lambda d, t, r: _windup(gear, material, clearances[d], t, r, sense, options)
+    solved = np.ones(n, bool)  # every wind-up solve of the sample converged
+    wind = lambda d, t, r: _windup(gear, material, clearances[d], t, r, sense, options, solved)
     share = np.full(n, np.nan)
     converged = ~bad
     full = np.zeros((2, n))
@@ -145,7 +147,7 @@ def split_torque(gear: Gear, material: Material, clearances: tuple, output_torqu
     carries = parts > 0
     angle = np.where(carries[:, 0], angles[0], angles[1])
     mismatch = np.where(carries.all(axis=-1), angles[0] - angles[1], np.where(bad, np.nan, 0.0))
-    return Split(torque=parts, angle=angle, mismatch=mismatch, converged=converged)
+    return Split(torque=parts, angle=angle, mismatch=mismatch, converged=converged & solved)
 
 
 @dataclass(frozen=True)
@@ -198,8 +200,8 @@ class ReducerResult:
 def evaluate_reducer(gear: Gear, material: Material, modification: Modification, *, output_torque,
                      rated_output_torque, band, modification_b: Modification | None = None,
                      deviations: Deviations | None = None, deviations_b: Deviations | None = None, phase=0.0,
-                     crank_bearing_clearance=0.0, crank_circle_radius=None, clearance_model: str = "exact",
-                     hertz: str = "corrected", approach: str = "puttock-thwaite") -> ReducerResult:
+                     crank_bearing_clearance=0.0, crank_circle_radius=None, clearance_model: str = EXACT,
+                     hertz: str = HERTZ_NAMES[0], approach: str = APPROACH_NAMES[0]) -> ReducerResult:
     """The two-disc unit at crank phase ``phase`` (disc A; disc B at ``phase`` + pi).
 
     Parameters
@@ -309,7 +311,7 @@ def unit_outputs(gear: Gear, material: Material, modification: Modification, **k
     torque = flat(unit.disc_torque)                                  # (n, sense, disc)
     force, pin_force, stress = (np.zeros((n, 2, 2)) for _ in range(3))
     teeth = np.zeros((n, 2, 2))
-    options = dict(hertz=kwargs.get("hertz", "corrected"), approach=kwargs.get("approach", "puttock-thwaite"))
+    options = dict(hertz=kwargs.get("hertz", HERTZ_NAMES[0]), approach=kwargs.get("approach", APPROACH_NAMES[0]))
     rows = np.arange(n)
     for d, clr in enumerate(unit.clearance):
         for column, sense in enumerate(SENSES):
@@ -345,8 +347,8 @@ def unit_outputs(gear: Gear, material: Material, modification: Modification, **k
 def unit_transmission_error(gear: Gear, material: Material, modification: Modification, *, torques,
                             modification_b: Modification | None = None, deviations: Deviations | None = None,
                             deviations_b: Deviations | None = None, per_mesh: int = PHASES_PER_MESH,
-                            clearance_model: str = "exact", hertz: str = "corrected",
-                            approach: str = "puttock-thwaite") -> TransmissionError:
+                            clearance_model: str = EXACT, hertz: str = HERTZ_NAMES[0],
+                            approach: str = APPROACH_NAMES[0]) -> TransmissionError:
     """Transmission error of the two-disc unit at each output torque of ``torques`` (``(T,)``, > 0) [N*mm]: at each
     crank phase psi the common angle beta_s(psi, T) of :func:`split_torque` (disc A at psi, disc B at psi + pi),
     s*beta_s minus its mean over the period both discs' errors need (:mod:`topomod.model.transmission`).
@@ -395,9 +397,11 @@ def _unit_series(gear, material, mod_a, mod_b, dev_a, dev_b, *, phase, torque, c
     theta = np.minimum(clearances[0].free_angle, clearances[1].free_angle)
     bad = (clearances[0].interference | clearances[1].interference
            | ~(theta[:, 0] + theta[:, 1] >= -INTERFERENCE_TOL))
-    angle = np.stack([np.stack([split_torque(gear, material, clearances, np.full(n, t), s, hertz=hertz,
-                                             approach=approach).angle for s in SENSES], axis=-1) for t in torque],
-                     axis=-2)
+    splits = [[split_torque(gear, material, clearances, np.full(n, t), s, hertz=hertz, approach=approach)
+               for s in SENSES] for t in torque]
+    angle = np.stack([np.stack([sp.angle for sp in row], axis=-1) for row in splits], axis=-2)
     converged = clearances[0].converged & clearances[1].converged
+    for sp in (sp for row in splits for sp in row):  # every split solve too (NaN-masked where the unit interferes)
+        converged = converged & (sp.converged | bad)
     return {"takeup": theta, "angle": np.where(bad[:, None, None], np.nan, angle), "interference": bad,
             "converged": converged}

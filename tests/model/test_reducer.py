@@ -326,3 +326,24 @@ def test_invariant_balance_and_order(seed, spec_load, looser_um, fraction, phase
     curves = [DiscCurve(spec_load, c, 0, sense) for c in unit.clearance]
     assert sum(c.torque(float(split.angle[0])) for c in curves) == pytest.approx(torque, rel=REL)
     assert split.torque[0, 1] <= split.torque[0, 0] * (1 + 1e-12)
+
+
+def test_a_wind_up_that_does_not_converge_clears_the_units_flags(seed, monkeypatch):
+    """The split's wind-ups are load solves: one that reports no convergence (made to fail here by wrapping the
+    wind-up the reducer calls) makes the unit's converged False, in evaluate_reducer and in the transmission error
+    (which once kept the clearances' flags only).  Disc B 0.3 um looser, so both discs carry torque."""
+    import topomod.model.reducer as red
+
+    mod_b = dataclasses.replace(seed.topological, equidistant=0.3e-3)
+    assert bool(np.all(_unit(seed, mod_b).converged))
+    te_kw = dict(modification_b=mod_b, torques=(RATED,), clearance_model="consistent", **OPTS)
+    assert bool(np.all(unit_transmission_error(seed.gear, seed.material, seed.topological, **te_kw).converged))
+    real = red.flank_windup
+
+    def failing(*args, **kwargs):
+        windup, ok = real(*args, **kwargs)
+        return windup, np.zeros_like(np.asarray(ok, bool))
+
+    monkeypatch.setattr(red, "flank_windup", failing)
+    assert not np.any(_unit(seed, mod_b).converged)
+    assert not np.any(unit_transmission_error(seed.gear, seed.material, seed.topological, **te_kw).converged)
