@@ -19,7 +19,9 @@ already violated by the centre design (every error at the centre of its distribu
 -> 0: no allocation can meet it); for an infeasible result, one whose constraint is still above its
 target with every width at the lower bound (none within the bounds can), else the one furthest above
 its target at the least infeasible point; for a feasible one, the most nearly active constraint at the
-optimum (within :data:`ACTIVE_FRACTION` of its target).  ``binding_reason`` says which case applies,
+optimum (within :data:`ACTIVE_FRACTION` of its target).  When COBYLA saw no feasible point but the lower width
+bounds are feasible, its least infeasible point is narrowed by one common factor until every constraint holds
+(:func:`_narrowed`): the result is then feasible, a little dearer than COBYLA's point.  ``binding_reason`` says which case applies,
 ``active`` lists every requirement within that margin of (or above) its target at the chosen point.
 """
 
@@ -151,6 +153,24 @@ def _binding(reqs, targets, g, feasible, nominal_violated, at_lower):
     return reqs[int(np.argmax(g))].output, "active at the optimum", active
 
 
+#: Bisection steps of the common narrowing of an infeasible COBYLA point (:func:`_narrowed`).
+NARROWING_STEPS = 12
+
+
+def _narrowed(constraints, x: np.ndarray, lowest: float) -> np.ndarray:
+    """The least infeasible point ``x`` (log widths) with every width narrowed by one common factor, just enough
+    for every constraint to hold (bisection on the factor, :data:`NARROWING_STEPS` evaluations; the widths at
+    ``lowest`` are feasible, the caller has checked).  COBYLA on the integer teeth-in-contact constraint often ends
+    a fraction of a per cent outside the feasible set, with no feasible point seen: narrowing all widths together
+    keeps the proportions it found and lowers every violation probability."""
+    shifted = lambda t: np.maximum(x - t, lowest)
+    lo, hi = 0.0, float(np.max(x - lowest))  # infeasible at lo; at hi every width is at the lower bound
+    for _ in range(NARROWING_STEPS):
+        mid = 0.5 * (lo + hi)
+        lo, hi = (lo, mid) if np.all(constraints(shifted(mid)) <= 1e-4) else (mid, hi)
+    return shifted(hi)
+
+
 def allocate(study, *, seed: int = 0, executor=None, progress=None) -> AllocationResult:
     """Run the allocation of the study's ``[allocation]`` (see the module docstring).
 
@@ -216,9 +236,11 @@ def allocate(study, *, seed: int = 0, executor=None, progress=None) -> Allocatio
     else:
         x = min(points, key=lambda t: np.max(t[1]))[0]
         feasible = False
-    g, evaluations = constraints(x), len(cache)
     # infeasible: which requirement no width within the bounds can meet (one more evaluation, at the lower bounds)
     at_lower = None if feasible or nominal_violated else constraints(np.full(n, math.log(opts.lower)))
+    if not feasible and not nominal_violated and np.all(at_lower <= 1e-4):
+        x, feasible = _narrowed(constraints, x, math.log(opts.lower)), True
+    g, evaluations = constraints(x), len(cache)
     binding, reason, active = _binding(reqs, targets, g, feasible, nominal_violated, at_lower)
     scales = dict(zip(names, np.exp(x)))
     verify = int(opts.verify_factor * opts.samples)

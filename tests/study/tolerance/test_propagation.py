@@ -270,3 +270,31 @@ coefficient = 0.6
     r = np.corrcoef(v["eccentricity"][:, 0], v["crank_phase"][:, 0])[0, 1]
     assert r == pytest.approx(0.6, abs=4 / math.sqrt(n))
     assert [g for g, _ in study.tolerances.groups] == ["eccentricity+crank_phase"]
+
+
+def test_an_infeasible_cobyla_point_is_narrowed_by_one_common_factor_until_feasible():
+    """_narrowed: the widths keep their proportions (one common shift in log width, floored at the lower bound)
+    and end just inside the feasible set.  A monotone stand-in for the constraints (the violation probability
+    grows with every width): g(x) = sum(exp(2 x)) / 3 - 1, infeasible at x = (0.3, 0.1, -0.2)."""
+    from topomod.study.tolerance.allocation import NARROWING_STEPS, _narrowed
+
+    calls = []
+
+    def constraints(x):
+        calls.append(np.array(x))
+        return np.array([np.exp(2 * np.asarray(x)).sum() / 3 - 1.0])
+
+    x0, lowest = np.array([0.3, 0.1, -0.2]), math.log(0.25)
+    assert constraints(x0)[0] > 0
+    calls.clear()
+    x = _narrowed(constraints, x0, lowest)
+    assert len(calls) == NARROWING_STEPS
+    assert constraints(x)[0] <= 1e-4
+    shift = x0 - x
+    np.testing.assert_allclose(shift, shift[0], rtol=1e-12)  # one factor for every width
+    # just inside: the exact common shift t solves sum(exp(2 (x0 - t))) = 3
+    exact = 0.5 * math.log(np.exp(2 * x0).sum() / 3)
+    assert exact <= shift[0] <= exact + (x0.max() - lowest) / 2 ** NARROWING_STEPS * 1.0001
+    # a width that the shift would take below the lower bound stays at it
+    x = _narrowed(lambda v: np.array([np.exp(2 * v).sum() - 3.1]), np.array([0.5, lowest + 0.01, 0.0]), lowest)
+    assert x[1] == lowest and np.exp(2 * x).sum() - 3.1 <= 1e-4
