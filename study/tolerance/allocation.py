@@ -21,8 +21,8 @@ target with every width at the lower bound (none within the bounds can), else th
 its target at the least infeasible point; for a feasible one, the most nearly active constraint at the
 optimum (within :data:`ACTIVE_FRACTION` of its target).  When COBYLA saw no feasible point but the lower width
 bounds are feasible, its least infeasible point is narrowed by one common factor until every constraint holds
-(:func:`_narrowed`): the result is then feasible, a little dearer than COBYLA's point.  ``binding_reason`` says which case applies,
-``active`` lists every requirement within that margin of (or above) its target at the chosen point.
+(:func:`_narrowed`): the result is then feasible, a little dearer than COBYLA's point.  ``binding_reason`` says
+which case applies, ``active`` lists every requirement within that margin of (or above) its target at the chosen point.
 """
 
 from __future__ import annotations
