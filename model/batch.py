@@ -17,7 +17,7 @@ import math
 
 import numpy as np
 
-__all__ = ["CHUNK", "batch_shape", "batch_size", "column", "flatten", "take", "concat", "chunked"]
+__all__ = ["CHUNK", "batch_shape", "batch_size", "column", "flatten", "take", "take_rows", "concat", "chunked"]
 
 #: Samples per chunk of the batched entries (about 1 MB per per-pin array).
 CHUNK = 2048
@@ -71,6 +71,24 @@ def take(obj, sl: slice):
         return tuple(take(v, sl) for v in obj)
     arr = np.asarray(obj)
     return arr[sl] if arr.ndim >= 1 else obj
+
+
+def take_rows(obj, rows: np.ndarray, n: int):
+    """A parameter dataclass with every field of leading axis n (or 1) taken at ``rows`` (e.g. each sample repeated
+    for its crank phases); nested dataclasses and tuples likewise, scalars and other fields as they are."""
+    if obj is None or not dataclasses.is_dataclass(obj):
+        return obj
+
+    def pick(value):
+        if dataclasses.is_dataclass(value):
+            return take_rows(value, rows, n)
+        if isinstance(value, tuple):
+            return tuple(pick(v) for v in value)
+        if isinstance(value, np.ndarray) and value.ndim >= 1 and value.shape[0] in (1, n):
+            return np.broadcast_to(value, (n,) + value.shape[1:])[rows]
+        return value
+
+    return dataclasses.replace(obj, **{f.name: pick(getattr(obj, f.name)) for f in dataclasses.fields(obj)})
 
 
 def concat(parts: list):

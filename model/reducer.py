@@ -41,14 +41,14 @@ import numpy as np
 from scipy.optimize.elementwise import find_root
 
 from . import backlash as bl
-from .batch import batch_shape, batch_size, chunked, take
+from .batch import batch_shape, batch_size, chunked, take, take_rows
 from .deviations import Deviations
 from .errors import ModelInputError
 from .evaluate import OUTPUTS, STIFFNESS_RANGE, flank_load, flank_windup
 from .stage import APPROACH_NAMES, EXACT, HERTZ_NAMES, SENSE_SUFFIXES, SENSES
 from .params import Gear, Material, Modification
 from .takeup import INTERFERENCE_TOL, Clearance
-from .transmission import (PHASES_PER_MESH, TransmissionError, _repeat, clearance_with_errors, fundamental_order,
+from .transmission import (PHASES_PER_MESH, TransmissionError, clearance_with_errors, fundamental_order,
                            period_name, period_phases)
 
 __all__ = ["SHARE_TOL", "Split", "disc_clearances", "split_torque", "ReducerResult", "evaluate_reducer",
@@ -238,7 +238,7 @@ def evaluate_reducer(gear: Gear, material: Material, modification: Modification,
 
 def _flat(obj, size: int):
     """A parameter dataclass (or array) with every batched field broadcast to a flat leading axis of ``size``."""
-    return _repeat(obj, np.arange(size), size)
+    return take_rows(obj, np.arange(size), size)
 
 
 def _evaluate(gear, material, modification, *, output_torque, rated_output_torque, band, modification_b,
@@ -366,7 +366,7 @@ def unit_transmission_error(gear: Gear, material: Material, modification: Modifi
     batch = batch_shape(gear, material, modification, modification_b, deviations, deviations_b)
     samples = batch_size(batch)
     rows = np.repeat(np.arange(samples), k)
-    flat = [_repeat(x, rows, samples) for x in (gear, material, modification, modification_b, deviations,
+    flat = [take_rows(x, rows, samples) for x in (gear, material, modification, modification_b, deviations,
                                                  deviations_b)]
     out = chunked(_unit_series, samples * k, *flat,
                   phase=np.tile(psi, samples), torque=tuple(torque), clearance_model=clearance_model, hertz=hertz,

@@ -24,13 +24,12 @@ the period, so it has no such component); one at or above the Nyquist bin N/2 is
 
 from __future__ import annotations
 
-import dataclasses
 import math
 from dataclasses import dataclass
 
 import numpy as np
 
-from .batch import batch_shape, chunked
+from .batch import batch_shape, chunked, take_rows
 from .deviations import Deviations
 from .errors import ModelInputError
 from .evaluate import clearance_with_errors, flank_windup
@@ -153,24 +152,6 @@ def main_orders(gear: Gear) -> tuple[int, int, int, int]:
     return (1, gear.teeth, gear.pins, gear.pins * gear.teeth)
 
 
-def _repeat(obj, rows: np.ndarray, n: int):
-    """A parameter dataclass with every field of leading axis n (or 1) taken at ``rows``, for phases x samples."""
-    if obj is None or not dataclasses.is_dataclass(obj):
-        return obj
-
-    def pick(value):
-        if dataclasses.is_dataclass(value):
-            return _repeat(value, rows, n)
-        if isinstance(value, tuple):
-            return tuple(pick(v) for v in value)
-        if isinstance(value, np.ndarray) and value.ndim >= 1 and value.shape[0] in (1, n):
-            return np.broadcast_to(value, (n,) + value.shape[1:])[rows]
-        return value
-
-    changes = {f.name: pick(getattr(obj, f.name)) for f in dataclasses.fields(obj)}
-    return dataclasses.replace(obj, **changes)
-
-
 def _series(gear, material, mod, *, phase, deviations, torque, clearance_model, hertz, approach) -> dict:
     """Free angles and wind-ups of one chunk of (sample, phase) rows."""
     clr = clearance_with_errors(gear, mod, phase, deviations, clearance_model)
@@ -198,7 +179,7 @@ def transmission_error(gear: Gear, material: Material, mod: Modification, *, tor
     batch = batch_shape(gear, material, mod, deviations)
     samples = batch[0] if batch else 1
     rows = np.repeat(np.arange(samples), k)
-    flat = [_repeat(x, rows, samples) if batch else x for x in (gear, material, mod, deviations)]
+    flat = [take_rows(x, rows, samples) if batch else x for x in (gear, material, mod, deviations)]
     out = chunked(_series, samples * k, *flat[:3], phase=np.tile(psi, samples), deviations=flat[3],
                   torque=tuple(torque), clearance_model=clearance_model, hertz=hertz, approach=approach)
     lead = batch + (k,)

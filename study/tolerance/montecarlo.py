@@ -15,7 +15,6 @@ z_p*z_c over one output turn when tooth errors are on, and keeps its worst case.
 
 from __future__ import annotations
 
-import dataclasses
 import math
 from dataclasses import dataclass
 
@@ -24,6 +23,7 @@ from scipy.stats import qmc
 
 from topomod import streams
 from topomod.model.stage import stage_arguments
+from topomod.model.batch import take_rows
 from topomod.model.evaluate import stage_outputs
 
 from topomod.study.studyfile.tolerances import MC_OUTPUTS, SENSED_OUTPUTS
@@ -164,22 +164,6 @@ def unit_rows(study, u: np.ndarray, rows: np.ndarray, phase: np.ndarray, scales,
         crank_bearing_clearance=np.broadcast_to(crank_clearance, (n,))[rows],
         crank_circle_radius=load.crank_circle_radius, clearance_model=clearance_model, hertz=options.hertz,
         approach=options.approach)
-
-
-def take_rows(obj, rows: np.ndarray, n: int):
-    """Repeat the samples of a parameter dataclass for the phases: fields with a leading axis n are indexed."""
-    if obj is None or not dataclasses.is_dataclass(obj):
-        return obj
-    changes = {}
-    for f in dataclasses.fields(obj):
-        value = getattr(obj, f.name)
-        if dataclasses.is_dataclass(value):
-            changes[f.name] = take_rows(value, rows, n)
-        elif isinstance(value, tuple):
-            changes[f.name] = tuple(v[rows] if np.ndim(v) >= 1 and np.shape(v)[0] == n else v for v in value)
-        elif isinstance(value, np.ndarray) and value.ndim >= 1 and value.shape[0] == n:
-            changes[f.name] = value[rows]
-    return dataclasses.replace(obj, **changes) if changes else obj
 
 
 def run_chunk(spec: ChunkSpec, index: int) -> dict:
