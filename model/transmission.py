@@ -34,6 +34,7 @@ from .deviations import Deviations
 from .errors import ModelInputError
 from .evaluate import clearance_with_errors, flank_windup
 from .params import Gear, Material, Modification
+from .stage import SENSES
 
 __all__ = ["PHASES_PER_MESH", "PERIOD_NAMES", "fundamental_order", "period_phases", "TransmissionError",
            "transmission_error", "order_amplitudes", "main_orders", "clearance_with_errors"]
@@ -104,7 +105,7 @@ class TransmissionError:
     interference: np.ndarray
     """The disc interferes at some phase, ``batch``."""
     converged: np.ndarray
-    """Every clearance solve converged, ``batch``."""
+    """Every clearance and wind-up solve converged, ``batch``."""
 
     @property
     def period_angle(self) -> float:
@@ -155,10 +156,12 @@ def main_orders(gear: Gear) -> tuple[int, int, int, int]:
 def _series(gear, material, mod, *, phase, deviations, torque, clearance_model, hertz, approach) -> dict:
     """Free angles and wind-ups of one chunk of (sample, phase) rows."""
     clr = clearance_with_errors(gear, mod, phase, deviations, clearance_model)
-    windup = np.stack([np.stack([flank_windup(gear, material, clr, t, s, hertz=hertz, approach=approach)
-                                 for s in (1, -1)], axis=-1) for t in torque], axis=-2)
-    return {"takeup": clr.free_angle, "windup": windup, "interference": clr.interference,
-            "converged": clr.converged}
+    solves = [[flank_windup(gear, material, clr, t, s, hertz=hertz, approach=approach, with_converged=True)
+               for s in SENSES] for t in torque]
+    windup = np.stack([np.stack([w for w, _ in row], axis=-1) for row in solves], axis=-2)
+    # every wind-up solve too (an interfering row's wind-up is not used: its flag is not read)
+    converged = clr.converged & np.logical_and.reduce([ok | clr.interference for row in solves for _, ok in row])
+    return {"takeup": clr.free_angle, "windup": windup, "interference": clr.interference, "converged": converged}
 
 
 def transmission_error(gear: Gear, material: Material, mod: Modification, *, torques, deviations=None,

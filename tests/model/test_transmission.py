@@ -286,3 +286,25 @@ def test_bad_input_names_the_parameter(seed, kwargs, fragment):
         te(seed, **kwargs)
     with pytest.raises(ModelInputError, match="order 0"):
         order_amplitudes(np.zeros(8), 1, (0,))
+
+
+def test_a_wind_up_that_does_not_converge_clears_converged(seed, monkeypatch):
+    """The transmission error's wind-ups are load solves: one that reports no convergence makes the result's
+    converged False (it once kept the clearance's flag only).  Made to fail on the second sample of two by wrapping
+    the wind-up the module calls."""
+    import topomod.model.transmission as tm
+
+    dev = Deviations(pin_radial=np.array([np.sin(np.arange(40) * 0.7) * 2e-3, np.cos(np.arange(40)) * 1e-3]))
+    assert bool(np.all(te(seed, deviations=dev, model="consistent").converged))
+    real = tm.flank_windup
+
+    def failing(gear, *args, **kwargs):
+        windup, ok = real(gear, *args, **kwargs)
+        # the rows are (sample, phase) pairs, sample-major: the second half of the rows is the second sample
+        ok = np.array(ok, copy=True)
+        ok[ok.shape[0] // 2:] = False
+        return windup, ok
+
+    monkeypatch.setattr(tm, "flank_windup", failing)
+    converged = np.asarray(te(seed, deviations=dev, model="consistent").converged)
+    assert converged.reshape(2, -1)[0].all() and not converged.reshape(2, -1)[1].any()
