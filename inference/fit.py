@@ -231,14 +231,13 @@ def fit_data(design, data_paths, options, *, source, kind=None, walkers=None, st
     start that falls back to Nelder-Mead may exceed it) and "fit: emcee" (steps, with each convergence
     check).  None: silent.
     """
-    opts = options
-    walkers = walkers or opts.walkers
-    steps = steps or opts.steps
-    seed = opts.seed if seed is None else seed
+    walkers = walkers or options.walkers
+    steps = steps or options.steps
+    seed = options.seed if seed is None else seed
     datasets = [read_data(Path(p), gear=design.gear, kind=kind) for p in data_paths]
     if not datasets:
         raise ModelInputError("fit needs at least one --data file (or [inference] data in the study)")
-    posterior = build_posterior(design, datasets, priors=opts.priors, noise=opts.noise, dof=opts.student_dof)
+    posterior = build_posterior(design, datasets, priors=options.priors, noise=options.noise, dof=options.student_dof)
     names = posterior.names
     if walkers < 2 * len(names):
         raise ModelInputError(f"--walkers {walkers} is too few for {len(names)} parameters; allowed: >= "
@@ -251,7 +250,7 @@ def fit_data(design, data_paths, options, *, source, kind=None, walkers=None, st
     # every draw from a named stream of the seed (topomod.streams): MAP starts, the walker ball and the sampler,
     # the prior summaries and the derived outputs never share one
     rng_map = streams.generator(seed, "map_starts")
-    starts = map_starts or opts.map_starts
+    starts = map_starts or options.map_starts
     with reporter(progress).stage("fit: MAP search", starts * (MAP_EVALUATIONS + 4), unit="evaluations",
                                   cap=True) as stage:
         def counted(theta):
@@ -263,7 +262,7 @@ def fit_data(design, data_paths, options, *, source, kind=None, walkers=None, st
     if backend is not None:
         backend.parent.mkdir(parents=True, exist_ok=True)
     result = run_emcee(posterior, theta_map, walkers=walkers, steps=steps, seed=streams.stream(seed, "emcee"),
-                       backend=backend, resume=resume, check_every=opts.check_every, progress=progress,
+                       backend=backend, resume=resume, check_every=options.check_every, progress=progress,
                        bounds=posterior.priors.bounds, fingerprint=fingerprint)
     summary = result.summary(names)
     rng_prior = streams.generator(seed, "prior_summaries")
@@ -279,7 +278,7 @@ def fit_data(design, data_paths, options, *, source, kind=None, walkers=None, st
     # the global parameters this data cannot inform keep their prior (e.g. the relief from lost motion)
     for name in RELIEF_PARAMETERS:
         if name not in parameters and design.modification.relief is not None:
-            spec = opts.priors.get(name, PARAMETERS[name][1])
+            spec = options.priors.get(name, PARAMETERS[name][1])
             prior = prior_from_spec(name, spec)
             summary_of_prior = _prior_summary(prior, rng_prior)
             parameters[name] = {**summary_of_prior, "prior": summary_of_prior, "fixed": False, "informed": False,
@@ -297,7 +296,7 @@ def fit_data(design, data_paths, options, *, source, kind=None, walkers=None, st
         where = "; ".join(f"{s['data']} row {s['row']}" for s in suspects[:5]) + (" ..." if len(suspects) > 5 else "")
         remedy = {"gaussian": "the gaussian noise model absorbs them by inflating the noise scale: check these "
                               "points, or fit with inference.noise = \"student-t\"",
-                  "student-t": "the student-t model down-weights them"}[opts.noise]
+                  "student-t": "the student-t model down-weights them"}[options.noise]
         notes.append(f"{len(suspects)} data point(s) lie more than {SUSPECT_RESIDUAL:g} robust noise scales from the "
                      f"posterior median prediction ({where}); {remedy}.")
     # the figures' draws, before the combinations' below
@@ -309,7 +308,8 @@ def fit_data(design, data_paths, options, *, source, kind=None, walkers=None, st
     record = {
         "study": source.name, "data": [{"path": str(d.path), "kind": d.kind, "points": int(np.size(
             d.deviation if d.kind == "profile" else d.angle)), "tag": d.tag} for d in posterior.datasets],
-        "noise_model": opts.noise, "student_dof": opts.student_dof if opts.noise == "student-t" else None,
+        "noise_model": options.noise,
+        "student_dof": options.student_dof if options.noise == "student-t" else None,
         "parameters": parameters, "diagnostics": result.diagnostics(), "map": dict(zip(names, map(float, theta_map))),
         "map_log_posterior": float(value), "map_starts": details.get("starts") and len(details["starts"]),
         "derived": derived, "combinations": fixed_combinations, "suspects": suspects, "notes": notes, "seed": seed,
@@ -318,4 +318,4 @@ def fit_data(design, data_paths, options, *, source, kind=None, walkers=None, st
     }
     return FitOutcome(record=record, posterior=posterior, result=result, datasets=posterior.datasets,
                       prior_draws=prior_draws, names=list(names),
-                      figure_draws=_figure_draws(posterior, result, flat, parameters, opts.priors, seed))
+                      figure_draws=_figure_draws(posterior, result, flat, parameters, options.priors, seed))

@@ -42,11 +42,8 @@ NAME = "as_ground_modification"
 GROUP = "as-ground modification"
 #: The outputs the JSON and the report give for the as-ground disc.
 OUTPUTS = ("backlash_arcmin", "lost_motion_arcmin", "teeth_in_contact", "max_contact_stress_MPa")
-#: Fit parameters of the modification -> field of Modification or Relief (the scale of each in
-#: topomod.inference.parameters.PARAMETERS is 1: the file's values are in internal units).
-_FIELDS = MODIFICATION_FIELDS
 #: The tolerances the posterior replaces: a study may not also give them.
-_REPLACES = tuple(_FIELDS.values())
+_REPLACES = tuple(MODIFICATION_FIELDS.values())
 
 
 class AsGroundError(ModelInputError):
@@ -97,7 +94,7 @@ class AsGround:
         changes = {"rotation": columns["rotation_rad"]}
         if modification.relief is not None:
             changes["relief"] = dataclasses.replace(modification.relief, **{
-                _FIELDS[n]: columns[n] for n in self.names if n != "rotation_rad"})
+                MODIFICATION_FIELDS[n]: columns[n] for n in self.names if n != "rotation_rad"})
         return dataclasses.replace(modification, **changes)
 
 
@@ -165,7 +162,7 @@ def load_as_ground(path, *, modification, study_document: dict, where: str) -> A
         _fail(where, f"{path}: posterior_samples rows must be a table of finite numbers with {len(names)} columns "
                      f"(one per name)")
     needed = modification_parameters(modification)
-    fitted = tuple(n for n in names if n in _FIELDS)
+    fitted = tuple(n for n in names if n in MODIFICATION_FIELDS)
     if set(fitted) != set(needed):
         missing = [n for n in needed if n not in fitted]
         extra = [n for n in fitted if n not in needed]
