@@ -35,7 +35,7 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 import numba
 import numpy as np
 
-from forward import BAND, MATERIAL, TORQUE, designs
+from forward import BAND, MATERIAL, TORQUE, designs, rate
 from topomod.model import clearance as clearance_module
 from topomod.model.batch import CHUNK, take
 from topomod.model.clearance import clearance
@@ -56,24 +56,6 @@ def errors(count: int, seed: int = 2):
                      housing_offset_y=n(2e-3 / 3, count), eccentricity=n(2e-3 / 3, count),
                      profile_size=n(1e-3, count), tooth_pitch=n(np.radians(3 / 3600) / 3, (count, 39)))
     return dev, rng.uniform(0.0, 2 * np.pi, count)
-
-
-def cpu_rate(count: int, fn, repeat: int = 3) -> float:
-    best = np.inf
-    for _ in range(repeat):
-        start = time.process_time()
-        fn()
-        best = min(best, time.process_time() - start)
-    return count / best
-
-
-def wall_rate(count: int, fn, repeat: int = 3) -> float:
-    best = np.inf
-    for _ in range(repeat):
-        start = time.perf_counter()
-        fn()
-        best = min(best, time.perf_counter() - start)
-    return count / best
 
 
 @contextlib.contextmanager
@@ -113,14 +95,14 @@ def main():
     numba.set_num_threads(1)
     exact("compiled", slice(0, 1))
     exact("compiled")  # warm-up: loads (or compiles) the serial and the parallel kernel
-    rates = {"numpy": cpu_rate(ref_n, lambda: chunks("numpy", ref_n)),
-             "compiled, 1 thread": cpu_rate(big, lambda: exact("compiled"))}
+    rates = {"numpy": rate(ref_n, lambda: chunks("numpy", ref_n)),
+             "compiled, 1 thread": rate(big, lambda: exact("compiled"))}
     if threads >= 2:
         numba.set_num_threads(2)
-        rates["compiled, 2 threads (wall)"] = wall_rate(big, lambda: exact("compiled"))
+        rates["compiled, 2 threads (wall)"] = rate(big, lambda: exact("compiled"), clock=time.perf_counter)
         numba.set_num_threads(1)
-    rates["loop numpy"] = cpu_rate(loop_n, lambda: [exact("numpy", slice(i, i + 1)) for i in range(loop_n)], 1)
-    rates["loop compiled"] = cpu_rate(loop_n, lambda: [exact("compiled", slice(i, i + 1)) for i in range(loop_n)], 1)
+    rates["loop numpy"] = rate(loop_n, lambda: [exact("numpy", slice(i, i + 1)) for i in range(loop_n)], 1)
+    rates["loop compiled"] = rate(loop_n, lambda: [exact("compiled", slice(i, i + 1)) for i in range(loop_n)], 1)
     ref = rates["numpy"]
     print(f"1. exact clearance (Monte Carlo call), {big} perturbed seed designs with errors at random phases, "
           f"samples/s; CPU time, best of 3, ratios in this run")
@@ -134,11 +116,11 @@ def main():
                              deviations=take(dev, sl), phase=phase[sl], clearance_model=model)
 
     stage("exact", slice(0, stage_n))
-    srates = {"exact, compiled": cpu_rate(stage_n, lambda: stage("exact", slice(0, stage_n))),
-              "consistent": cpu_rate(stage_n, lambda: stage("consistent", slice(0, stage_n)))}
+    srates = {"exact, compiled": rate(stage_n, lambda: stage("exact", slice(0, stage_n))),
+              "consistent": rate(stage_n, lambda: stage("consistent", slice(0, stage_n)))}
     with numpy_exact():
-        srates["exact, numpy reference"] = cpu_rate(ref_n, lambda: stage("exact", slice(0, ref_n)), repeat=1)
-    srates["exact, loop of batch-1 calls"] = cpu_rate(
+        srates["exact, numpy reference"] = rate(ref_n, lambda: stage("exact", slice(0, ref_n)), repeat=1)
+    srates["exact, loop of batch-1 calls"] = rate(
         loop_n, lambda: [stage("exact", slice(i, i + 1)) for i in range(loop_n)], repeat=1)
     numba.set_num_threads(threads)
     ref = srates["exact, numpy reference"]

@@ -46,10 +46,19 @@ def designs(count: int, seed: int = 1):
     return gear, mod
 
 
+def rate(count: int, fn, repeat: int = 3, clock=time.process_time) -> float:
+    """``count`` over the best of ``repeat`` calls of ``fn`` on ``clock`` (CPU time by default) [1/s]."""
+    best = np.inf
+    for _ in range(repeat):
+        start = clock()
+        fn()
+        best = min(best, clock() - start)
+    return count / best
+
+
 def per_second(count: int, fn) -> float:
-    start = time.perf_counter()
-    fn()
-    return count / (time.perf_counter() - start)
+    """Wall-clock rate of one call."""
+    return rate(count, fn, 1, clock=time.perf_counter)
 
 
 def load_solve(gear, mod):

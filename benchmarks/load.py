@@ -29,7 +29,7 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 import numba
 import numpy as np
 
-from forward import BAND, MATERIAL, TORQUE, designs
+from forward import BAND, MATERIAL, TORQUE, designs, rate
 from topomod.model.batch import CHUNK, take
 from topomod.model.clearance import clearance
 from topomod.model.evaluate import stage_outputs
@@ -40,12 +40,8 @@ TARGET = 2e6  # designs/s on one core (issue 8)
 
 
 def best_rate(count: int, fn, repeat: int = 3) -> float:
-    best = np.inf
-    for _ in range(repeat):
-        start = time.perf_counter()
-        fn()
-        best = min(best, time.perf_counter() - start)
-    return count / best
+    """Wall-clock rate, best of ``repeat`` calls (forward.rate)."""
+    return rate(count, fn, repeat, clock=time.perf_counter)
 
 
 def main():
