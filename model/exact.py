@@ -582,8 +582,9 @@ def _take_up(gaps, pins: _Pins, gap0, guess, *, jam_limit: float, tol: float, ma
     clearance is below ``tol``.
 
     ``gaps(theta_pin, guess)`` gives the gaps ``(n, z_p)`` at per-pin rotations.  A flank still
-    overlapping after turning back past ``jam_limit`` [rad] is jammed (theta = -inf).  Returns the
-    free angles ``(n, 2)`` [rad], the clearances at each sample's settled take-up ``(n, z_p)`` [mm],
+    overlapping after turning back past ``jam_limit`` [rad] is jammed (theta = -inf; its clearances are those at
+    ``jam_limit``).  Returns the free angles ``(n, 2)`` [rad], the clearances at each sample's settled take-up
+    ``(n, z_p)`` [mm],
     the per-sample convergence flag ``(n,)`` and the last nearest-point parameters (warm start).
     """
     flank, lever = pins.flank, pins.lever
@@ -617,6 +618,11 @@ def _take_up(gaps, pins: _Pins, gap0, guess, *, jam_limit: float, tol: float, ma
         theta = np.where(settled, theta, theta + flank_minimum(step, flank))
     converged = settled.all(axis=-1)
     clear = np.where(np.isnan(final), clear, final)
+    jammed = np.isneginf(theta)
+    if jammed.any():  # a jammed flank's clearances are those at the jam limit, not at the iterate that passed it
+        at = _per_pin(np.where(jammed, jam_limit, np.where(np.isfinite(theta), theta, 0.0)), flank)
+        at_limit, guess = gaps(at, guess)
+        clear = np.where(_per_pin(jammed.astype(float), flank) > 0, at_limit, clear)
     return theta, clear, converged, guess
 
 

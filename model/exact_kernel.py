@@ -48,6 +48,16 @@ BLOCK = 64
 #: Smallest batch given to the parallel loop (below it there are at most two blocks to share).
 PARALLEL_MIN = 2 * BLOCK
 
+#: Pins whose first-order closing angle is within this of the smallest are the take-up's candidates [rad].
+CANDIDATE_ANGLE = 5e-5
+
+#: A Newton step of the nearest-point parameter below this ends its iteration without another evaluation: the
+#: squared distance is the minimum d^2 - g^2/h of the local quadratic model, off by the cubic term of d^2 in the
+#: step.  Measured against the numpy reference (which evaluates after a step below PARAM_TOL) on the random designs
+#: of tests/model/test_exact_kernel.py: gaps 1e-11 mm apart at 1e-4, 1e-8 mm at 1e-3 (the cube of the step), so
+#: at 5e-5 about 1e-12 mm; it saves one of the two or three curve evaluations of most nearest points [rad].
+ACCEPT_STEP = 5e-5
+
 #: Iteration cap of the nearest-point Newton on one piece (``max_iter`` of exact._nearest_on_pieces).
 NEAREST_ITERATIONS = 40
 
@@ -109,13 +119,15 @@ def _nearest_on_piece(qx, qy, j, guess, motion, kappa, coef, lo, hi, ends):
     d2a = (ex0 - qx) ** 2 + (ey0 - qy) ** 2
     d2b = (ex1 - qx) ** 2 + (ey1 - qy) ** 2
     best, arg = (d2b, hi[j]) if d2b < d2a else (d2a, lo[j])
+    end = 1 if d2b < d2a else 0
+    bx, by = ends[j, end, 0], ends[j, end, 1]
     if not (da < 0.0 and db > 0.0):
-        return best, arg, 0.0
+        return best, arg, 0.0, bx, by
     a, b = lo[j], hi[j]
     ga, gb = 0.5 * da, 0.5 * db  # g = (P - C).P' at the bracket ends: ga < 0 < gb
     x = guess if a < guess < b else 0.5 * (a + b)
     c0, big1, big2 = coef[j, 0], coef[j, 1], coef[j, 2]
-    d2, rate = math.inf, 0.0
+    d2, rate, px, py = math.inf, 0.0, 0.0, 0.0
     for _ in range(NEAREST_ITERATIONS):
         px, py, dpx, dpy, ddpx, ddpy = _piece2(x, motion, kappa, c0, big1, big2)
         rx, ry = px - qx, py - qy
@@ -134,6 +146,9 @@ def _nearest_on_piece(qx, qy, j, guess, motion, kappa, coef, lo, hi, ends):
             falsi = 0.5 * (a + b)
         falsi = min(max(falsi, a + 0.05 * width), b - 0.05 * width)
         inside = h > 0.0 and a < newton < b
+        if inside and abs(newton - x) < ACCEPT_STEP:  # the minimum of the local quadratic model: see ACCEPT_STEP
+            step = newton - x
+            return min(d2 - g * g / h, best), newton, rate, px + step * dpx, py + step * dpy
         new = newton if inside else falsi
         stop = (inside and abs(new - x) < PARAM_TOL) or width < PARAM_TOL or g == 0.0
         x = new
@@ -142,43 +157,51 @@ def _nearest_on_piece(qx, qy, j, guess, motion, kappa, coef, lo, hi, ends):
     # the distance at the last point evaluated (the numpy code evaluates the curve once more, at the step just
     # taken): after a step below PARAM_TOL it exceeds the minimum by ~|P'|^2 step^2 / 2, below 1e-12 mm^2
     if d2 < best:
-        return d2, x, rate
-    return best, arg, 0.0
+        return d2, x, rate, px, py
+    return best, arg, 0.0, bx, by
 
 
 @numba.njit(cache=True, error_model="numpy", inline="always")
 def _segment_d2(px, py, segs, k):
-    """Squared distance from (px, py) to closing segment k (exact._segment_d2)."""
+    """Squared distance from (px, py) to closing segment k (exact._segment_d2) and its nearest point."""
     ax, ay, bx, by = segs[k, 0], segs[k, 1], segs[k, 2], segs[k, 3]
     ex, ey = bx - ax, by - ay
     ll = ex * ex + ey * ey
     s = ((px - ax) * ex + (py - ay) * ey) / ll if ll > 0.0 else 0.0
     s = min(max(s, 0.0), 1.0)
-    dx, dy = ax + s * ex - px, ay + s * ey - py
-    return dx * dx + dy * dy
+    nx, ny = ax + s * ex, ay + s * ey
+    dx, dy = nx - px, ny - py
+    return dx * dx + dy * dy, nx, ny
 
 
 @numba.njit(cache=True, error_model="numpy", inline="always")
 def _gap(radius, polar, turn, pin_radius, w, guess, motion, kappa, coef, lo, hi, ends, segs, seg_ok):
     """Gap of a pin at distance ``radius`` from O_c and clockwise polar angle ``polar`` in the crank frame, with the
     disc turned clockwise by ``turn``: folded into the wedge (exact._fold), distance to the closed flank (pieces,
-    then segments) minus ``pin_radius`` [mm].  ``guess`` (3, 3) is the warm start of each piece, updated: the
+    then segments) minus ``pin_radius`` [mm]; and its derivative in ``turn`` [mm/rad], the unit normal from the
+    nearest point to the pin centre dotted with the centre's velocity (the distance to a fixed set changes at that
+    rate where its nearest point is unique).  ``guess`` (3, 3) is the warm start of each piece, updated: the
     parameter of its last nearest point, its rate dt/df in the folded polar angle f of the pin, and that f."""
     b = (polar - turn) % (2.0 * w)  # the disc turned clockwise by ``turn`` sees the pin turned back by it
-    folded = b - 2.0 * w if b > w else -b
+    folded, df = (b - 2.0 * w, -1.0) if b > w else (-b, 1.0)  # df: d folded / d turn
     qx, qy = radius * math.sin(folded), radius * math.cos(folded)
-    best = math.inf
+    best, nx, ny = math.inf, qx, qy
     for j in range(3):
         if not hi[j] > lo[j]:
             continue
         start = guess[j, 0] + guess[j, 1] * (folded - guess[j, 2])  # the last minimum moved to first order
-        d2, arg, rate = _nearest_on_piece(qx, qy, j, start, motion, kappa, coef, lo, hi, ends)
+        d2, arg, rate, px, py = _nearest_on_piece(qx, qy, j, start, motion, kappa, coef, lo, hi, ends)
         guess[j, 0], guess[j, 1], guess[j, 2] = arg, rate, folded
-        best = min(best, d2)
+        if d2 < best:
+            best, nx, ny = d2, px, py
     for k in range(4):
         if seg_ok[k]:
-            best = min(best, _segment_d2(qx, qy, segs, k))
-    return math.sqrt(best) - pin_radius
+            d2, px, py = _segment_d2(qx, qy, segs, k)
+            if d2 < best:
+                best, nx, ny = d2, px, py
+    distance = math.sqrt(best)
+    rate = ((qx - nx) * qy - (qy - ny) * qx) * df / distance if distance > 0.0 else 0.0  # dq/df = (qy, -qx)
+    return distance - pin_radius, rate
 
 
 @numba.njit(cache=True, error_model="numpy", inline="always")
@@ -195,22 +218,139 @@ def _flank_min(values, flank, sense):
 
 
 @numba.njit(cache=True, error_model="numpy")
-def _evaluate(geo, pins, guess, turns, active, out):
+def _evaluate(geo, pins, guess, turns, active, out, closing):
     """Gaps of the pins with ``active[i]`` at disc rotations ``turns[i]`` in each pin's closing sense, into ``out[i]``
-    [mm] (the one place that calls :func:`_gap`, which is inlined here)."""
+    [mm], and the rate at which each closes, -d gap/d turns[i], into ``closing[i]`` [mm/rad] (the one place that
+    calls :func:`_gap`, which is inlined here)."""
     motion, kappa, coef, w, lo, hi, ends, segs, seg_ok = geo
     radius, polar, r_pin, flank, lever, base, phi = pins
     for i in range(flank.size):
         if active[i]:
-            out[i] = _gap(radius[i], polar[i], base[i] + flank[i] * turns[i], r_pin[i], w, guess[i], motion, kappa,
-                          coef, lo, hi, ends, segs, seg_ok)
+            out[i], rate = _gap(radius[i], polar[i], base[i] + flank[i] * turns[i], r_pin[i], w, guess[i], motion,
+                                kappa, coef, lo, hi, ends, segs, seg_ok)
+            closing[i] = -flank[i] * rate
+
+
+@numba.njit(cache=True, error_model="numpy", inline="always")
+def _closing_rate(rate, lever):
+    """The rate at which a pin's gap closes in the rotation, -d gap/d turn, where it is within a factor 10 of the
+    pin's arm |l_i| (the rate of the unmodified mesh); the arm otherwise (a pin whose nearest point jumps) [mm/rad]."""
+    return rate if rate > 0.1 * lever and rate < 10.0 * lever else lever
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _take_up(sense, geo, pins, tol, max_iter, jam, guess, step, turns, active, rates, wanted, clear):
+    """Free angle of the flank of ``sense`` and whether it settled; ``clear`` gets the clearances of its pins there.
+
+    Newton on the smallest clearance of the flank (exact._take_up): the rotation advances by the smallest of the
+    pins' steps clearance/closing rate, ``step`` holding them from the gaps before take-up on entry.  A pass over
+    every pin of the flank sets the candidates, the pins whose step is within CANDIDATE_ANGLE of the smallest; the
+    passes after it evaluate those only, until one of them would decide (the flank settles within ``tol``, jams, or
+    the iteration cap is reached): then the other pins are evaluated at the same rotation and the decision is
+    taken on all of them, or the iteration goes on from that full pass.  So every outcome rests on every pin at
+    one rotation, as in the numpy reference, and the candidates only save the passes over pins that cannot close
+    first.  Jammed (free angle -inf): a clearance still negative after the disc is turned back past ``jam``."""
+    flank = pins[3]
+    th = _flank_min(step, flank, sense)
+    for i in range(flank.size):
+        wanted[i] = flank[i] == sense and step[i] <= th + CANDIDATE_ANGLE
+    full = False  # whether the next pass covers every pin of the flank
+    for it in range(max_iter):
+        at = th if math.isfinite(th) else 0.0
+        for i in range(flank.size):
+            active[i] = flank[i] == sense and (full or wanted[i])
+            turns[i] = at
+        _evaluate(geo, pins, guess, turns, active, clear, rates)
+        worst = _masked_min(clear, active)
+        deciding = abs(worst) < tol or (worst < 0.0 and th < jam) or it == max_iter - 1
+        if deciding and not full:  # confirm on the pins left out, at the same rotation
+            for i in range(flank.size):
+                active[i] = flank[i] == sense and not wanted[i]
+            _evaluate(geo, pins, guess, turns, active, clear, rates)
+            worst = min(worst, _masked_min(clear, active))
+            full = True
+            for i in range(flank.size):
+                active[i] = flank[i] == sense
+        if abs(worst) < tol:
+            return th, True
+        if worst < 0.0 and th < jam:  # jammed: no rotation frees the flank
+            return _jammed(sense, geo, pins, jam, guess, turns, active, rates, clear), True
+        smallest = math.inf
+        for i in range(flank.size):
+            if active[i]:
+                step[i] = clear[i] / _closing_rate(rates[i], pins[4][i])
+                smallest = min(smallest, step[i])
+        if full:
+            for i in range(flank.size):
+                wanted[i] = flank[i] == sense and step[i] <= smallest + CANDIDATE_ANGLE
+        full = False
+        th = th + smallest
+    return th, False
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _jammed(sense, geo, pins, jam, guess, turns, active, rates, clear):
+    """The free angle of a jammed flank, -inf, with the clearances of its pins at the jam limit in ``clear``."""
+    flank = pins[3]
+    for i in range(flank.size):
+        active[i] = flank[i] == sense
+        turns[i] = jam
+    _evaluate(geo, pins, guess, turns, active, clear, rates)
+    return -math.inf
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _take_up_secant(sense, geo, pins, tol, max_iter, jam, guess, gap0, prev_gap, step, turns, active, rates, clear):
+    """:func:`_take_up` for a flank that interferes before take-up, by the steps of the numpy reference (exact._take_up):
+    every pin in every pass, secant rates, the first step on the nominal arms.  Whether such a flank jams depends on
+    the path of the iteration, so it follows the reference's path; these are the interfering designs, where the
+    closing rates of :func:`_gap` also lose their meaning (a pin centre inside the disc)."""
+    flank, lever = pins[3], pins[4]
+    for i in range(flank.size):
+        step[i] = gap0[i] / lever[i]
+        prev_gap[i] = gap0[i]
+        active[i] = flank[i] == sense
+    th = _masked_min(step, active)
+    prev_at = 0.0
+    for _ in range(max_iter):
+        at = th if math.isfinite(th) else 0.0
+        turns[:] = at
+        _evaluate(geo, pins, guess, turns, active, clear, rates)
+        worst = _masked_min(clear, active)
+        if abs(worst) < tol:
+            return th, True
+        if worst < 0.0 and th < jam:  # jammed: no rotation frees the flank
+            return _jammed(sense, geo, pins, jam, guess, turns, active, rates, clear), True
+        for i in range(flank.size):  # secant slope of each pin's gap in the rotation; the nominal arm without one
+            if active[i]:
+                slope = (prev_gap[i] - clear[i]) / (at - prev_at)
+                if not (slope > 0.1 * lever[i] and slope < 10.0 * lever[i]):
+                    slope = lever[i]
+                step[i] = clear[i] / slope
+                prev_gap[i] = clear[i]
+        prev_at = at
+        th = th + _masked_min(step, active)
+    return th, False
+
+
+@numba.njit(cache=True, error_model="numpy", inline="always")
+def _masked_min(values, mask):
+    """Minimum of ``values`` where ``mask``, inf if none, NaN if one is NaN (np.min)."""
+    out = math.inf
+    for i in range(values.size):
+        if mask[i]:
+            v = values[i]
+            if math.isnan(v):
+                return math.nan
+            out = min(out, v)
+    return out
 
 
 @numba.njit(cache=True, error_model="numpy")
 def _sample(s, geo, pins, tol, max_iter, jam, refine, scratch, gap0, clear, beta, theta, converged):
     """One sample into row s of the outputs; ``geo`` its closed flank, ``pins`` its pin arrays (exact_clearance)."""
     radius, polar, r_pin, flank, lever, base, phi = pins
-    guess, current, prev_gap, step, turns, active = scratch
+    guess, current, prev_gap, step, turns, active, rates, wanted = scratch
     zp = flank.size
     for i in range(zp):  # first start of every piece's Newton: the pin's own contact parameter, folded onto
         # the right flank of tooth 1 (the numpy code starts mid-piece; both converge to the piece's minimum)
@@ -219,42 +359,21 @@ def _sample(s, geo, pins, tol, max_iter, jam, refine, scratch, gap0, clear, beta
         guess[i, :, 1] = 0.0
         guess[i, :, 2] = 0.0
         turns[i], active[i] = 0.0, flank[i] != 0
-    _evaluate(geo, pins, guess, turns, active, gap0[s])
+    _evaluate(geo, pins, guess, turns, active, gap0[s], rates)
     for i in range(zp):
         if flank[i] == 0:
             gap0[s, i] = math.nan
-        current[i] = gap0[s, i] / lever[i] if flank[i] != 0 else math.nan
+        # each pin's closing angle to first order, from its gap and the rate at which it closes
+        step[i] = gap0[s, i] / _closing_rate(rates[i], lever[i]) if flank[i] != 0 else math.nan
     ok = True
     for f in range(2):  # the take-up of each flank (exact._take_up): right (sense +1), then left (-1)
         sense = 1 - 2 * f
-        th = _flank_min(current, flank, sense)
-        settled = False
-        prev_at = 0.0
-        for i in range(zp):
-            prev_gap[i] = gap0[s, i]
-            active[i] = flank[i] == sense
-        for _ in range(max_iter):
-            at = th if math.isfinite(th) else 0.0
-            turns[:] = at
-            _evaluate(geo, pins, guess, turns, active, clear[s])
-            worst = _flank_min(clear[s], flank, sense)
-            if abs(worst) < tol:
-                settled = True
-            elif worst < 0.0 and th < jam:  # jammed: no rotation frees the flank
-                th, settled = -math.inf, True
-            if settled:
-                break
-            for i in range(zp):  # secant slope of each pin's gap in the rotation; the nominal arm without one
-                if flank[i] != sense:
-                    continue
-                slope = (prev_gap[i] - clear[s, i]) / (at - prev_at)
-                if not (slope > 0.1 * lever[i] and slope < 10.0 * lever[i]):
-                    slope = lever[i]
-                step[i] = clear[s, i] / slope
-                prev_gap[i] = clear[s, i]
-            prev_at = at
-            th = th + _flank_min(step, flank, sense)
-        theta[s, f] = th
+        if _masked_min(gap0[s], flank == sense) < 0.0:  # the flank interferes before take-up
+            theta[s, f], settled = _take_up_secant(sense, geo, pins, tol, max_iter, jam, guess, gap0[s], prev_gap,
+                                                   step, turns, active, rates, clear[s])
+        else:
+            theta[s, f], settled = _take_up(sense, geo, pins, tol, max_iter, jam, guess, step, turns, active, rates,
+                                            wanted, clear[s])
         ok = ok and settled
     converged[s] = ok
     for i in range(zp):
@@ -274,7 +393,7 @@ def _sample(s, geo, pins, tol, max_iter, jam, refine, scratch, gap0, clear, beta
     if not refine:
         return
     for _ in range(CLOSING_ITERATIONS):
-        _evaluate(geo, pins, guess, turns, active, current)
+        _evaluate(geo, pins, guess, turns, active, current, rates)
         going = False
         for i in range(zp):
             if not active[i]:
@@ -304,7 +423,8 @@ def _block(start, stop, motion_table, ratio, kappa, coef, phi1, phi2, has_relief
     w = math.pi / teeth
     lo, hi = np.empty(3), np.empty(3)
     ends, segs, seg_ok = np.empty((3, 2, 4)), np.empty((4, 4)), np.empty(4, np.bool_)
-    scratch = (np.empty((zp, 3, 3)), np.empty(zp), np.empty(zp), np.empty(zp), np.empty(zp), np.empty(zp, np.bool_))
+    scratch = (np.empty((zp, 3, 3)), np.empty(zp), np.empty(zp), np.empty(zp), np.empty(zp), np.empty(zp, np.bool_),
+               np.empty(zp), np.empty(zp, np.bool_))
     for s in range(start, stop):
         r = rows[s]
         motion = (motion_table[r, 0], motion_table[r, 1], motion_table[r, 2], ratio, motion_table[r, 3],

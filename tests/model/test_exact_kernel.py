@@ -58,16 +58,15 @@ def _random_case(rng, size, fit):
     return gear, as_ground, phase, kwargs
 
 
-def _assert_same(kernel, reference, loose: float = 1e-5):
+def _assert_same(kernel, reference, loose: float = 1e-4):
     """The agreement of the module docstring; returns the per-pin mask of the strict comparison.
 
-    Strict on the pins of every flank that settled in a converged sample.  The others are a jammed flank (its
-    clearances are those of the iterate that passed the jam limit, -0.04 ... -0.2 rad, where the two engines'
-    rounding differences grow: up to 1.4e-6 mm measured) or a sample stopped at the iteration cap (3e-11 mm at
-    the default cap, 1e-9 mm at a cap of 3): there the flags and the -inf free angles are compared exactly, the
-    clearances and finite free angles within ``loose`` [mm] (at r'_c for angles), the closing angles (a secant
-    iteration started from that state, hundreds of rad where it runs away) not at all.  Downstream such a design
-    is interference (its loads are NaN) or carries converged = False.
+    Strict on the pins of every flank that settled in a converged sample and of every jammed flank (its
+    clearances are those at the jam limit).  The others are the flanks of a sample stopped at the iteration cap:
+    there the flags are compared exactly, the clearances and finite free angles within ``loose`` [mm] (at r'_c for
+    angles; measured: 1.6e-5 mm on the designs without relief, where 0.8 % of the samples have a flank that
+    interferes and stops at the cap: an unfinished iterate, which amplifies the 1e-12 mm the gaps differ by), the closing angles (a secant iteration started from that state, hundreds of rad where it runs away)
+    not at all.  Downstream such a design carries converged = False.
     """
     assert np.array_equal(kernel.flank, reference.flank)
     assert np.array_equal(kernel.converged, reference.converged)
@@ -79,7 +78,8 @@ def _assert_same(kernel, reference, loose: float = 1e-5):
     other = np.isfinite(theta_r) & ~settled
     assert np.all(np.abs(theta_k[other] - theta_r[other]) <= loose / 85.8)
     flank = reference.flank
-    strict = np.where(flank > 0, settled[..., :1], np.where(flank < 0, settled[..., 1:], False))
+    decided = settled | np.isneginf(theta_r)  # a jammed flank's clearances are those at the jam limit, in both
+    strict = np.where(flank > 0, decided[..., :1], np.where(flank < 0, decided[..., 1:], False))
     gap_k, gap_r = kernel.gap, reference.gap  # before take-up: no iteration involved
     assert np.array_equal(np.isnan(gap_k), np.isnan(gap_r)) and np.array_equal(np.isnan(gap_r), flank == 0)
     assert np.nanmax(np.abs(gap_k - gap_r)) < LENGTH
@@ -126,24 +126,26 @@ def test_monte_carlo_call_without_closing_angles():
 
 
 @pytest.mark.parametrize("max_iter", [1, 2, 3])
-def test_non_convergence_flags_are_equal(max_iter):
-    """An iteration cap that stops part of the batch: the same flags and unfinished values, a warning each."""
+def test_an_iteration_cap_flags_exactly_the_unsettled_samples(max_iter):
+    """An iteration cap that stops part of the batch: a warning; where the kernel says converged, the uncapped
+    reference's results; where it does not, a flank really is unsettled (its smallest clearance at the last
+    rotation is not within the tolerance).  The kernel's take-up is Newton on exact closing rates where the flank
+    does not interfere, the reference's is secant, so under a cap the two stop at different iterates."""
     rng = np.random.default_rng([87, max_iter])
     gear, mod, phase, kwargs = _random_case(rng, 1000, "continuous")
-    results = []
-    for engine in ("compiled", "numpy"):
-        with pytest.warns(ConvergenceWarning, match="exact take-up did not converge"):
-            results.append(clearance(gear, mod, phase, engine=engine, max_iter=max_iter, **kwargs))
-    kernel, reference = results
-    # a flag may differ only where a flank's smallest clearance after the last allowed step is within rounding of
-    # the tolerance 1e-11 mm (measured: one sample of 1000 at a cap of 3, 0.99947e-11 against 1.00258e-11 mm)
-    differ = kernel.converged != reference.converged
-    assert differ.mean() < 0.005
-    for s in np.flatnonzero(differ):
-        worst = [np.nanmin(np.abs(c.clearance[s][c.flank[s] == sense])) for c in results for sense in (1, -1)]
-        assert any(abs(v - 1e-11) < 1e-13 for v in worst), worst
-    _assert_same(take(kernel, ~differ), take(reference, ~differ), loose=1e-7)
-    assert not reference.converged.all() and (reference.converged.any() or max_iter == 1)
+    with pytest.warns(ConvergenceWarning, match="exact take-up did not converge"):
+        capped = clearance(gear, mod, phase, max_iter=max_iter, **kwargs)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", ConvergenceWarning)
+        reference = clearance(gear, mod, phase, engine="numpy", **kwargs)
+    both = capped.converged & reference.converged
+    if both.any():  # none at a cap of 1: a first-order step does not reach 1e-11 mm
+        _assert_same(take(capped, both), take(reference, both))
+    for s in np.flatnonzero(~capped.converged):
+        worst = [np.nanmin(capped.clearance[s][capped.flank[s] == sense]) for sense in (1, -1)]
+        unsettled = [abs(w) >= 1e-11 and np.isfinite(t) for w, t in zip(worst, capped.free_angle[s])]
+        assert any(unsettled), (s, worst)
+    assert not capped.converged.all() and (capped.converged.any() or max_iter == 1)
 
 
 def test_shapes_of_scalar_and_shared_design_calls(seed):

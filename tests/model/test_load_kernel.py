@@ -62,9 +62,19 @@ def _assert_same(kernel, reference, torque):
     np.testing.assert_allclose(kernel.max_deformation, reference.max_deformation, rtol=REL, atol=0)
     scale = np.maximum(f_max, reference.max_pin_force)[:, None]  # pressed-in pins can carry more than F_max
     assert np.all(np.abs(kernel.forces - reference.forces) <= REL * scale)
-    np.testing.assert_allclose(kernel.max_pin_force, reference.max_pin_force, rtol=REL, atol=0)
-    np.testing.assert_allclose(kernel.max_stress, reference.max_stress, rtol=REL, atol=0)
-    assert np.all(np.abs(kernel.residual - reference.residual) <= REL * torque)
+    # the largest pin force to the same scale as every pin force: a pin barely in contact carries a force whose
+    # relative rounding is that of its small excess (5e-8 N pins apart by 2e-14 N at F_max 1e-4 N, numpy 2.4.6)
+    assert np.all(np.abs(kernel.max_pin_force - reference.max_pin_force) <= REL * scale[:, 0])
+    # stress ~ sqrt(force): each pin's stress to half its force's relative error, REL * scale / F_i (REL where the
+    # pin carries the scale; a pin barely in contact, 5e-8 N against F_max 206 N, ends up 2e-7 relative apart)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        bound = np.nanmax(np.where(reference.forces > 0, reference.stress * REL * (1.0 + 0.5 * scale / reference.forces),
+                                   0.0), axis=-1, initial=0.0)
+    assert np.all(np.abs(kernel.max_stress - reference.max_stress) <= np.maximum(bound, REL * reference.max_stress))
+    # the residual sum F_i l_i - T_c to the moment of those pin-force errors at the largest arm drawn here (85.8 mm):
+    # at 4e-6 N*mm with F_max 206 N the residuals are 5e-12 and 7e-12 N*mm, rounding of forces of order F_max
+    moment = scale[:, 0] * 85.8 * reference.teeth_in_contact
+    assert np.all(np.abs(kernel.residual - reference.residual) <= REL * (torque + moment))
 
 
 @pytest.mark.parametrize("hertz", list(HERTZ_CONSTANTS))
