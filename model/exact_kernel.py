@@ -49,7 +49,7 @@ BLOCK = 64
 PARALLEL_MIN = 2 * BLOCK
 
 #: Pins whose first-order closing angle is within this of the smallest are the take-up's candidates [rad].
-CANDIDATE_ANGLE = 5e-5
+CANDIDATE_ANGLE = 1e-5
 
 #: A Newton step of the nearest-point parameter below this ends its iteration without another evaluation: the
 #: squared distance is the minimum d^2 - g^2/h of the local quadratic model, off by the cubic term of d^2 in the
