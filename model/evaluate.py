@@ -20,13 +20,13 @@ from . import backlash as bl
 from .clearance import Clearance, clearance
 from .deviations import exact_arguments, first_order_gap
 from .errors import ModelInputError
-from .load import LoadResult, elastic_approach, load_distribution
+from .load import LoadResult, elastic_approach, load_and_approaches, load_distribution
 from .batch import batch_shape, chunked
 from .params import Gear, Material, Modification
 from .stage import CLEARANCE_MODEL_NAMES, CONSISTENT, EXACT, SENSE_SUFFIXES, SENSES
 
 __all__ = ["StageResult", "evaluate_stage", "stage_outputs", "OUTPUTS", "SENSES", "SENSE_SUFFIXES", "ERROR_PATHS",
-           "clearance_with_errors", "flank_load", "flank_windup", "STIFFNESS_RANGE", "flank_stiffness",
+           "clearance_with_errors", "flank_load", "flank_windup", "STIFFNESS_RANGE", "flank_stiffness", "flank_solves",
            "torsional_stiffness"]
 
 @dataclass(frozen=True)
@@ -64,25 +64,37 @@ class StageResult:
                 & self.windup_converged)
 
 
+def _flank(clr: Clearance, sense: int):
+    """The arms |l_i| [mm] (0 off the flank) and clearances Delta_i [mm] (NaN off the flank) of the flank loaded by
+    the sense ``sense``, ``batch + (z_p,)`` each: the pins of the load solves."""
+    on = clr.flank == sense
+    return np.where(on, np.abs(clr.arm), 0.0), np.where(on, clr.clearance, np.nan)
+
+
 def flank_load(gear: Gear, material: Material, clr: Clearance, torque, sense: int, *, hertz, approach,
                engine: str = "compiled") -> LoadResult:
     """Load distribution of one sense (+1: clockwise torque, right flank) for disc torque ``torque`` > 0.
 
     ``engine``: the load solve's implementation, a name in topomod.model.load.ENGINES.
     """
-    lever = np.where(clr.flank == sense, np.abs(clr.arm), 0.0)
-    return load_distribution(gear, material, lever, np.where(clr.flank == sense, clr.clearance, np.nan), torque,
-                             phi=clr.phi, hertz=hertz, approach=approach, engine=engine)
+    lever, clearance = _flank(clr, sense)
+    return load_distribution(gear, material, lever, clearance, torque, phi=clr.phi, hertz=hertz, approach=approach,
+                             engine=engine)
+
+
+def _windup(gear: Gear, delta):
+    """Elastic wind-up beta_el = delta_max/r'_c [rad] of the approach delta_max [mm]."""
+    return delta / np.asarray(gear.pitch_radius)
 
 
 def flank_windup(gear: Gear, material: Material, clr: Clearance, torque, sense: int, *, hertz, approach,
                  engine: str = "compiled", with_converged: bool = False):
     """Elastic wind-up beta_el = delta_max/r'_c of one sense at disc torque ``torque`` > 0 [rad]; with
     ``with_converged`` also the load solve's per-sample convergence flag, ``(beta_el, converged)``."""
-    lever = np.where(clr.flank == sense, np.abs(clr.arm), 0.0)
-    delta, converged = elastic_approach(gear, material, lever, np.where(clr.flank == sense, clr.clearance, np.nan),
-                                        torque, phi=clr.phi, hertz=hertz, approach=approach, engine=engine)
-    windup = delta / np.asarray(gear.pitch_radius)
+    lever, clearance = _flank(clr, sense)
+    delta, converged = elastic_approach(gear, material, lever, clearance, torque, phi=clr.phi, hertz=hertz,
+                                        approach=approach, engine=engine)
+    windup = _windup(gear, delta)
     return (windup, converged) if with_converged else windup
 
 
@@ -123,19 +135,48 @@ def clearance_with_errors(gear: Gear, mod: Modification, phase, deviations, mode
 STIFFNESS_RANGE = (0.5, 1.0)
 
 
+def _stiffness_torques(rated_output_torque, disc_share):
+    """The output torques of :data:`STIFFNESS_RANGE` x the rated output torque [N*mm] and the disc's torques there
+    (x ``disc_share``): ``((low, high), (low x share, high x share))``."""
+    share = np.asarray(disc_share, float)
+    outputs = tuple(f * np.asarray(rated_output_torque, float) for f in STIFFNESS_RANGE)
+    return outputs, tuple(output * share for output in outputs)
+
+
 def flank_stiffness(gear: Gear, material: Material, clr: Clearance, sense: int, *, rated_output_torque, disc_share,
                     hertz, approach, engine: str = "compiled", with_converged: bool = False):
     """Output-side torsional stiffness of one sense, the secant slope of the torque-angle curve between the
     fractions :data:`STIFFNESS_RANGE` of the rated output torque [N*mm/rad], ``batch`` (one disc carries
     ``disc_share`` of the output torque; the free angle and the series play cancel in the slope); with
     ``with_converged`` also whether both wind-up solves converged, ``(slope, converged)``."""
-    share = np.asarray(disc_share, float)
-    low, high = (f * np.asarray(rated_output_torque, float) for f in STIFFNESS_RANGE)
+    (low, high), discs = _stiffness_torques(rated_output_torque, disc_share)
     (w_low, ok_low), (w_high, ok_high) = (
-        flank_windup(gear, material, clr, output * share, sense, hertz=hertz, approach=approach, engine=engine,
-                     with_converged=True) for output in (low, high))
+        flank_windup(gear, material, clr, disc, sense, hertz=hertz, approach=approach, engine=engine,
+                     with_converged=True) for disc in discs)
     slope = bl.secant_stiffness(low, high, w_low, w_high)
     return (slope, ok_low & ok_high) if with_converged else slope
+
+
+def flank_solves(gear: Gear, material: Material, clr: Clearance, sense: int, *, disc_torque, band_torque,
+                 rated_output_torque=None, disc_share=None, hertz, approach, engine: str = "compiled"):
+    """Every load solve of one sense from one set-up of its flank (:func:`topomod.model.load.load_and_approaches`):
+    ``(load, (windup, converged), stiffness)``, bit for bit ``flank_load(.., disc_torque, sense)``,
+    ``flank_windup(.., band_torque, sense, with_converged=True)`` [rad] and, with ``rated_output_torque`` [N*mm],
+    ``flank_stiffness(.., with_converged=True)`` ``(slope [N*mm/rad], converged)`` (else None), shapes ``batch``
+    (the broadcast of the clearance and all torques).  Disc torques [N*mm] > 0, ``()`` or ``(S,)``."""
+    lever, clearance = _flank(clr, sense)
+    torques = [band_torque]
+    if rated_output_torque is not None:
+        outputs, discs = _stiffness_torques(rated_output_torque, disc_share)
+        torques += discs
+    load, approaches = load_and_approaches(gear, material, lever, clearance, disc_torque, torques, phi=clr.phi,
+                                           hertz=hertz, approach=approach, engine=engine)
+    (w_band, ok_band), *rest = [(_windup(gear, delta), ok) for delta, ok in approaches]
+    stiffness = None
+    if rated_output_torque is not None:
+        (w_low, ok_low), (w_high, ok_high) = rest
+        stiffness = (bl.secant_stiffness(*outputs, w_low, w_high), ok_low & ok_high)
+    return load, (w_band, ok_band), stiffness
 
 
 def torsional_stiffness(gear: Gear, material: Material, clr: Clearance, *, rated_output_torque, disc_share,
@@ -260,9 +301,11 @@ def _stage(gear: Gear, material: Material, mod: Modification, *, per_pin: bool, 
                                 **clearance_kwargs)
     bad = clr.interference
     play = bl.series_play(crank_bearing_clearance, crank_circle_radius)
-    solve = dict(hertz=hertz, approach=approach, engine=engine)
-    loads = [_mask(flank_load(gear, material, clr, disc_torque, s, **solve), bad) for s in SENSES]
-    windups = [flank_windup(gear, material, clr, band_torque, s, **solve, with_converged=True) for s in SENSES]
+    rated = dict(rated_output_torque=rated_output_torque, disc_share=disc_share)
+    solves = [flank_solves(gear, material, clr, s, disc_torque=disc_torque, band_torque=band_torque, **rated,
+                           hertz=hertz, approach=approach, engine=engine) for s in SENSES]
+    loads = [_mask(load, bad) for load, _, _ in solves]
+    windups = [windup for _, windup, _ in solves]
     windup = np.where(bad[..., None], np.nan, np.stack([w for w, _ in windups], axis=-1))
     # every solve of the sample converged: the clearance, both load senses and both band wind-ups (a wind-up of an
     # interfering design is masked, NaN, and its flag not read: the loads' flags there are as before)
@@ -287,9 +330,7 @@ def _stage(gear: Gear, material: Material, mod: Modification, *, per_pin: bool, 
     for suffix, s in zip(SENSE_SUFFIXES, SENSES):
         out["output_angle" + suffix] = bl.torque_angle(s * np.asarray(disc_torque), clr.free_angle, *elastic, play)
     if rated_output_torque is not None:
-        for suffix, s in zip(SENSE_SUFFIXES, SENSES):
-            slope, ok = flank_stiffness(gear, material, clr, s, rated_output_torque=rated_output_torque,
-                                        disc_share=disc_share, **solve, with_converged=True)
+        for suffix, (_, _, (slope, ok)) in zip(SENSE_SUFFIXES, solves):
             out["torsional_stiffness" + suffix] = np.where(bad, np.nan, slope)
             converged = converged & (ok | bad)
     out |= {"interference": bad, "converged": converged}

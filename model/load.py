@@ -27,13 +27,14 @@ import numpy as np
 
 from .batch import batch_size, flatten
 from .errors import ConvergenceWarning, ModelInputError, describe
-from .load_kernel import solve as kernel_solve
+from .load_kernel import solve_torques as kernel_solve_torques
 from .params import Gear, Material, choose
 from .profile import curvature_radius_columns
 from .stage import APPROACH_NAMES, HERTZ_NAMES
 
 __all__ = ["HERTZ_CONSTANTS", "APPROACHES", "ENGINES", "reduced_radius", "half_width", "contact_approach",
-           "contact_stress", "LoadResult", "load_distribution", "elastic_approach"]
+           "contact_stress", "LoadResult", "load_distribution", "elastic_approach",
+           "load_and_approaches"]
 
 
 def _corrected_c2_per_force(compliance, face_width, r_star):
@@ -231,19 +232,45 @@ def _solve(unit, lev, clr, torque, alpha, beta, tol, max_iter):
     return x, iterations, done
 
 
-def _prepare(gear: Gear, material: Material, lever, clearance, torque, phi, hertz, approach):
-    """Flatten the batch, keep the pin columns any sample loads, and set up W(F) = alpha*F*(beta - ln F)."""
-    choose(hertz, HERTZ_CONSTANTS, "hertz")
-    const = choose(approach, APPROACHES, "approach")
+def _disc_torque(torque) -> np.ndarray:
+    """The disc torque as a float array, refused unless > 0 [N*mm]."""
     torque = np.asarray(torque, float)
     if np.any(~(torque > 0)):
         raise ModelInputError(f"disc torque = {describe(torque)} N*mm must be > 0")
+    return torque
+
+
+def _prepare_torques(gear: Gear, material: Material, lever, clearance, torques, phi, hertz, approach):
+    """:func:`_prepare` for K disc torques: the set-up, which does not depend on the torque, once, and the torques as
+    the ``(n, K)`` array ``torques`` [N*mm] (the batch is the broadcast of the geometry and every torque)."""
+    choose(hertz, HERTZ_CONSTANTS, "hertz")
+    choose(approach, APPROACHES, "approach")
+    torques = [_disc_torque(t) for t in torques]
+    p = _prepare_pins(gear, material, lever, clearance, phi, hertz, approach, *(t.shape for t in torques))
+    p["torques"] = np.stack([flatten(t, p["batch"]) for t in torques], axis=-1)
+    return p
+
+
+def _prepare(gear: Gear, material: Material, lever, clearance, torque, phi, hertz, approach):
+    """Flatten the batch, keep the pin columns any sample loads, and set up W(F) = alpha*F*(beta - ln F); the disc
+    torque T_c [N*mm] as ``torque`` ``(n,)`` (and ``torques`` ``(n, 1)``)."""
+    p = _prepare_torques(gear, material, lever, clearance, (torque,), phi, hertz, approach)
+    p["torque"] = p["torques"][:, 0]
+    return p
+
+
+def _prepare_pins(gear: Gear, material: Material, lever, clearance, phi, hertz, approach, *torque_shapes):
+    """The torque-free set-up of the solve on the batch broadcast from the arguments and ``torque_shapes``: the pin
+    columns any sample loads (``columns``), per-pin ``(n, P)`` arms ``lev`` [mm], ``unit`` = l_i/r'_c [-],
+    clearances ``clr`` [mm] (inf: no part), mesh angles ``phi`` [rad], and W(F) = alpha*F*(beta - ln F) per sample
+    ``(n,)``: ``alpha`` [mm/N], ``beta`` [-] (W in mm, F in N).  ``hertz``, ``approach``: names the caller checked."""
+    const = APPROACHES[approach]
     lever = np.asarray(lever, float)
     clearance = np.asarray(clearance, float)
     phi = np.asarray(phi, float)
     zp = lever.shape[-1]
     gear_params = (gear.pin_circle_radius, gear.pin_radius, gear.eccentricity, gear.face_width)
-    batch = np.broadcast_shapes(lever.shape[:-1], clearance.shape[:-1], phi.shape[:-1], torque.shape,
+    batch = np.broadcast_shapes(lever.shape[:-1], clearance.shape[:-1], phi.shape[:-1], *torque_shapes,
                                 *(np.shape(v) for v in gear_params), np.shape(material.compliance))
     size = batch_size(batch)
     flat = lambda v: flatten(v, batch)
@@ -264,35 +291,72 @@ def _prepare(gear: Gear, material: Material, lever, clearance, torque, phi, hert
     c2f = HERTZ_CONSTANTS[hertz](compliance, width, reduced_radius(r_rp, rho_ref))
     return dict(batch=batch, size=size, zp=zp, columns=columns, lev=lev, unit=lev / flat(gear.pitch_radius)[:, None],
                 clr=np.where(usable, flat2(clearance[..., columns]), np.inf), phi=flat2(phi[..., columns]),
-                torque=flat(torque), alpha=compliance / (np.pi * width),
+                alpha=compliance / (np.pi * width),
                 beta=const + _radius_term(flat(material.pin_share), r_rp, rho_ref) - np.log(c2f),
                 compliance=compliance, width=width,
                 pin_circle_radius=rp, pin_radius=r_rp, eccentricity=ecc, profile=profile)
 
 
-def _solve_chunks(p, tol, max_iter, per_chunk=None):
-    """Run :func:`_solve` on cache-sized chunks; ``per_chunk(sl, x)`` adds per-pin results."""
+def _approach_at(p, x, sl=slice(None)) -> np.ndarray:
+    """delta_max = W(F_max) = alpha*F_max*(beta - ln F_max) [mm] of the samples ``sl`` at x = ln F_max."""
+    return p["alpha"][sl] * np.exp(x) * (p["beta"][sl] - x)
+
+
+def _pin_forces(p, x, sl) -> np.ndarray:
+    """Pin forces F_i = F_max*(delta_i - Delta_i)/delta_max [N] of the samples ``sl`` at x = ln F_max, by numpy."""
+    force, w = np.exp(x), _approach_at(p, x, sl)
+    excess = p["unit"][sl] * w[:, None] - p["clr"][sl]
+    return np.where(excess > 0, force[:, None] * excess / w[:, None], 0.0)
+
+
+def _solve_chunks(p, torque, tol, max_iter, per_chunk=None):
+    """Run :func:`_solve` at the disc torques ``torque`` ``(n,)`` on cache-sized chunks; ``per_chunk(sl, x)`` adds
+    per-pin results."""
     size = p["size"]
     x = np.empty(size)
     iterations = np.empty(size, int)
     done = np.empty(size, bool)
     for start in range(0, size, CHUNK):
         sl = slice(start, start + CHUNK)
-        x[sl], iterations[sl], done[sl] = _solve(p["unit"][sl], p["lev"][sl], p["clr"][sl], p["torque"][sl],
+        x[sl], iterations[sl], done[sl] = _solve(p["unit"][sl], p["lev"][sl], p["clr"][sl], torque[sl],
                                                  p["alpha"][sl], p["beta"][sl], tol, max_iter)
         if per_chunk is not None:
             per_chunk(sl, x[sl])
-    _warn_unconverged(done, max_iter)
     return x, iterations, done
 
 
-def _solve_compiled(p, tol, max_iter, forces: bool):
-    """:func:`_solve_chunks` by the compiled kernel on the whole batch; also the pin forces if ``forces``."""
-    x, iterations, done, pin_forces = kernel_solve(p["unit"], p["lev"], p["clr"], p["torque"], p["alpha"],
-                                                   p["beta"], tol=tol, max_iter=max_iter, step_tol=STEP_TOL,
-                                                   forces=forces)
-    _warn_unconverged(done, max_iter)
-    return x, iterations, done, pin_forces
+def _solve_prepared(p, tol, max_iter, engine, forces: bool):
+    """Every torque column of ``p["torques"]`` ``(n, K)`` from the one set-up ``p``: x = ln F_max, iterations and
+    converged, each ``(n, K)``, and, if ``forces``, the pin forces and their Hertz stress of the column 0, ``(n, P)``
+    each [N, MPa] (else None, None).  ``engine`` "compiled": one call of the kernel for all columns (the pins sorted
+    once per sample); "numpy": :func:`_solve_chunks` per column.  Bit for bit the separate solves of each column."""
+    torques = p["torques"]
+    if engine == "compiled":
+        x, iterations, done, pin_forces = kernel_solve_torques(
+            p["unit"], p["lev"], p["clr"], torques, p["alpha"], p["beta"], tol=tol, max_iter=max_iter,
+            step_tol=STEP_TOL, force_column=0 if forces else None)
+        stress = _pin_stress(p, pin_forces, slice(None)) if forces else None
+    else:
+        x, iterations, done, pin_forces, stress = _solve_numpy(p, tol, max_iter, forces)
+    for k in range(torques.shape[1]):  # one warning per torque, as from separate solves
+        _warn_unconverged(done[:, k], max_iter)
+    return x, iterations, done, pin_forces, stress
+
+
+def _solve_numpy(p, tol, max_iter, forces: bool):
+    """:func:`_solve_prepared` by the numpy solver, :func:`_solve_chunks` per torque column."""
+    torques = p["torques"]
+    pin_forces = np.empty(p["lev"].shape) if forces else None
+    stress = np.empty(p["lev"].shape) if forces else None
+
+    def per_pin(sl, x):
+        pin_forces[sl] = _pin_forces(p, x, sl)
+        stress[sl] = _pin_stress(p, pin_forces[sl], sl)
+
+    runs = [_solve_chunks(p, torques[:, k], tol, max_iter, per_pin if forces and k == 0 else None)
+            for k in range(torques.shape[1])]
+    x, iterations, done = (np.stack(v, axis=-1) for v in zip(*runs))
+    return x, iterations, done, pin_forces, stress
 
 
 def _warn_unconverged(done, max_iter):
@@ -319,12 +383,8 @@ def elastic_approach(gear: Gear, material: Material, lever, clearance, torque, *
     """
     choose(engine, dict.fromkeys(ENGINES), "engine")
     p = _prepare(gear, material, lever, clearance, torque, phi, hertz, approach)
-    if engine == "compiled":
-        x, _, done, _ = _solve_compiled(p, tol, max_iter, forces=False)
-    else:
-        x, _, done = _solve_chunks(p, tol, max_iter)
-    w = p["alpha"] * np.exp(x) * (p["beta"] - x)
-    return w.reshape(p["batch"]), done.reshape(p["batch"])
+    x, _, done, _, _ = _solve_prepared(p, tol, max_iter, engine, forces=False)
+    return _approach_at(p, x[:, 0]).reshape(p["batch"]), done[:, 0].reshape(p["batch"])
 
 
 def load_distribution(gear: Gear, material: Material, lever, clearance, torque, *, phi,
@@ -351,24 +411,34 @@ def load_distribution(gear: Gear, material: Material, lever, clearance, torque, 
     """
     choose(engine, dict.fromkeys(ENGINES), "engine")
     p = _prepare(gear, material, lever, clearance, torque, phi, hertz, approach)
-    lev, unit, clr, alpha, beta = p["lev"], p["unit"], p["clr"], p["alpha"], p["beta"]
-    if engine == "compiled":
-        x, iterations, done, forces_c = _solve_compiled(p, tol, max_iter, forces=True)
-        stress_c = _pin_stress(p, forces_c, slice(None))
-    else:
-        forces_c = np.empty(lev.shape)
-        stress_c = np.empty(lev.shape)
+    x, iterations, done, forces_c, stress_c = _solve_prepared(p, tol, max_iter, engine, forces=True)
+    return _load_result(p, x[:, 0], iterations[:, 0], done[:, 0], forces_c, stress_c)
 
-        def per_pin(sl, x):
-            force, w = np.exp(x), alpha[sl] * np.exp(x) * (beta[sl] - x)
-            excess = unit[sl] * w[:, None] - clr[sl]
-            forces_c[sl] = np.where(excess > 0, force[:, None] * excess / w[:, None], 0.0)
-            stress_c[sl] = _pin_stress(p, forces_c[sl], sl)
 
-        x, iterations, done = _solve_chunks(p, tol, max_iter, per_pin)
+def load_and_approaches(gear: Gear, material: Material, lever, clearance, torque, approach_torques=(), *, phi,
+                        hertz: str = "corrected", approach: str = "puttock-thwaite", tol: float = 1e-12,
+                        max_iter: int = 60, engine: str = "compiled"):
+    """:func:`load_distribution` at ``torque`` and :func:`elastic_approach` at each of ``approach_torques`` (disc
+    torques [N*mm], ``()`` or ``(S,)`` each) on the same pins, from one set-up and (``engine="compiled"``) one
+    kernel call: ``(LoadResult, ((delta_max, converged), ...))``, delta_max [mm] and converged ``batch`` per
+    approach torque, bit for bit the separate calls.  The batch is the broadcast of the arguments and all torques.
+    """
+    choose(engine, dict.fromkeys(ENGINES), "engine")
+    p = _prepare_torques(gear, material, lever, clearance, (torque, *approach_torques), phi, hertz, approach)
+    x, iterations, done, forces_c, stress_c = _solve_prepared(p, tol, max_iter, engine, forces=True)
+    batch = p["batch"]
+    load = _load_result(p, x[:, 0], iterations[:, 0], done[:, 0], forces_c, stress_c)
+    approaches = tuple((_approach_at(p, x[:, k]).reshape(batch), done[:, k].reshape(batch))
+                       for k in range(1, x.shape[1]))
+    return load, approaches
+
+
+def _load_result(p, x, iterations, done, forces_c, stress_c) -> LoadResult:
+    """The :class:`LoadResult` of the torque column 0 of ``p`` from its solve ``(n,)`` and its pin forces and stress
+    on the loaded columns ``(n, P)``: the per-pin arrays back on all z_p pins, the residual."""
     force_ref = np.exp(x)
-    w = alpha * force_ref * (beta - x)
-    res = np.sum(forces_c * lev, axis=-1) - p["torque"]
+    w = _approach_at(p, x)
+    res = np.sum(forces_c * p["lev"], axis=-1) - p["torques"][:, 0]
     columns, size, zp, batch = p["columns"], p["size"], p["zp"], p["batch"]
     if columns[-1] - columns[0] + 1 == columns.size:  # contiguous: a slice, much cheaper than fancy indexing
         columns = slice(columns[0], columns[-1] + 1)

@@ -28,7 +28,7 @@ import threading
 import numba
 import numpy as np
 
-__all__ = ["solve"]
+__all__ = ["solve", "solve_torques"]
 
 #: Samples per block of the parallel loop: each block allocates its scratch arrays once.
 BLOCK = 256
@@ -59,10 +59,10 @@ def _residual(x, alpha, beta, torque, tau, big_a, big_b, m):
 
 
 @numba.njit(cache=True, error_model="numpy")
-def _solve_one(unit, lev, clr, torque, alpha, beta, tol, max_iter, step_tol, ln_start, ln_grow, tau, big_a, big_b):
-    """x = ln F_max, Newton iterations and the convergence flag of one sample; ``tau``, ``big_a`` (P + 1),
-    ``big_b`` (P + 1) are scratch."""
-    # the loaded pins (lev > 0), sorted by tau (insertion sort: ~20 pins); big_a, big_b hold the terms first
+def _sorted_pins(unit, lev, clr, tau, big_a, big_b):
+    """Sort the loaded pins (lev > 0) of one sample by tau into ``tau`` (P) and put the cumulative stiffness sums
+    A_k, B_k into ``big_a``, ``big_b`` (P + 1); returns m, the number of loaded pins.  Independent of the torque."""
+    # insertion sort (~20 pins); big_a, big_b hold the terms first
     m = 0
     for i in range(lev.size):
         if lev[i] > 0:
@@ -78,6 +78,13 @@ def _solve_one(unit, lev, clr, torque, alpha, beta, tol, max_iter, step_tol, ln_
     for k in range(1, m + 1):  # cumulative sums in the sorted order
         big_a[k] += big_a[k - 1]
         big_b[k] += big_b[k - 1]
+    return m
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _newton(torque, alpha, beta, tol, max_iter, step_tol, ln_start, ln_grow, tau, big_a, big_b, m):
+    """x = ln F_max, Newton iterations and the convergence flag of one sample at disc torque ``torque`` [N*mm],
+    from its sorted pins (:func:`_sorted_pins`)."""
     # the bracket: h(lo) <= 0 with every pin in contact at zero clearance; grow hi until h(hi) > 0
     lo = math.log(torque / big_a[m])
     hi = lo + ln_start
@@ -110,40 +117,71 @@ def _solve_one(unit, lev, clr, torque, alpha, beta, tol, max_iter, step_tol, ln_
 
 
 @numba.njit(cache=True, error_model="numpy")
-def _block(start, stop, unit, lev, clr, torque, alpha, beta, tol, max_iter, step_tol, ln_start, ln_grow,
-           x, iterations, done, forces):
-    """Samples start ... stop - 1 into x, iterations, done and (if it has rows) forces."""
+def _block(start, stop, unit, lev, clr, torques, alpha, beta, tol, max_iter, step_tol, ln_start, ln_grow,
+           force_column, x, iterations, done, forces):
+    """Samples start ... stop - 1, every torque column k, into x, iterations, done ``(n, K)``, and the pin forces
+    of the column ``force_column`` into forces (if it has rows).  The pins are sorted once per sample."""
     pins = lev.shape[1]
     tau, big_a, big_b = np.empty(pins), np.empty(pins + 1), np.empty(pins + 1)
     for s in range(start, stop):
-        xs, its, ok = _solve_one(unit[s], lev[s], clr[s], torque[s], alpha[s], beta[s], tol, max_iter, step_tol,
-                                 ln_start, ln_grow, tau, big_a, big_b)
-        x[s], iterations[s], done[s] = xs, its, ok
-        if forces.shape[0] == 0:
-            continue
-        force = math.exp(xs)
-        w = alpha[s] * force * (beta[s] - xs)
-        for i in range(pins):
-            excess = unit[s, i] * w - clr[s, i]
-            forces[s, i] = force * excess / w if excess > 0 else 0.0
+        m = _sorted_pins(unit[s], lev[s], clr[s], tau, big_a, big_b)
+        for k in range(torques.shape[1]):
+            xs, its, ok = _newton(torques[s, k], alpha[s], beta[s], tol, max_iter, step_tol, ln_start, ln_grow,
+                                  tau, big_a, big_b, m)
+            x[s, k], iterations[s, k], done[s, k] = xs, its, ok
+            if k != force_column or forces.shape[0] == 0:
+                continue
+            force = math.exp(xs)
+            w = alpha[s] * force * (beta[s] - xs)
+            for i in range(pins):
+                excess = unit[s, i] * w - clr[s, i]
+                forces[s, i] = force * excess / w if excess > 0 else 0.0
 
 
 @numba.njit(cache=True, error_model="numpy", parallel=True)
-def _kernel_parallel(unit, lev, clr, torque, alpha, beta, tol, max_iter, step_tol, ln_start, ln_grow,
+def _kernel_parallel(unit, lev, clr, torques, alpha, beta, tol, max_iter, step_tol, ln_start, ln_grow, force_column,
                      x, iterations, done, forces):
     """:func:`_block` over blocks of BLOCK samples in parallel (the samples are independent)."""
     n = lev.shape[0]
     for b in numba.prange((n + BLOCK - 1) // BLOCK):
-        _block(b * BLOCK, min(n, (b + 1) * BLOCK), unit, lev, clr, torque, alpha, beta, tol, max_iter, step_tol,
-               ln_start, ln_grow, x, iterations, done, forces)
+        _block(b * BLOCK, min(n, (b + 1) * BLOCK), unit, lev, clr, torques, alpha, beta, tol, max_iter, step_tol,
+               ln_start, ln_grow, force_column, x, iterations, done, forces)
 
 
 @numba.njit(cache=True, error_model="numpy")
-def _kernel_serial(unit, lev, clr, torque, alpha, beta, tol, max_iter, step_tol, ln_start, ln_grow,
+def _kernel_serial(unit, lev, clr, torques, alpha, beta, tol, max_iter, step_tol, ln_start, ln_grow, force_column,
                    x, iterations, done, forces):
     """:func:`_block` over all samples in this thread."""
-    _block(0, lev.shape[0], unit, lev, clr, torque, alpha, beta, tol, max_iter, step_tol, ln_start, ln_grow,
-           x, iterations, done, forces)
+    _block(0, lev.shape[0], unit, lev, clr, torques, alpha, beta, tol, max_iter, step_tol, ln_start, ln_grow,
+           force_column, x, iterations, done, forces)
+
+
+def solve_torques(unit, lev, clr, torques, alpha, beta, *, tol: float, max_iter: int, step_tol: float,
+                  force_column: int | None, parallel: bool | None = None):
+    """The load solves of n samples on P pin columns at K disc torques each, by the compiled kernel.
+
+    ``unit`` = l_i/r'_c [-], ``lev`` = l_i [mm] (0 for a pin that takes no part) and ``clr`` = Delta_i [mm]
+    (inf for such a pin) ``(n, P)``; ``torques`` T [N*mm] ``(n, K)``; ``alpha`` [mm/N] and ``beta`` [-] of
+    W(F) = alpha F (beta - ln F) ``(n,)``.  A sample's pins are sorted (and their stiffness sums formed) once for
+    its K torques; each torque's Newton is the one of :func:`solve`, so the columns are bit for bit the K
+    separate solves.  ``force_column`` k: also the pin forces at the torque column k, ``(n, P)`` [N] (None: none).
+    ``parallel`` as in :func:`solve`.  Returns x = ln F_max, the Newton iterations and the convergence flags, each
+    ``(n, K)``, and the pin forces (or None).
+    """
+    n, pins = np.shape(lev)
+    as_float = lambda v: np.ascontiguousarray(v, dtype=np.float64)
+    torques = as_float(torques)
+    k = torques.shape[1]
+    x, iterations, done = np.empty((n, k)), np.empty((n, k), np.int64), np.empty((n, k), np.bool_)
+    out = np.empty((0, pins) if force_column is None else (n, pins))
+    if parallel is None:
+        parallel = n >= PARALLEL_MIN and threading.current_thread() is threading.main_thread()
+    kernel = _kernel_parallel if parallel else _kernel_serial
+    # the numpy solver's constants ln 1.5 and ln 2, by numpy's log, so that both brackets start alike
+    kernel(as_float(unit), as_float(lev), as_float(clr), torques, as_float(alpha), as_float(beta),
+           float(tol), int(max_iter), float(step_tol), float(np.log(1.5)), float(np.log(2.0)),
+           -1 if force_column is None else int(force_column), x, iterations, done, out)
+    return x, iterations, done, (None if force_column is None else out)
 
 
 def solve(unit, lev, clr, torque, alpha, beta, *, tol: float, max_iter: int, step_tol: float, forces: bool,
@@ -153,18 +191,11 @@ def solve(unit, lev, clr, torque, alpha, beta, *, tol: float, max_iter: int, ste
     ``unit`` = l_i/r'_c [-], ``lev`` = l_i [mm] (0 for a pin that takes no part) and ``clr`` = Delta_i [mm]
     (inf for such a pin) ``(n, P)``; ``torque`` T_c [N*mm], ``alpha`` [mm/N] and ``beta`` [-] of
     W(F) = alpha F (beta - ln F) ``(n,)``.  ``parallel`` None: the parallel loop for n >= PARALLEL_MIN
-    from the main thread, else the serial one (the same bits).  Returns x = ln F_max ``(n,)``, the Newton iterations ``(n,)``, the
-    convergence flags ``(n,)`` and, if ``forces``, the pin forces ``(n, P)`` [N] (else None).
+    from the main thread, else the serial one (the same bits).  Returns x = ln F_max ``(n,)``, the Newton
+    iterations ``(n,)``, the convergence flags ``(n,)`` and, if ``forces``, the pin forces ``(n, P)`` [N] (else
+    None).  :func:`solve_torques` with one torque column.
     """
-    n, pins = np.shape(lev)
-    as_float = lambda v: np.ascontiguousarray(v, dtype=np.float64)
-    x, iterations, done = np.empty(n), np.empty(n, np.int64), np.empty(n, np.bool_)
-    out = np.empty((n, pins) if forces else (0, pins))
-    if parallel is None:
-        parallel = n >= PARALLEL_MIN and threading.current_thread() is threading.main_thread()
-    kernel = _kernel_parallel if parallel else _kernel_serial
-    # the numpy solver's constants ln 1.5 and ln 2, by numpy's log, so that both brackets start alike
-    kernel(as_float(unit), as_float(lev), as_float(clr), as_float(torque), as_float(alpha), as_float(beta),
-           float(tol), int(max_iter), float(step_tol), float(np.log(1.5)), float(np.log(2.0)),
-           x, iterations, done, out)
-    return x, iterations, done, (out if forces else None)
+    torques = np.reshape(np.asarray(torque, dtype=np.float64), (-1, 1))
+    x, iterations, done, out = solve_torques(unit, lev, clr, torques, alpha, beta, tol=tol, max_iter=max_iter,
+                                             step_tol=step_tol, force_column=0 if forces else None, parallel=parallel)
+    return x[:, 0], iterations[:, 0], done[:, 0], out

@@ -324,27 +324,34 @@ def test_the_two_entries_of_the_pipeline_agree(seed, model, size):
     assert np.array_equal(scalars["converged"], full.converged)
 
 
-def test_a_wind_up_that_does_not_converge_clears_the_converged_flag(seed, monkeypatch):
+@pytest.mark.parametrize("failing_solve", [0, 1, 2], ids=["band", "stiffness-low", "stiffness-high"])
+def test_a_wind_up_that_does_not_converge_clears_the_converged_flag(seed, monkeypatch, failing_solve):
     """The band and stiffness wind-ups are load solves too: a sample whose wind-up solve reports no convergence
     is not converged in evaluate_stage or stage_outputs (their flags once covered the clearance and the two
-    T_c loads only).  The solve is made to fail on the second sample of three by wrapping elastic_approach."""
+    T_c loads only).  The solve is made to fail on the second sample of three by wrapping load_and_approaches
+    (the fused solves of a sense: the band wind-up, then the stiffness's at 50 % and 100 % of the rated torque)."""
     import topomod.model.evaluate as ev
 
-    real = ev.elastic_approach
+    real = ev.load_and_approaches
 
     def failing(*args, **kwargs):
-        delta, ok = real(*args, **kwargs)
-        ok = np.array(ok, copy=True)
-        ok[..., 1] = False
-        return delta, ok
+        load, approaches = real(*args, **kwargs)
+        approaches = list(approaches)
+        if failing_solve < len(approaches):
+            delta, ok = approaches[failing_solve]
+            ok = np.array(ok, copy=True)
+            ok[..., 1] = False
+            approaches[failing_solve] = delta, ok
+        return load, tuple(approaches)
 
     mod = Modification(rotation=np.full(3, 2e-4), relief=seed.relief)
     kw = dict(disc_torque=seed.disc_torque, band_torque=seed.band_torque, clearance_model="consistent")
+    stiffness = {"rated_output_torque": 4.18e5, "disc_share": 0.55}
     assert ev.evaluate_stage(seed.gear, seed.material, mod, **kw).converged.all()
-    assert ev.stage_outputs(seed.gear, seed.material, mod, **kw, rated_output_torque=4.18e5,
-                            disc_share=0.55)["converged"].all()
-    monkeypatch.setattr(ev, "elastic_approach", failing)
-    assert ev.evaluate_stage(seed.gear, seed.material, mod, **kw).converged.tolist() == [True, False, True]
-    for extra in ({}, {"rated_output_torque": 4.18e5, "disc_share": 0.55}):
-        assert ev.stage_outputs(seed.gear, seed.material, mod, **kw, **extra)["converged"].tolist() == \
-            [True, False, True]
+    assert ev.stage_outputs(seed.gear, seed.material, mod, **kw, **stiffness)["converged"].all()
+    monkeypatch.setattr(ev, "load_and_approaches", failing)
+    expected = [True, False, True] if failing_solve == 0 else [True, True, True]  # no stiffness solves here
+    assert ev.evaluate_stage(seed.gear, seed.material, mod, **kw).converged.tolist() == expected
+    assert ev.stage_outputs(seed.gear, seed.material, mod, **kw)["converged"].tolist() == expected
+    assert ev.stage_outputs(seed.gear, seed.material, mod, **kw, **stiffness)["converged"].tolist() == \
+        [True, False, True]
