@@ -279,22 +279,38 @@ def _prepare_pins(gear: Gear, material: Material, lever, clearance, phi, hertz, 
     columns = np.flatnonzero(usable.reshape(-1, zp).any(axis=0))
     if columns.size == 0:
         raise ModelInputError("no pin of the loaded flank has a positive force arm")
-    usable = flat2(usable[..., columns])
+    usable = flat2(_take_columns(usable, columns))
     rp, r_rp, ecc, width = (flat(v) for v in gear_params)
     k1 = flat(gear.k1)
     compliance = flat(material.compliance)
-    lev = np.where(usable, flat2(lever[..., columns]), 0.0)
+    lev = np.where(usable, flat2(_take_columns(lever, columns)), 0.0)
     profile = dict(pins=gear.pins, teeth=gear.teeth, k1_definition=gear.k1_definition)  # curvature_radius_columns
     rho_ref = curvature_radius_columns(np.arccos(k1)[:, None], pin_circle_radius=rp[:, None],
                                        pin_radius=r_rp[:, None], eccentricity=ecc[:, None],
                                        **profile)[:, 0]  # the simple method: rho(phi0)
     c2f = HERTZ_CONSTANTS[hertz](compliance, width, reduced_radius(r_rp, rho_ref))
     return dict(batch=batch, size=size, zp=zp, columns=columns, lev=lev, unit=lev / flat(gear.pitch_radius)[:, None],
-                clr=np.where(usable, flat2(clearance[..., columns]), np.inf), phi=flat2(phi[..., columns]),
+                clr=np.where(usable, flat2(_take_columns(clearance, columns)), np.inf),
+                phi=flat2(_take_columns(phi, columns)),
                 alpha=compliance / (np.pi * width),
                 beta=const + _radius_term(flat(material.pin_share), r_rp, rho_ref) - np.log(c2f),
                 compliance=compliance, width=width,
                 pin_circle_radius=rp, pin_radius=r_rp, eccentricity=ecc, profile=profile)
+
+
+def _column_index(columns):
+    """The sorted pin indices ``columns`` as a slice where they are contiguous (much cheaper than fancy indexing)."""
+    if columns[-1] - columns[0] + 1 == columns.size:
+        return slice(columns[0], columns[-1] + 1)
+    return columns
+
+
+def _take_columns(v, columns) -> np.ndarray:
+    """``v[..., columns]`` in the memory order of ``v`` (row-major for the clearance's arrays): a view where the
+    columns are contiguous, else np.take (fancy indexing would give a column-major copy, which the kernel copies
+    again and numpy's ufuncs read more slowly)."""
+    index = _column_index(columns)
+    return v[..., index] if isinstance(index, slice) else np.take(v, index, axis=-1)
 
 
 def _approach_at(p, x, sl=slice(None)) -> np.ndarray:
@@ -439,9 +455,7 @@ def _load_result(p, x, iterations, done, forces_c, stress_c) -> LoadResult:
     force_ref = np.exp(x)
     w = _approach_at(p, x)
     res = np.sum(forces_c * p["lev"], axis=-1) - p["torques"][:, 0]
-    columns, size, zp, batch = p["columns"], p["size"], p["zp"], p["batch"]
-    if columns[-1] - columns[0] + 1 == columns.size:  # contiguous: a slice, much cheaper than fancy indexing
-        columns = slice(columns[0], columns[-1] + 1)
+    columns, size, zp, batch = _column_index(p["columns"]), p["size"], p["zp"], p["batch"]
     forces = np.zeros((size, zp))
     stress = np.zeros((size, zp))
     contact = np.zeros((size, zp), bool)

@@ -13,7 +13,9 @@ iteration caps that stop part of the batch.  Agreement with the independent solu
 
 from __future__ import annotations
 
+import dataclasses
 import threading
+import warnings
 
 import numba
 import numpy as np
@@ -22,9 +24,10 @@ import pytest
 from topomod.model.clearance import clearance
 from topomod.model.deviations import Deviations, first_order_gap
 from topomod.model.errors import ConvergenceWarning, ModelInputError
-from topomod.model.evaluate import flank_load, stage_outputs
-from topomod.model.load import APPROACHES, HERTZ_CONSTANTS, elastic_approach, load_distribution
-from topomod.model.load_kernel import solve
+from topomod.model.evaluate import flank_load, flank_solves, flank_stiffness, flank_windup, stage_outputs
+from topomod.model.load import (APPROACHES, HERTZ_CONSTANTS, LoadResult, elastic_approach, load_and_approaches,
+                                load_distribution)
+from topomod.model.load_kernel import solve, solve_torques
 from topomod.model.params import Gear, Material, Modification, Relief
 
 REL = 1e-9
@@ -184,6 +187,99 @@ def test_same_bits_on_one_or_two_threads_and_off_the_main_thread():
     for run in runs[1:]:
         for a, b in zip(runs[0], run):
             assert np.array_equal(a, b)
+
+
+def _assert_bits(a, b, name=""):
+    a, b = np.asarray(a), np.asarray(b)
+    assert a.dtype == b.dtype and a.shape == b.shape and a.tobytes() == b.tobytes(), name
+
+
+def _assert_same_load_bits(fused: LoadResult, separate: LoadResult):
+    for field in dataclasses.fields(LoadResult):
+        _assert_bits(getattr(fused, field.name), getattr(separate, field.name), field.name)
+
+
+@pytest.mark.parametrize("engine", ["compiled", "numpy"])
+@pytest.mark.parametrize("max_iter", [60, 3])
+def test_fused_solves_equal_the_separate_calls(engine, max_iter):
+    """load_and_approaches (one set-up, one kernel call for all torques) is bit for bit load_distribution at the first
+    torque and elastic_approach at each of the others, and flank_solves is flank_load, flank_windup and
+    flank_stiffness, on random designs with errors (interfering ones included), per-sample torques from 1e-3 to
+    1e6 N*mm and a scalar one, both senses; with an iteration cap that stops part of the batch too (the same
+    unfinished results and flags).  Also pin columns that are not contiguous (the np.take path of the set-up)."""
+    rng = np.random.default_rng([86, max_iter, engine == "numpy"])
+    n = 1500 if engine == "compiled" else 400
+    gear, _, _, _, clr = _random_stage(rng, n)
+    assert 0.02 < np.mean(clr.interference) < 0.9
+    torques = [10.0 ** rng.uniform(-3.0, 6.0, n), 10.0 ** rng.uniform(0.0, 5.0, n), 2.3e5,
+               rng.uniform(1e5, 1e6, n)]
+    kw = dict(hertz="corrected", approach="puttock-thwaite", engine=engine)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", ConvergenceWarning)
+        for sense in (1, -1):
+            lever = np.where(clr.flank == sense, np.abs(clr.arm), 0.0)
+            clear = np.where(clr.flank == sense, clr.clearance, np.nan)
+            load, approaches = load_and_approaches(gear, MATERIAL, lever, clear, torques[0], torques[1:], phi=clr.phi,
+                                                   max_iter=max_iter, **kw)
+            _assert_same_load_bits(load, load_distribution(gear, MATERIAL, lever, clear, torques[0], phi=clr.phi,
+                                                           max_iter=max_iter, **kw))
+            assert len(approaches) == 3
+            for torque, (delta, ok) in zip(torques[1:], approaches):
+                sep_delta, sep_ok = elastic_approach(gear, MATERIAL, lever, clear, torque, phi=clr.phi,
+                                                     max_iter=max_iter, **kw)
+                _assert_bits(delta, sep_delta, "delta_max")
+                _assert_bits(ok, sep_ok, "converged")
+            if max_iter == 3:
+                assert not load.converged.all() and not all(ok.all() for _, ok in approaches)
+                continue
+            assert load.converged.all() and np.mean(load.teeth_in_contact == 1) > 0.01
+            rated = dict(rated_output_torque=torques[3] / 0.55, disc_share=0.55)
+            fused, (windup, ok_band), (slope, ok_slope) = flank_solves(gear, MATERIAL, clr, sense,
+                                                                       disc_torque=torques[0],
+                                                                       band_torque=torques[1], **rated, **kw)
+            _assert_same_load_bits(fused, flank_load(gear, MATERIAL, clr, torques[0], sense, **kw))
+            for a, b in zip((windup, ok_band), flank_windup(gear, MATERIAL, clr, torques[1], sense, **kw,
+                                                              with_converged=True)):
+                _assert_bits(a, b, "windup")
+            for a, b in zip((slope, ok_slope), flank_stiffness(gear, MATERIAL, clr, sense, **rated, **kw,
+                                                                 with_converged=True)):
+                _assert_bits(a, b, "stiffness")
+            assert flank_solves(gear, MATERIAL, clr, sense, disc_torque=torques[0], band_torque=torques[1],
+                                **kw)[2] is None
+        # loaded pins 2, 3, 7, 30 only: non-contiguous columns
+        lever = np.where(np.isin(np.arange(40), [2, 3, 7, 30]), np.abs(clr.arm) + 1.0, 0.0)
+        clear = np.abs(np.nan_to_num(clr.clearance, nan=1e-3))
+        load, ((delta, ok),) = load_and_approaches(gear, MATERIAL, lever, clear, torques[0], (torques[2],),
+                                                   phi=clr.phi, max_iter=max_iter, **kw)
+        _assert_same_load_bits(load, load_distribution(gear, MATERIAL, lever, clear, torques[0], phi=clr.phi,
+                                                       max_iter=max_iter, **kw))
+        for a, b in zip((delta, ok), elastic_approach(gear, MATERIAL, lever, clear, torques[2], phi=clr.phi,
+                                                      max_iter=max_iter, **kw)):
+            _assert_bits(a, b, "delta_max")
+        assert np.all(load.forces[:, [0, 1, 4, 5, 6, 8, 20, 31, 39]] == 0) and load.forces[:, 30].max() > 0
+
+
+def test_kernel_torque_columns_equal_one_solve_each():
+    """solve_torques on K torque columns (pins sorted once per sample) is bit for bit K calls of solve, the pin
+    forces of the asked column included, on the parallel and the serial loop."""
+    rng = np.random.default_rng(87)
+    n = 3000
+    _, _, _, _, clr = _random_stage(rng, n)
+    lev = np.where(clr.flank == 1, np.abs(clr.arm), 0.0)
+    args = (lev / 85.8, lev, np.where(clr.flank == 1, clr.clearance, np.inf))
+    consts = (np.full(n, 2.8e-7), rng.uniform(12.0, 16.0, n))
+    torques = np.stack([10.0 ** rng.uniform(-3.0, 6.0, n) for _ in range(3)], axis=-1)
+    kw = dict(tol=1e-12, max_iter=60, step_tol=1e-8)
+    for parallel in (True, False):
+        x, iterations, done, forces = solve_torques(*args, torques, *consts, **kw, force_column=1, parallel=parallel)
+        assert x.shape == iterations.shape == done.shape == (n, 3) and done.all()
+        for k in range(3):
+            one = solve(*args, torques[:, k], *consts, **kw, forces=k == 1, parallel=parallel)
+            for a, b in zip((x[:, k], iterations[:, k], done[:, k]), one[:3]):
+                _assert_bits(a, b)
+        _assert_bits(forces, one_forces := solve(*args, torques[:, 1], *consts, **kw, forces=True)[3])
+        assert one_forces.max() > 0
+        assert solve_torques(*args, torques, *consts, **kw, force_column=None, parallel=parallel)[3] is None
 
 
 def test_compiled_refuses_what_the_reference_refuses():
