@@ -159,8 +159,9 @@ def curvature_radius_columns(phi, *, pins: int, teeth: int, pin_circle_radius, p
                                             pin_radius=pin_radius, eccentricity=eccentricity,
                                             k1_definition=k1_definition)
     k1 = K1_DEFINITIONS[k1_definition](eccentricity, pins, teeth, pin_circle_radius)
-    s = 1.0 + k1**2 - 2.0 * k1 * np.cos(phi)
-    return pin_circle_radius * s * np.sqrt(s) / (k1 * (1 + pins) * np.cos(phi) - (1 + pins * k1**2)) + pin_radius
+    cos = np.cos(phi)  # once: the load's stress takes it on every pin of every sample
+    s = 1.0 + k1**2 - 2.0 * k1 * cos
+    return pin_circle_radius * s * np.sqrt(s) / (k1 * (1 + pins) * cos - (1 + pins * k1**2)) + pin_radius
 
 
 def _curvature_radius_parametric(t, *, pins, teeth, pin_circle_radius, pin_radius, eccentricity, k1_definition):
