@@ -9,8 +9,10 @@ T_c = 230 N*m.  Prints designs per second of
   3. the kernel alone (model.load_kernel.solve on the prepared arrays: Newton and pin forces, no numpy
      set-up, stress or result arrays), on 1 and on 2 numba threads;
   4. a loop of batch-size-1 load_distribution calls (both engines) on a subset;
-  5. the Monte Carlo's forward model stage_outputs (consistent clearance, load at +-T_c, wind-up at +-B; no stiffness: the Monte Carlo adds it)
-     with each engine, for the share of the load solve in it;
+  5. the Monte Carlo's forward model stage_outputs (consistent clearance, load at +-T_c, wind-up at +-B) with each
+     engine, for the share of the load solve in it; without and with the torsional stiffness as the Monte Carlo
+     asks for it (rated_output_torque = TORQUE/0.55, disc_share = 0.55: two more wind-ups per sense; all four solves
+     of a sense from one set-up and one kernel call, model.load.load_and_approaches);
 and the ratios between them and against the issue's target (2 x 10^6 /s on one core).  Each figure is the
 best of three repetitions.  The numpy parts run on one thread; the kernel on one numba thread unless said.
 
@@ -37,6 +39,7 @@ from topomod.model.load import STEP_TOL, _prepare, load_distribution
 from topomod.model.load_kernel import solve
 
 TARGET = 2e6  # designs/s on one core (issue 8)
+SHARE = 0.55  # disc share of the output torque, as the seed's Monte Carlo
 
 
 def best_rate(count: int, fn, repeat: int = 3) -> float:
@@ -81,11 +84,15 @@ def main():
         numba.set_num_threads(1)
     rates["loop numpy"] = best_rate(loop_n, lambda: [single("numpy", i) for i in range(loop_n)], repeat=1)
     rates["loop compiled"] = best_rate(loop_n, lambda: [single("compiled", i) for i in range(loop_n)], repeat=1)
-    stage = lambda engine: stage_outputs(gear, MATERIAL, mod, disc_torque=TORQUE, band_torque=BAND, engine=engine)
+    stiffness = dict(rated_output_torque=TORQUE / SHARE, disc_share=SHARE)  # as the Monte Carlo passes them
+    stage = lambda engine, **kw: stage_outputs(gear, MATERIAL, mod, disc_torque=TORQUE, band_torque=BAND,
+                                               engine=engine, **kw)
     stage_n = 20_000
     gear, mod = take(gear, slice(0, stage_n)), take(mod, slice(0, stage_n))
     rates["stage numpy"] = best_rate(stage_n, lambda: stage("numpy"))
     rates["stage compiled"] = best_rate(stage_n, lambda: stage("compiled"))
+    rates["stage numpy, stiffness"] = best_rate(stage_n, lambda: stage("numpy", **stiffness))
+    rates["stage compiled, stiffness"] = best_rate(stage_n, lambda: stage("compiled", **stiffness))
     numba.set_num_threads(threads)
 
     ref = rates["numpy"]
@@ -103,8 +110,11 @@ def main():
             print(f"  {label:48s} {r:12.0f} /s   x{r / ref:7.2f} numpy   {r / TARGET:6.3f} of the target")
     print(f"  compiled chunks / batch-1 compiled loop: {rates['compiled'] / rates['loop compiled']:.0f}x; "
           f"kernel 2 threads / 1 thread: {rates.get('kernel, 2 threads', np.nan) / rates['kernel, 1 thread']:.2f}")
-    print(f"stage_outputs (consistent, load +-T_c, wind-up +-B), {stage_n} designs: numpy {rates['stage numpy']:.0f} /s, "
-          f"compiled {rates['stage compiled']:.0f} /s, x{rates['stage compiled'] / rates['stage numpy']:.2f}")
+    for label, suffix in (("load +-T_c, wind-up +-B", ""),
+                          ("and stiffness at 0.5, 1.0 x TORQUE/0.55 as the Monte Carlo", ", stiffness")):
+        numpy_, compiled = rates["stage numpy" + suffix], rates["stage compiled" + suffix]
+        print(f"stage_outputs (consistent, {label}), {stage_n} designs: numpy {numpy_:.0f} /s, "
+              f"compiled {compiled:.0f} /s, x{compiled / numpy_:.2f}")
 
 
 if __name__ == "__main__":
