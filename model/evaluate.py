@@ -296,7 +296,9 @@ def stage_outputs(gear: Gear, material: Material, mod: Modification, *, disc_tor
 def _stage(gear: Gear, material: Material, mod: Modification, *, per_pin: bool, disc_torque, band_torque, deviations,
            crank_bearing_clearance, crank_circle_radius, phase, clearance_model, hertz, approach, engine,
            rated_output_torque, disc_share, **clearance_kwargs) -> StageResult | dict:
-    """The pipeline on one chunk: :class:`StageResult` with ``per_pin``, else the dict of :data:`OUTPUTS`."""
+    """The pipeline on one chunk: :class:`StageResult` with ``per_pin``, else the dict of :data:`OUTPUTS`.  The load
+    solves of each sense (T_c, B and, with ``rated_output_torque``, the stiffness's two) come from one
+    :func:`flank_solves` call: one set-up and one kernel call per sense."""
     clr = clearance_with_errors(gear, mod, phase, deviations, clearance_model, closing_angles=per_pin,
                                 **clearance_kwargs)
     bad = clr.interference

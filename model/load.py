@@ -7,6 +7,15 @@ balance sum F_i*l_i = T_c with delta_max = W_max(F_max) (pin bending taken as
 zero, pins in housing grooves) is solved for F_max on the whole batch by a
 bracketed Newton iteration in ln F_max with a per-sample convergence flag.
 
+Flow: the set-up that does not depend on the torque (:func:`_prepare_pins`: the loaded pin columns, arms,
+clearances, mesh angles, W(F) = alpha*F*(beta - ln F) from rho(phi0)) is made once per flank; the solve
+(:func:`_solve_prepared`) then takes an ``(n, K)`` array of disc torques, in one call of the kernel of
+:mod:`topomod.model.load_kernel` (or the numpy solver :func:`_solve` per torque); the pin forces, the contact
+stress and the residual (:func:`_load_result`) are formed for the first torque only.
+:func:`load_distribution` and :func:`elastic_approach` are the one-torque cases; :func:`load_and_approaches` is
+the load at T_c and the approaches at further torques of the same flank (the stage's T_c, B and the stiffness's
+0.5 and 1.0 x rated torque: topomod.model.evaluate.flank_solves), bit for bit the separate calls.
+
 Contact approach W_max (Puttock & Thwaite, CSIRO National Standards Laboratory
 Technical Paper 25, 1969, as used by Li Lixing and the seed):
 W = [1/E*]*[F/(pi b)]*[C + ln(16 r_rp |rho| / c^2)], C = 2/3 (one material; with two, each body's logarithm

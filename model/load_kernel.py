@@ -7,6 +7,11 @@ A_k, B_k over the sorted pins, the bracket from "every pin in contact with zero 
 factors of 2 in F_max, then Newton in x = ln F_max kept inside the bracket, with the same stopping
 rules, tolerances and iteration cap.  Then the pin forces F_i = F_max (delta_i - Delta_i)/delta_max.
 
+:func:`solve_torques` takes K disc torques per sample (``(n, K)``): a sample's pins are sorted and their sums
+formed once (:func:`_sorted_pins`, which does not depend on the torque), then each torque has its own bracket
+and Newton (:func:`_newton`), and the pin forces are formed for one torque column only (the load at T_c; the
+others are wind-ups, which need F_max alone).  :func:`solve` is its one-torque case.
+
 The numpy solver pays about fifteen array passes per Newton step over a whole chunk (and the chunk
 waits for its slowest sample); here a sample's step is a loop over its ~20 pins in registers.  The
 set-up (W(F) = alpha F (beta - ln F), the arms, the columns) and everything after the forces (contact
