@@ -20,7 +20,7 @@ from . import backlash as bl
 from .clearance import Clearance, clearance
 from .deviations import exact_arguments, first_order_gap
 from .errors import ModelInputError
-from .load import LoadResult, elastic_approach, load_and_approaches, load_distribution
+from .load import LoadResult, elastic_approach, load_and_approaches, load_distribution, pin_curvature
 from .batch import batch_shape, chunked
 from .params import Gear, Material, Modification
 from .stage import CLEARANCE_MODEL_NAMES, CONSISTENT, EXACT, SENSE_SUFFIXES, SENSES
@@ -158,19 +158,21 @@ def flank_stiffness(gear: Gear, material: Material, clr: Clearance, sense: int, 
 
 
 def flank_solves(gear: Gear, material: Material, clr: Clearance, sense: int, *, disc_torque, band_torque,
-                 rated_output_torque=None, disc_share=None, hertz, approach, engine: str = "compiled"):
+                 rated_output_torque=None, disc_share=None, hertz, approach, engine: str = "compiled",
+                 curvature=None):
     """Every load solve of one sense from one set-up of its flank (:func:`topomod.model.load.load_and_approaches`):
     ``(load, (windup, converged), stiffness)``, bit for bit ``flank_load(.., disc_torque, sense)``,
     ``flank_windup(.., band_torque, sense, with_converged=True)`` [rad] and, with ``rated_output_torque`` [N*mm],
     ``flank_stiffness(.., with_converged=True)`` ``(slope [N*mm/rad], converged)`` (else None), shapes ``batch``
-    (the broadcast of the clearance and all torques).  Disc torques [N*mm] > 0, ``()`` or ``(S,)``."""
+    (the broadcast of the clearance and all torques).  Disc torques [N*mm] > 0, ``()`` or ``(S,)``.  ``curvature``:
+    ``topomod.model.load.pin_curvature(gear, clr.phi)`` if the caller has it (both senses share it), else None."""
     lever, clearance = _flank(clr, sense)
     torques = [band_torque]
     if rated_output_torque is not None:
         outputs, discs = _stiffness_torques(rated_output_torque, disc_share)
         torques += discs
     load, approaches = load_and_approaches(gear, material, lever, clearance, disc_torque, torques, phi=clr.phi,
-                                           hertz=hertz, approach=approach, engine=engine)
+                                           hertz=hertz, approach=approach, engine=engine, curvature=curvature)
     (w_band, ok_band), *rest = [(_windup(gear, delta), ok) for delta, ok in approaches]
     stiffness = None
     if rated_output_torque is not None:
@@ -304,8 +306,9 @@ def _stage(gear: Gear, material: Material, mod: Modification, *, per_pin: bool, 
     bad = clr.interference
     play = bl.series_play(crank_bearing_clearance, crank_circle_radius)
     rated = dict(rated_output_torque=rated_output_torque, disc_share=disc_share)
+    curvature = pin_curvature(gear, clr.phi)  # the contact stress's rho(phi_i), the same for both senses
     solves = [flank_solves(gear, material, clr, s, disc_torque=disc_torque, band_torque=band_torque, **rated,
-                           hertz=hertz, approach=approach, engine=engine) for s in SENSES]
+                           hertz=hertz, approach=approach, engine=engine, curvature=curvature) for s in SENSES]
     loads = [_mask(load, bad) for load, _, _ in solves]
     windups = [windup for _, windup, _ in solves]
     windup = np.where(bad[..., None], np.nan, np.stack([w for w, _ in windups], axis=-1))

@@ -14,7 +14,8 @@ clearances, mesh angles, W(F) = alpha*F*(beta - ln F) from rho(phi0)) is made on
 stress and the residual (:func:`_load_result`) are formed for the first torque only.
 :func:`load_distribution` and :func:`elastic_approach` are the one-torque cases; :func:`load_and_approaches` is
 the load at T_c and the approaches at further torques of the same flank (the stage's T_c, B and the stiffness's
-0.5 and 1.0 x rated torque: topomod.model.evaluate.flank_solves), bit for bit the separate calls.
+0.5 and 1.0 x rated torque: topomod.model.evaluate.flank_solves), bit for bit the separate calls; the stage
+computes the stress's curvature rho(phi_i) once for both senses (:func:`pin_curvature`).
 
 Contact approach W_max (Puttock & Thwaite, CSIRO National Standards Laboratory
 Technical Paper 25, 1969, as used by Li Lixing and the seed):
@@ -38,12 +39,12 @@ from .batch import batch_size, flatten
 from .errors import ConvergenceWarning, ModelInputError, describe
 from .load_kernel import solve_torques as kernel_solve_torques
 from .params import Gear, Material, choose
-from .profile import curvature_radius_columns
+from .profile import curvature_radius, curvature_radius_columns
 from .stage import APPROACH_NAMES, HERTZ_NAMES
 
 __all__ = ["HERTZ_CONSTANTS", "APPROACHES", "ENGINES", "reduced_radius", "half_width", "contact_approach",
            "contact_stress", "LoadResult", "load_distribution", "elastic_approach",
-           "load_and_approaches"]
+           "load_and_approaches", "pin_curvature"]
 
 
 def _corrected_c2_per_force(compliance, face_width, r_star):
@@ -249,13 +250,15 @@ def _disc_torque(torque) -> np.ndarray:
     return torque
 
 
-def _prepare_torques(gear: Gear, material: Material, lever, clearance, torques, phi, hertz, approach):
+def _prepare_torques(gear: Gear, material: Material, lever, clearance, torques, phi, hertz, approach, curvature=None):
     """:func:`_prepare` for K disc torques: the set-up, which does not depend on the torque, once, and the torques as
-    the ``(n, K)`` array ``torques`` [N*mm] (the batch is the broadcast of the geometry and every torque)."""
+    the ``(n, K)`` array ``torques`` [N*mm] (the batch is the broadcast of the geometry and every torque);
+    ``curvature`` as in :func:`load_and_approaches`."""
     choose(hertz, HERTZ_CONSTANTS, "hertz")
     choose(approach, APPROACHES, "approach")
     torques = [_disc_torque(t) for t in torques]
-    p = _prepare_pins(gear, material, lever, clearance, phi, hertz, approach, *(t.shape for t in torques))
+    p = _prepare_pins(gear, material, lever, clearance, phi, hertz, approach, *(t.shape for t in torques),
+                      curvature=curvature)
     p["torques"] = np.stack([flatten(t, p["batch"]) for t in torques], axis=-1)
     return p
 
@@ -268,19 +271,23 @@ def _prepare(gear: Gear, material: Material, lever, clearance, torque, phi, hert
     return p
 
 
-def _prepare_pins(gear: Gear, material: Material, lever, clearance, phi, hertz, approach, *torque_shapes):
+def _prepare_pins(gear: Gear, material: Material, lever, clearance, phi, hertz, approach, *torque_shapes,
+                  curvature=None):
     """The torque-free set-up of the solve on the batch broadcast from the arguments and ``torque_shapes``: the pin
     columns any sample loads (``columns``), per-pin ``(n, P)`` arms ``lev`` [mm], ``unit`` = l_i/r'_c [-],
     clearances ``clr`` [mm] (inf: no part), mesh angles ``phi`` [rad], and W(F) = alpha*F*(beta - ln F) per sample
-    ``(n,)``: ``alpha`` [mm/N], ``beta`` [-] (W in mm, F in N).  ``hertz``, ``approach``: names the caller checked."""
+    ``(n,)``: ``alpha`` [mm/N], ``beta`` [-] (W in mm, F in N); ``rho``, the given ``curvature`` on the columns
+    ``(n, P)`` [mm] (None: :func:`_pin_stress` computes it).  ``hertz``, ``approach``: names the caller checked."""
     const = APPROACHES[approach]
     lever = np.asarray(lever, float)
     clearance = np.asarray(clearance, float)
     phi = np.asarray(phi, float)
     zp = lever.shape[-1]
     gear_params = (gear.pin_circle_radius, gear.pin_radius, gear.eccentricity, gear.face_width)
+    curvature = None if curvature is None else np.asarray(curvature, float)
     batch = np.broadcast_shapes(lever.shape[:-1], clearance.shape[:-1], phi.shape[:-1], *torque_shapes,
-                                *(np.shape(v) for v in gear_params), np.shape(material.compliance))
+                                *(np.shape(v) for v in gear_params), np.shape(material.compliance),
+                                () if curvature is None else curvature.shape[:-1])
     size = batch_size(batch)
     flat = lambda v: flatten(v, batch)
     flat2 = lambda v: flatten(v, batch, v.shape[-1:], dtype=None)  # per-pin columns, dtype kept
@@ -301,6 +308,7 @@ def _prepare_pins(gear: Gear, material: Material, lever, clearance, phi, hertz, 
     return dict(batch=batch, size=size, zp=zp, columns=columns, lev=lev, unit=lev / flat(gear.pitch_radius)[:, None],
                 clr=np.where(usable, flat2(_take_columns(clearance, columns)), np.inf),
                 phi=flat2(_take_columns(phi, columns)),
+                rho=None if curvature is None else flat2(_take_columns(curvature, columns)),
                 alpha=compliance / (np.pi * width),
                 beta=const + _radius_term(flat(material.pin_share), r_rp, rho_ref) - np.log(c2f),
                 compliance=compliance, width=width,
@@ -391,10 +399,14 @@ def _warn_unconverged(done, max_iter):
 
 
 def _pin_stress(p, forces, sl):
-    """Hertz stress [MPa] of the pin forces ``forces`` of the samples ``sl``, R*_i from rho(phi_i)."""
+    """Hertz stress [MPa] of the pin forces ``forces`` of the samples ``sl``, R*_i from rho(phi_i) (the given
+    curvature, else the standard profile's, :func:`topomod.model.profile.curvature_radius`)."""
     r_rp = p["pin_radius"][sl, None]
-    rho = curvature_radius_columns(p["phi"][sl], pin_circle_radius=p["pin_circle_radius"][sl, None],
-                                   pin_radius=r_rp, eccentricity=p["eccentricity"][sl, None], **p["profile"])
+    if p["rho"] is not None:
+        rho = p["rho"][sl]
+    else:
+        rho = curvature_radius_columns(p["phi"][sl], pin_circle_radius=p["pin_circle_radius"][sl, None],
+                                       pin_radius=r_rp, eccentricity=p["eccentricity"][sl, None], **p["profile"])
     return _contact_stress(forces, p["compliance"][sl, None], p["width"][sl, None], reduced_radius(r_rp, rho))
 
 
@@ -442,20 +454,30 @@ def load_distribution(gear: Gear, material: Material, lever, clearance, torque, 
 
 def load_and_approaches(gear: Gear, material: Material, lever, clearance, torque, approach_torques=(), *, phi,
                         hertz: str = "corrected", approach: str = "puttock-thwaite", tol: float = 1e-12,
-                        max_iter: int = 60, engine: str = "compiled"):
+                        max_iter: int = 60, engine: str = "compiled", curvature=None):
     """:func:`load_distribution` at ``torque`` and :func:`elastic_approach` at each of ``approach_torques`` (disc
     torques [N*mm], ``()`` or ``(S,)`` each) on the same pins, from one set-up and (``engine="compiled"``) one
     kernel call: ``(LoadResult, ((delta_max, converged), ...))``, delta_max [mm] and converged ``batch`` per
     approach torque, bit for bit the separate calls.  The batch is the broadcast of the arguments and all torques.
+    ``curvature``: rho(phi_i) of the pins [mm], ``batch + (z_p,)``, exactly :func:`pin_curvature` ``(gear, phi)``,
+    if the caller has it (the two senses of a stage share it); None: computed here.
     """
     choose(engine, dict.fromkeys(ENGINES), "engine")
-    p = _prepare_torques(gear, material, lever, clearance, (torque, *approach_torques), phi, hertz, approach)
+    p = _prepare_torques(gear, material, lever, clearance, (torque, *approach_torques), phi, hertz, approach,
+                         curvature)
     x, iterations, done, forces_c, stress_c = _solve_prepared(p, tol, max_iter, engine, forces=True)
     batch = p["batch"]
     load = _load_result(p, x[:, 0], iterations[:, 0], done[:, 0], forces_c, stress_c)
     approaches = tuple((_approach_at(p, x[:, k]).reshape(batch), done[:, k].reshape(batch))
                        for k in range(1, x.shape[1]))
     return load, approaches
+
+
+def pin_curvature(gear: Gear, phi) -> np.ndarray:
+    """rho(phi_i) of the standard profile at the pins' mesh angles ``phi`` ``(z_p,)`` or ``batch + (z_p,)`` [mm]: the
+    curvature of the contact stress (:func:`topomod.model.profile.curvature_radius`, the same bits as the load's
+    own), to compute once for both senses (``curvature`` of :func:`load_and_approaches`)."""
+    return curvature_radius(gear, phi)
 
 
 def _load_result(p, x, iterations, done, forces_c, stress_c) -> LoadResult:

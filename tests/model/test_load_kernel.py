@@ -26,7 +26,7 @@ from topomod.model.deviations import Deviations, first_order_gap
 from topomod.model.errors import ConvergenceWarning, ModelInputError
 from topomod.model.evaluate import flank_load, flank_solves, flank_stiffness, flank_windup, stage_outputs
 from topomod.model.load import (APPROACHES, HERTZ_CONSTANTS, LoadResult, elastic_approach, load_and_approaches,
-                                load_distribution)
+                                load_distribution, pin_curvature)
 from topomod.model.load_kernel import solve, solve_torques
 from topomod.model.params import Gear, Material, Modification, Relief
 
@@ -205,8 +205,9 @@ def test_fused_solves_equal_the_separate_calls(engine, max_iter):
     """load_and_approaches (one set-up, one kernel call for all torques) is bit for bit load_distribution at the first
     torque and elastic_approach at each of the others, and flank_solves is flank_load, flank_windup and
     flank_stiffness, on random designs with errors (interfering ones included), per-sample torques from 1e-3 to
-    1e6 N*mm and a scalar one, both senses; with an iteration cap that stops part of the batch too (the same
-    unfinished results and flags).  Also pin columns that are not contiguous (the np.take path of the set-up)."""
+    1e6 N*mm and a scalar one, both senses, flank_solves with the stage's shared curvature (pin_curvature); with an
+    iteration cap that stops part of the batch too (the same unfinished results and flags).  Also pin columns that
+    are not contiguous (the np.take path of the set-up)."""
     rng = np.random.default_rng([86, max_iter, engine == "numpy"])
     n = 1500 if engine == "compiled" else 400
     gear, _, _, _, clr = _random_stage(rng, n)
@@ -236,7 +237,8 @@ def test_fused_solves_equal_the_separate_calls(engine, max_iter):
             rated = dict(rated_output_torque=torques[3] / 0.55, disc_share=0.55)
             fused, (windup, ok_band), (slope, ok_slope) = flank_solves(gear, MATERIAL, clr, sense,
                                                                        disc_torque=torques[0],
-                                                                       band_torque=torques[1], **rated, **kw)
+                                                                       band_torque=torques[1], **rated, **kw,
+                                                                       curvature=pin_curvature(gear, clr.phi))
             _assert_same_load_bits(fused, flank_load(gear, MATERIAL, clr, torques[0], sense, **kw))
             for a, b in zip((windup, ok_band), flank_windup(gear, MATERIAL, clr, torques[1], sense, **kw,
                                                               with_converged=True)):
