@@ -163,9 +163,10 @@ def flank_solves(gear: Gear, material: Material, clr: Clearance, sense: int, *, 
     """Every load solve of one sense from one set-up of its flank (:func:`topomod.model.load.load_and_approaches`):
     ``(load, (windup, converged), stiffness)``, bit for bit ``flank_load(.., disc_torque, sense)``,
     ``flank_windup(.., band_torque, sense, with_converged=True)`` [rad] and, with ``rated_output_torque`` [N*mm],
-    ``flank_stiffness(.., with_converged=True)`` ``(slope [N*mm/rad], converged)`` (else None), shapes ``batch``
-    (the broadcast of the clearance and all torques).  Disc torques [N*mm] > 0, ``()`` or ``(S,)``.  ``curvature``:
-    ``topomod.model.load.pin_curvature(gear, clr.phi)`` if the caller has it (both senses share it), else None."""
+    ``flank_stiffness(.., with_converged=True)`` ``(slope [N*mm/rad], converged)`` (else None), shapes as theirs
+    (``batch``: the broadcast of the clearance and each one's torques).  Disc torques [N*mm] > 0, ``()`` or
+    ``(S,)``.  ``curvature``: ``topomod.model.load.pin_curvature(gear, clr.phi)`` if the caller has it (both senses
+    share it), else None."""
     lever, clearance = _flank(clr, sense)
     torques = [band_torque]
     if rated_output_torque is not None:

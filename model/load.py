@@ -30,6 +30,7 @@ one material, as in SPEC); every formula here takes it from there.
 
 from __future__ import annotations
 
+import dataclasses
 import warnings
 from dataclasses import dataclass
 
@@ -276,7 +277,8 @@ def _prepare_pins(gear: Gear, material: Material, lever, clearance, phi, hertz, 
     """The torque-free set-up of the solve on the batch broadcast from the arguments and ``torque_shapes``: the pin
     columns any sample loads (``columns``), per-pin ``(n, P)`` arms ``lev`` [mm], ``unit`` = l_i/r'_c [-],
     clearances ``clr`` [mm] (inf: no part), mesh angles ``phi`` [rad], and W(F) = alpha*F*(beta - ln F) per sample
-    ``(n,)``: ``alpha`` [mm/N], ``beta`` [-] (W in mm, F in N); ``rho``, the given ``curvature`` on the columns
+    ``(n,)``: ``alpha`` [mm/N], ``beta`` [-] (W in mm, F in N); ``geometry_batch``, the batch without the torques;
+    ``rho``, the given ``curvature`` on the columns
     ``(n, P)`` [mm] (None: :func:`_pin_stress` computes it).  ``hertz``, ``approach``: names the caller checked."""
     const = APPROACHES[approach]
     lever = np.asarray(lever, float)
@@ -285,9 +287,10 @@ def _prepare_pins(gear: Gear, material: Material, lever, clearance, phi, hertz, 
     zp = lever.shape[-1]
     gear_params = (gear.pin_circle_radius, gear.pin_radius, gear.eccentricity, gear.face_width)
     curvature = None if curvature is None else np.asarray(curvature, float)
-    batch = np.broadcast_shapes(lever.shape[:-1], clearance.shape[:-1], phi.shape[:-1], *torque_shapes,
-                                *(np.shape(v) for v in gear_params), np.shape(material.compliance),
-                                () if curvature is None else curvature.shape[:-1])
+    geometry_batch = np.broadcast_shapes(lever.shape[:-1], clearance.shape[:-1], phi.shape[:-1],
+                                         *(np.shape(v) for v in gear_params), np.shape(material.compliance),
+                                         () if curvature is None else curvature.shape[:-1])
+    batch = np.broadcast_shapes(geometry_batch, *torque_shapes)
     size = batch_size(batch)
     flat = lambda v: flatten(v, batch)
     flat2 = lambda v: flatten(v, batch, v.shape[-1:], dtype=None)  # per-pin columns, dtype kept
@@ -305,7 +308,8 @@ def _prepare_pins(gear: Gear, material: Material, lever, clearance, phi, hertz, 
                                        pin_radius=r_rp[:, None], eccentricity=ecc[:, None],
                                        **profile)[:, 0]  # the simple method: rho(phi0)
     c2f = HERTZ_CONSTANTS[hertz](compliance, width, reduced_radius(r_rp, rho_ref))
-    return dict(batch=batch, size=size, zp=zp, columns=columns, lev=lev, unit=lev / flat(gear.pitch_radius)[:, None],
+    return dict(batch=batch, geometry_batch=geometry_batch, size=size, zp=zp, columns=columns, lev=lev,
+                unit=lev / flat(gear.pitch_radius)[:, None],
                 clr=np.where(usable, flat2(_take_columns(clearance, columns)), np.inf),
                 phi=flat2(_take_columns(phi, columns)),
                 rho=None if curvature is None else flat2(_take_columns(curvature, columns)),
@@ -458,7 +462,8 @@ def load_and_approaches(gear: Gear, material: Material, lever, clearance, torque
     """:func:`load_distribution` at ``torque`` and :func:`elastic_approach` at each of ``approach_torques`` (disc
     torques [N*mm], ``()`` or ``(S,)`` each) on the same pins, from one set-up and (``engine="compiled"``) one
     kernel call: ``(LoadResult, ((delta_max, converged), ...))``, delta_max [mm] and converged ``batch`` per
-    approach torque, bit for bit the separate calls.  The batch is the broadcast of the arguments and all torques.
+    approach torque, bit for bit the separate calls (each on its own batch: the broadcast of the arguments and its
+    torque; the solve runs on the broadcast of all).
     ``curvature``: rho(phi_i) of the pins [mm], ``batch + (z_p,)``, exactly :func:`pin_curvature` ``(gear, phi)``,
     if the caller has it (the two senses of a stage share it); None: computed here.
     """
@@ -467,10 +472,27 @@ def load_and_approaches(gear: Gear, material: Material, lever, clearance, torque
                          curvature)
     x, iterations, done, forces_c, stress_c = _solve_prepared(p, tol, max_iter, engine, forces=True)
     batch = p["batch"]
+    # each result on the batch of its own torque with the geometry, as from its separate call
+    own = [_own_batch(p, t) for t in (torque, *approach_torques)]
     load = _load_result(p, x[:, 0], iterations[:, 0], done[:, 0], forces_c, stress_c)
-    approaches = tuple((_approach_at(p, x[:, k]).reshape(batch), done[:, k].reshape(batch))
-                       for k in range(1, x.shape[1]))
+    load = LoadResult(**{f.name: _on_batch(getattr(load, f.name), batch, own[0]) for f in dataclasses.fields(load)})
+    approaches = tuple((_on_batch(_approach_at(p, x[:, k]).reshape(batch), batch, own[k]),
+                        _on_batch(done[:, k].reshape(batch), batch, own[k])) for k in range(1, x.shape[1]))
     return load, approaches
+
+
+def _own_batch(p, torque) -> tuple:
+    """The batch of a separate solve at ``torque``: the geometry's broadcast with the torque's shape."""
+    return np.broadcast_shapes(p["geometry_batch"], np.shape(torque))
+
+
+def _on_batch(v, batch, own) -> np.ndarray:
+    """``v`` of shape ``batch + trailing`` on the batch ``own`` it broadcasts from: the first row of each axis
+    ``own`` broadcasts (its rows are the same solve on the same inputs, so the same bits)."""
+    if own == batch:
+        return v
+    lead = len(batch) - len(own)
+    return v[(0,) * lead + tuple(slice(None) if o == b else slice(0, 1) for o, b in zip(own, batch[lead:]))]
 
 
 def pin_curvature(gear: Gear, phi) -> np.ndarray:

@@ -207,7 +207,7 @@ def test_fused_solves_equal_the_separate_calls(engine, max_iter):
     flank_stiffness, on random designs with errors (interfering ones included), per-sample torques from 1e-3 to
     1e6 N*mm and a scalar one, both senses, flank_solves with the stage's shared curvature (pin_curvature); with an
     iteration cap that stops part of the batch too (the same unfinished results and flags).  Also pin columns that
-    are not contiguous (the np.take path of the set-up)."""
+    are not contiguous (the np.take path of the set-up), and one design with torques of different shapes."""
     rng = np.random.default_rng([86, max_iter, engine == "numpy"])
     n = 1500 if engine == "compiled" else 400
     gear, _, _, _, clr = _random_stage(rng, n)
@@ -259,6 +259,19 @@ def test_fused_solves_equal_the_separate_calls(engine, max_iter):
                                                       max_iter=max_iter, **kw)):
             _assert_bits(a, b, "delta_max")
         assert np.all(load.forces[:, [0, 1, 4, 5, 6, 8, 20, 31, 39]] == 0) and load.forces[:, 30].max() > 0
+        # one design, torques of different shapes: each result on its own batch, as from its separate call
+        one = Gear(pins=40, teeth=39, pin_circle_radius=114.5, pin_radius=5.0, eccentricity=2.2, face_width=10.0)
+        clr1 = clearance(one, Modification(rotation=2.3e-4), model="consistent")
+        for disc, band, rated in ((2.3e5, torques[1][:3], 4e5), (torques[0][:3], 7e3, 4e5), (2.3e5, 7e3, [4e5, 5e5])):
+            fused, (windup, ok_band), (slope, ok_slope) = flank_solves(
+                one, MATERIAL, clr1, 1, disc_torque=disc, band_torque=band, rated_output_torque=rated,
+                disc_share=0.55, **kw)
+            _assert_same_load_bits(fused, flank_load(one, MATERIAL, clr1, disc, 1, **kw))
+            for a, b in zip((windup, ok_band), flank_windup(one, MATERIAL, clr1, band, 1, **kw, with_converged=True)):
+                _assert_bits(a, b, "windup")
+            for a, b in zip((slope, ok_slope), flank_stiffness(one, MATERIAL, clr1, 1, rated_output_torque=rated,
+                                                                 disc_share=0.55, **kw, with_converged=True)):
+                _assert_bits(a, b, "stiffness")
 
 
 def test_kernel_torque_columns_equal_one_solve_each():
