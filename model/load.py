@@ -278,8 +278,8 @@ def _prepare_pins(gear: Gear, material: Material, lever, clearance, phi, hertz, 
     columns any sample loads (``columns``), per-pin ``(n, P)`` arms ``lev`` [mm], ``unit`` = l_i/r'_c [-],
     clearances ``clr`` [mm] (inf: no part), mesh angles ``phi`` [rad], and W(F) = alpha*F*(beta - ln F) per sample
     ``(n,)``: ``alpha`` [mm/N], ``beta`` [-] (W in mm, F in N); ``geometry_batch``, the batch without the torques;
-    ``rho``, the given ``curvature`` on the columns
-    ``(n, P)`` [mm] (None: :func:`_pin_stress` computes it).  ``hertz``, ``approach``: names the caller checked."""
+    ``rho``, the given ``curvature`` on the columns ``(n, P)`` [mm] (None: :func:`_pin_stress` computes it).
+    ``hertz``, ``approach``: names the caller checked."""
     const = APPROACHES[approach]
     lever = np.asarray(lever, float)
     clearance = np.asarray(clearance, float)
