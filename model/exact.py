@@ -584,8 +584,7 @@ def _take_up(gaps, pins: _Pins, gap0, guess, *, jam_limit: float, tol: float, ma
     ``gaps(theta_pin, guess)`` gives the gaps ``(n, z_p)`` at per-pin rotations.  A flank still
     overlapping after turning back past ``jam_limit`` [rad] is jammed (theta = -inf; its clearances are those at
     ``jam_limit``).  Returns the free angles ``(n, 2)`` [rad], the clearances at each sample's settled take-up
-    ``(n, z_p)`` [mm],
-    the per-sample convergence flag ``(n,)`` and the last nearest-point parameters (warm start).
+    ``(n, z_p)`` [mm], the per-sample convergence flag ``(n,)`` and the last nearest-point parameters (warm start).
     """
     flank, lever = pins.flank, pins.lever
     size, zp = gap0.shape
