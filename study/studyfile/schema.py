@@ -192,7 +192,8 @@ SCHEMA: dict[str, Table] = {
         Key("sobol_samples", "int", 512, Range(16, None, lo_open=False), field="sobol_samples", power_of_two=True),
         Key("stop_halfwidth", default=None, range=Range(0, 0.5), field="stop_halfwidth"),
         Key("seed", "int", 0, Range(0, None, lo_open=False), field="seed"),
-        Key("clearance_model", "str", "consistent", choices={"consistent": None, "exact": None},
+        # the Monte Carlo's clearance model: the exact path (errors as geometry), or the first-order closed forms
+        Key("clearance_model", "str", "exact", choices={"exact": None, "consistent": None},
             field="clearance_model"),
         # discs per sample (topomod.study.tolerance.errors.DISCS): one at the disc share, or the two-disc unit
         Key("discs", "int", 1, Range(1, 2, lo_open=False, hi_open=False), field="discs"),

@@ -74,7 +74,7 @@ class ChunkSpec:
     def random_stream(self) -> str:
         return self.stream or ("quasi_monte_carlo" if self.method == "qmc" else "monte_carlo")
     clearance_model: str | None = None
-    """Clearance model of the run; None: the study's (paper is replaced by consistent)."""
+    """Clearance model of the run; None: the study's ``[monte_carlo] clearance_model`` (exact by default)."""
 
     @property
     def chunks(self) -> int:

@@ -90,7 +90,7 @@ def test_seed_loads_in_internal_units():
     assert load.crank_bearing_clearance == 0.0 and load.crank_circle_radius == 55.0  # assumed, for the tolerance
     assert [t.name for t in study.tolerances.tolerances][:3] == ["pin_radius", "pin_radial_position",
                                                                  "pin_angular_position"]
-    assert study.monte_carlo.clearance_model == "consistent" and study.allocation.target == 0.05
+    assert study.monte_carlo.clearance_model == "exact" and study.allocation.target == 0.05
     assert {r.output for r in study.requirements} == {"backlash_arcmin", "lost_motion_arcmin", "teeth_in_contact",
                                                       "max_contact_stress_MPa"}
     opts = study.options
@@ -110,6 +110,7 @@ def test_defaults_of_a_minimal_study():
     assert study.load.disc_share == 0.55 and study.options.lost_motion_band == 0.03
     assert study.options.clearance_model == next(iter(CLEARANCE_MODELS))
     assert study.options.k1 == "a*zp/rp"
+    assert study.monte_carlo.clearance_model == "exact"  # the Monte Carlo's default too (issue 8 item 3)
 
 
 def test_relief_defaults():

@@ -24,7 +24,8 @@ ROOT = Path(__file__).resolve().parents[3]
 SEED_TEXT = (ROOT / "study" / "seed.toml").read_text()
 ARCMIN = 180 * 60 / math.pi
 
-# An equidistant-only design: every pin has the same gap, so the free angle is g0 / max_i l_i
+# An equidistant-only design: every pin has the same gap, so the free angle is g0 / max_i l_i (the closed forms,
+# linear in the gap: the analytic normal below is theirs, so the design asks for `consistent`, not the default)
 EQUIDISTANT = """
 [study]
 title = "equidistant"
@@ -164,11 +165,13 @@ def test_interference_counts_as_violation_and_is_not_clipped():
 def test_allocation_lowers_the_cost_and_the_fresh_run_verifies_it():
     """Loose targets (10 %): wider tolerances are allowed, the cost drops and a fresh 4x run meets the targets.
 
-    The loads read the clockwise sense, the case this test was built on.  With the default (the worse of both
-    senses) COBYLA's 150 evaluations end at a feasible point with no requirement active (cost 7.74 from 8.00,
-    the largest verified probability 0.056 against 0.10): the integer teeth-in-contact constraint is flat inside
-    a small trust region.  That stall is a known limitation (docs/tolerance.md, allocation), not asserted away."""
-    study = _seed_study(["allocation.target=0.10", "allocation.samples=512",
+    The loads read the clockwise sense and the clearance is `consistent`, the case this test was built on.  With
+    the default (the worse of both senses) COBYLA's 150 evaluations end at a feasible point with no requirement
+    active (cost 7.74 from 8.00, the largest verified probability 0.056 against 0.10): the integer
+    teeth-in-contact constraint is flat inside a small trust region.  The exact path (the default since issue 8
+    item 3) stalls the same way at the clockwise sense: feasible, cheaper, verified, no requirement active.  That
+    stall is a known limitation (docs/tolerance.md, allocation), not asserted away."""
+    study = _seed_study(["allocation.target=0.10", "allocation.samples=512", "monte_carlo.clearance_model=consistent",
                          'requirements.teeth_in_contact={ min = 5, torque_sense = "clockwise" }',
                          'requirements.max_contact_stress_MPa={ max = 1450.0, torque_sense = "clockwise" }'])
     result = allocate(study, seed=2)

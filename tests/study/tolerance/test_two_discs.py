@@ -77,7 +77,10 @@ def test_identical_discs_are_the_one_disc_monte_carlo_at_half_share(mirror_texts
         if name.startswith("teeth_in_contact"):
             np.testing.assert_array_equal(b[name], a[name], err_msg=name)
         else:
-            np.testing.assert_allclose(b[name], a[name], rtol=1e-9, atol=0, err_msg=name)
+            # the transmission error, a difference of loaded angles ~1e3 times larger, also 1e-9 arcsec: the exact
+            # take-up (the default path) is solved to ~1e-11 mm in batches of another make-up (1.6e-11 arcsec seen)
+            atol = 1e-9 if name.startswith("transmission_error") else 0.0
+            np.testing.assert_allclose(b[name], a[name], rtol=1e-9, atol=atol, err_msg=name)
     # not vacuous: disc B's own errors drawn independently change the unit; its backlash is the tighter disc's
     # (the smaller free angle per sense), so never above disc A's alone, and below it where disc B is tighter
     c = evaluate_draws(two, np.concatenate([u, np.random.default_rng(12).random((24, 2))], axis=1), psi)
@@ -123,7 +126,8 @@ def test_samples_equal_a_direct_unit_outputs_call(seed_two):
                               deviations_b=dev_b, phase=p, output_torque=load.disc_torque / load.disc_share,
                               rated_output_torque=load.rated_output_torque, band=opts.lost_motion_band,
                               crank_bearing_clearance=crank, crank_circle_radius=load.crank_circle_radius,
-                              clearance_model="consistent", hertz=opts.hertz, approach=opts.approach)
+                              clearance_model=study.monte_carlo.clearance_model, hertz=opts.hertz,
+                              approach=opts.approach)
                  for p in psi]
     stack = lambda key: np.stack([o[key] for o in per_phase], axis=1)
     assert not got["interference"].any()
