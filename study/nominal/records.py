@@ -11,8 +11,12 @@ carry their units in their column names.
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import numpy as np
-import pandas as pd
+
+if TYPE_CHECKING:  # pandas is imported where a table is built: `topomod evaluate` needs no table (0.3 s)
+    import pandas as pd
 
 from topomod.files import finite
 from topomod.model import mesh
@@ -101,6 +105,7 @@ def summary(study, result: StageResult, phase_deg: float = 0.0) -> dict:
 
 
 def _pin_table(study, result: StageResult) -> pd.DataFrame:
+    import pandas as pd
     gear, mod = study.gear, study.modification
     clr = result.clearance
     right = np.flatnonzero(clr.flank > 0)
@@ -123,6 +128,7 @@ def _pin_table(study, result: StageResult) -> pd.DataFrame:
 
 
 def _profile_table(study, points: int) -> pd.DataFrame:
+    import pandas as pd
     gear, mod = study.gear, study.modification
     t = np.linspace(-np.pi, np.pi, points)
     xs, ys = standard_profile(gear, t)
@@ -144,6 +150,7 @@ def _profile_table(study, points: int) -> pd.DataFrame:
 
 
 def _relief_table(study, points: int) -> pd.DataFrame:
+    import pandas as pd
     phi = np.linspace(0.0, np.pi, points)
     mod = study.modification
     shape = None if mod.relief is None else fit_relief(mod.relief)
@@ -151,6 +158,7 @@ def _relief_table(study, points: int) -> pd.DataFrame:
 
 
 def _torque_angle(study, result: StageResult, points: int) -> tuple[pd.DataFrame, dict]:
+    import pandas as pd
     gear, material, load, opts = study.gear, study.material, study.load, study.options
     rated_disc = load.rated_output_torque * load.disc_share
     frac = np.linspace(-1.0, 1.0, points)
@@ -176,6 +184,7 @@ def _torque_angle(study, result: StageResult, points: int) -> tuple[pd.DataFrame
 
 
 def _phase_sweep(study, points: int) -> pd.DataFrame:
+    import pandas as pd
     psi = mesh.phase_grid(study.gear.pins, points)
     res = evaluate_study(study, phase=psi)
     first, last = res.load.pin_range()

@@ -20,7 +20,6 @@ import dataclasses
 import math
 
 import numpy as np
-import pandas as pd
 
 from topomod.files import finite
 from topomod.model.deviations import Deviations
@@ -101,6 +100,7 @@ def unit_summary(study, unit=None, te=None) -> dict:
 def split_records(study) -> dict:
     """The report's records: ``two_disc_split``, the split and the unit's figures when disc B carries a profile-size
     error of :data:`SPLIT_PROFILE_SIZE_UM` (one batch), and ``two_discs``, the per-sense figures of the nominal unit."""
+    import pandas as pd  # here, not at the top: `topomod evaluate` needs no table (pandas: 0.3 s of its start)
     sizes = np.asarray(SPLIT_PROFILE_SIZE_UM, float)
     batch = evaluate_unit(study, deviations_b=Deviations(profile_size=sizes * MM_PER_UM))
     heavier = np.maximum(batch.share, 1.0 - batch.share)          # (size, sense)

@@ -9,8 +9,12 @@ need (one output turn with the seed's per-pin and per-tooth tolerances).  Units 
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import numpy as np
-import pandas as pd
+
+if TYPE_CHECKING:  # pandas is imported where a table is built: `topomod evaluate` needs no table (0.3 s)
+    import pandas as pd
 
 from topomod import streams
 from topomod.files import finite
@@ -78,6 +82,7 @@ def sampled_errors(study, count: int, seed: int):
 
 
 def _series_rows(design: str, te, index=()) -> pd.DataFrame:
+    import pandas as pd
     err = te.error[index] * ARCSEC_PER_RAD  # (torque, sense, K)
     return pd.DataFrame({"design": design, "psi_deg": te.phase * DEG_PER_RAD,
                          "output_angle_deg": te.phase * DEG_PER_RAD / te.teeth,
@@ -86,6 +91,7 @@ def _series_rows(design: str, te, index=()) -> pd.DataFrame:
 
 
 def _spectrum_rows(design: str, te, index=()) -> pd.DataFrame:
+    import pandas as pd
     err = te.error[index]
     spectrum = 2.0 * np.abs(np.fft.rfft(err, axis=-1)) / err.shape[-1] * ARCSEC_PER_RAD
     k = np.arange(1, (err.shape[-1] + 1) // 2)  # below the Nyquist bin (order_amplitudes' convention)
@@ -101,6 +107,7 @@ def transmission_records(study, *, fast: bool, seed: int | None = None, stage=No
     The sampled designs draw the study's tolerances from their own stream (seed: ``seed`` or [monte_carlo] seed)
     with the study's clearance model, as the nominal design (the `consistent` relief steps make jumps in the series
     where a displaced pin crosses a segment limit); ``stage.update()`` once per design."""
+    import pandas as pd
     nominal = study_transmission_error(study)
     series, spectra = [_series_rows("nominal", nominal)], [_spectrum_rows("nominal", nominal)]
     if stage is not None:
