@@ -7,12 +7,13 @@ offset, eccentricity, profile size, per-tooth pitch), at random crank phases.  P
   1. the exact clearance as the Monte Carlo calls it (free angles and clearances, refine_closing=False):
      clearance(..., engine="numpy") in chunks of model.batch.CHUNK (the reference), engine="compiled" in
      one call on 1 and on 2 numba threads, and loops of batch-size-1 calls of both engines;
-  2. the exact whole stage, stage_outputs(..., clearance_model="exact") (clearance, load at +T_c, wind-up at
+  2. the exact whole stage, stage_outputs(..., clearance_model="exact") (clearance, loads at +-T_c, wind-up at
      +-B), with the compiled kernel and with the numpy reference (CLEARANCE_MODELS["exact"] pointed at the
      numpy engine for this measurement only), against the issue's target of 10^5 /s on one core, and the
      `consistent` stage for comparison;
   3. the tolerance pipeline, `topomod tolerance study/seed.toml --samples N --phases 8 --no-sobol
-     --set monte_carlo.clearance_model=...` in process, for exact (compiled and numpy) and consistent;
+     --set monte_carlo.clearance_model=...` in process, for exact (compiled and numpy) and consistent, against
+     a loop of batch-1 calls of the pipeline's per-sample function (montecarlo.evaluate_draws, 8 phases);
 and the ratios.  Sections 1-2 take CPU time on one numba thread (time.process_time) unless said, best of
 three; section 3 wall time of one run (it includes the regression contributions and the report tables).
 
@@ -36,12 +37,15 @@ import numba
 import numpy as np
 
 from forward import BAND, MATERIAL, TORQUE, designs, rate
+from tolerance import loop_rate
 from topomod.model import clearance as clearance_module
 from topomod.model.batch import CHUNK, take
 from topomod.model.clearance import clearance
 from topomod.model.deviations import Deviations, exact_arguments
 from topomod.model.evaluate import stage_outputs
 from topomod.study.cli import main as cli
+from topomod.study.studyfile.schema import load_study
+from topomod.study.tolerance.montecarlo import crank_phases
 
 TARGET = 1e5  # exact whole stage, samples/s on one core (issue 8)
 SEED = Path(__file__).resolve().parents[1] / "study" / "seed.toml"
@@ -124,18 +128,21 @@ def main():
         loop_n, lambda: [stage("exact", slice(i, i + 1)) for i in range(loop_n)], repeat=1)
     numba.set_num_threads(threads)
     ref = srates["exact, numpy reference"]
-    print(f"2. stage_outputs with deviations (clearance, load at +T_c, wind-up at +-B), {stage_n} samples, 1 thread")
+    print(f"2. stage_outputs with deviations (clearance, loads at +-T_c, wind-up at +-B), {stage_n} samples, 1 thread")
     for key, r in srates.items():
         print(f"  {key:34s} {r:12.0f} /s   x{r / ref:7.2f} numpy   {r / TARGET:6.3f} of the target 1e5 /s")
 
     n = 4000
     seconds = {"exact, compiled": tolerance_seconds("exact", n), "consistent": tolerance_seconds("consistent", n),
                "exact, numpy reference": tolerance_seconds("exact", n, numpy_engine=True)}
+    study = load_study(SEED)
+    loop = loop_rate(study, "exact", 40, crank_phases(study.gear.pins, study.gear.teeth, 8, tooth_errors=True))
     print(f"3. topomod tolerance study/seed.toml --samples {n} --phases 8 --no-sobol, in process, "
           f"{numba.get_num_threads()} numba threads, wall time of one run")
     for key, s in seconds.items():
         print(f"  {key:34s} {s:8.2f} s   {n * 8 / s:10.0f} sample-phases/s   "
-              f"x{seconds['exact, numpy reference'] / s:6.2f} numpy")
+              f"x{seconds['exact, numpy reference'] / s:6.2f} numpy   x{n * 8 / s / loop:6.1f} batch-1 loop")
+    print(f"  {'exact, loop of batch-1 evaluate_draws':34s} {'':8s}     {loop:10.0f} sample-phases/s")
 
 
 if __name__ == "__main__":
