@@ -4,8 +4,9 @@ The same geometry and the same steps as the numpy implementation in :mod:`topomo
 the reference of the tests), one sample at a time instead of one batch at a time: the closed right flank of
 tooth 1 (:func:`topomod.model.trace_kernel._close`, the transcription of ``exact.close_profile`` that the
 profile-trace kernel uses), then for every pin of each flank the gap before take-up, the take-up of the flank
-(Newton on the free angle with secant slopes per pin, the jammed-flank rule) and, if asked, each pin's own
-closing angle by the secant method.  Every gap is the folded point-to-profile distance of ``exact.pin_gaps``:
+(:func:`_take_up`: Newton on the free angle with each pin's exact closing rate, over candidate pins between full
+passes; a flank that interferes before take-up follows the reference's secant steps, :func:`_take_up_secant`; the
+jammed-flank rule) and, if asked, each pin's own closing angle by the secant method.  Every gap is the folded point-to-profile distance of ``exact.pin_gaps``:
 the nearest point on each smooth piece by the bracketed Newton of ``exact._nearest_on_pieces``, then the
 closing segments.
 
@@ -14,14 +15,17 @@ The pins are placed in numpy by ``exact._place_pins`` and the generating motion 
 arrays and returns the per-pin gaps, clearances and closing angles, the free angles and the flags, which
 ``exact.clearance_result`` turns into the :class:`~topomod.model.takeup.Clearance` of the numpy path.
 
-Differences from the numpy code, all at the level of rounding (docs/model.md section 6.5): the pin centre
+Differences from the numpy code (docs/model.md section 6.5).  The take-up's iteration (above): it stops at the same
+tolerance on the flank's smallest clearance, but at another point of that band, so the free angles agree to the
+band's width over the deciding pin's closing rate, not to rounding, and under an iteration cap the two stop at
+different iterates.  The rest at the level of rounding: the pin centre
 turned with the disc and folded into the wedge is computed from its polar angle (one sine and cosine per
 evaluation instead of a rotation, an ``arctan2`` and a ``hypot``); the piece points use the angle-difference
 identity of ``trace_kernel._curve``; each piece's Newton starts from the pin's mesh angle the first time and
 then from its last nearest point moved to first order in the pin's folded angle (numpy: mid-piece, then the
 last point); the distance is that of the last point evaluated (numpy evaluates once more after the last step
-below PARAM_TOL).  Tolerances and iteration caps are those of the numpy code, so the two agree to rounding
-(tests/model/test_exact_kernel.py).  Each sample is computed on its own, so the result depends neither on the
+below PARAM_TOL); the nearest point's Newton ends on the minimum of its quadratic model once the step is below
+ACCEPT_STEP.  Tolerances and iteration caps are those of the numpy code (tests/model/test_exact_kernel.py).  Each sample is computed on its own, so the result depends neither on the
 batch nor on the number of threads; as in :mod:`topomod.model.load_kernel`, batches of PARALLEL_MIN samples or
 more called from the main thread run the parallel loop, the others the serial one.
 """
@@ -147,8 +151,10 @@ def _nearest_on_piece(qx, qy, j, guess, motion, kappa, coef, lo, hi, ends):
         falsi = min(max(falsi, a + 0.05 * width), b - 0.05 * width)
         inside = h > 0.0 and a < newton < b
         if inside and abs(newton - x) < ACCEPT_STEP:  # the minimum of the local quadratic model: see ACCEPT_STEP
-            step = newton - x
-            return min(d2 - g * g / h, best), newton, rate, px + step * dpx, py + step * dpy
+            step, model = newton - x, d2 - g * g / h
+            if model < best:
+                return model, newton, rate, px + step * dpx, py + step * dpy
+            return best, arg, 0.0, bx, by
         new = newton if inside else falsi
         stop = (inside and abs(new - x) < PARAM_TOL) or width < PARAM_TOL or g == 0.0
         x = new
@@ -248,12 +254,13 @@ def _take_up(sense, geo, pins, tol, max_iter, jam, guess, step, turns, active, r
     passes after it evaluate those only, until one of them would decide (the flank settles within ``tol``, jams, or
     the iteration cap is reached): then the other pins are evaluated at the same rotation and the decision is
     taken on all of them, or the iteration goes on from that full pass.  So every outcome rests on every pin at
-    one rotation, as in the numpy reference, and the candidates only save the passes over pins that cannot close
-    first.  Jammed (free angle -inf): a clearance still negative after the disc is turned back past ``jam``."""
+    one rotation, as in the numpy reference.  The candidate passes also end, with a full pass, once the rotation
+    has gone past the first-order closing angle of a pin left out (``reach``): a candidate that hardly closes
+    (a tip pin, its rate near zero) would otherwise carry the rotation far past the pins that close first.
+    Jammed (free angle -inf): a clearance still negative after the disc is turned back past ``jam``."""
     flank = pins[3]
     th = _flank_min(step, flank, sense)
-    for i in range(flank.size):
-        wanted[i] = flank[i] == sense and step[i] <= th + CANDIDATE_ANGLE
+    reach = _candidates(step, flank, sense, th, 0.0, wanted)
     full = False  # whether the next pass covers every pin of the flank
     for it in range(max_iter):
         at = th if math.isfinite(th) else 0.0
@@ -267,7 +274,7 @@ def _take_up(sense, geo, pins, tol, max_iter, jam, guess, step, turns, active, r
             for i in range(flank.size):
                 active[i] = flank[i] == sense and not wanted[i]
             _evaluate(geo, pins, guess, turns, active, clear, rates)
-            worst = min(worst, _masked_min(clear, active))
+            worst = _min_nan(worst, _masked_min(clear, active))
             full = True
             for i in range(flank.size):
                 active[i] = flank[i] == sense
@@ -279,13 +286,30 @@ def _take_up(sense, geo, pins, tol, max_iter, jam, guess, step, turns, active, r
         for i in range(flank.size):
             if active[i]:
                 step[i] = clear[i] / _closing_rate(rates[i], pins[4][i])
-                smallest = min(smallest, step[i])
+                smallest = _min_nan(smallest, step[i])
         if full:
-            for i in range(flank.size):
-                wanted[i] = flank[i] == sense and step[i] <= smallest + CANDIDATE_ANGLE
-        full = False
+            reach = _candidates(step, flank, sense, smallest, th, wanted)
         th = th + smallest
+        full = not th <= reach  # past a left-out pin's closing angle (or NaN): the next pass covers every pin
     return th, False
+
+
+@numba.njit(cache=True, error_model="numpy", inline="always")
+def _candidates(step, flank, sense, smallest, at, wanted):
+    """Mark in ``wanted`` the pins of the flank whose step (from the rotation ``at``) is within CANDIDATE_ANGLE of
+    the ``smallest``; return the rotation at which the first pin left out closes to first order (inf if none)."""
+    left_out = math.inf
+    for i in range(flank.size):
+        wanted[i] = flank[i] == sense and step[i] <= smallest + CANDIDATE_ANGLE
+        if flank[i] == sense and not wanted[i]:
+            left_out = _min_nan(left_out, step[i])
+    return at + left_out
+
+
+@numba.njit(cache=True, error_model="numpy", inline="always")
+def _min_nan(a, b):
+    """The smaller of a and b, NaN if either is (numba's min(a, b) drops a NaN b)."""
+    return a if a < b or math.isnan(a) else b
 
 
 @numba.njit(cache=True, error_model="numpy")
@@ -306,10 +330,11 @@ def _take_up_secant(sense, geo, pins, tol, max_iter, jam, guess, gap0, prev_gap,
     the path of the iteration, so it follows the reference's path; these are the interfering designs, where the
     closing rates of :func:`_gap` also lose their meaning (a pin centre inside the disc)."""
     flank, lever = pins[3], pins[4]
-    for i in range(flank.size):
-        step[i] = gap0[i] / lever[i]
-        prev_gap[i] = gap0[i]
+    for i in range(flank.size):  # this flank's steps only: the other flank's, from _sample, are still to be used
         active[i] = flank[i] == sense
+        if active[i]:
+            step[i] = gap0[i] / lever[i]
+            prev_gap[i] = gap0[i]
     th = _masked_min(step, active)
     prev_at = 0.0
     for _ in range(max_iter):
@@ -323,10 +348,7 @@ def _take_up_secant(sense, geo, pins, tol, max_iter, jam, guess, gap0, prev_gap,
             return _jammed(sense, geo, pins, jam, guess, turns, active, rates, clear), True
         for i in range(flank.size):  # secant slope of each pin's gap in the rotation; the nominal arm without one
             if active[i]:
-                slope = (prev_gap[i] - clear[i]) / (at - prev_at)
-                if not (slope > 0.1 * lever[i] and slope < 10.0 * lever[i]):
-                    slope = lever[i]
-                step[i] = clear[i] / slope
+                step[i] = clear[i] / _closing_rate((prev_gap[i] - clear[i]) / (at - prev_at), lever[i])
                 prev_gap[i] = clear[i]
         prev_at = at
         th = th + _masked_min(step, active)
@@ -368,7 +390,7 @@ def _sample(s, geo, pins, tol, max_iter, jam, refine, scratch, gap0, clear, beta
     ok = True
     for f in range(2):  # the take-up of each flank (exact._take_up): right (sense +1), then left (-1)
         sense = 1 - 2 * f
-        if _masked_min(gap0[s], flank == sense) < 0.0:  # the flank interferes before take-up
+        if _flank_min(gap0[s], flank, sense) < 0.0:  # the flank interferes before take-up
             theta[s, f], settled = _take_up_secant(sense, geo, pins, tol, max_iter, jam, guess, gap0[s], prev_gap,
                                                    step, turns, active, rates, clear[s])
         else:

@@ -177,6 +177,9 @@ def solve_torques(unit, lev, clr, torques, alpha, beta, *, tol: float, max_iter:
     as_float = lambda v: np.ascontiguousarray(v, dtype=np.float64)
     torques = as_float(torques)
     k = torques.shape[1]
+    # numba has no bounds checks: a torque array of another shape would be read past its end
+    if torques.shape != (n, k) or not (force_column is None or 0 <= force_column < k):
+        raise ValueError(f"torques of shape {torques.shape} for {n} samples, force_column {force_column}")
     x, iterations, done = np.empty((n, k)), np.empty((n, k), np.int64), np.empty((n, k), np.bool_)
     out = np.empty((0, pins) if force_column is None else (n, pins))
     if parallel is None:
@@ -200,7 +203,7 @@ def solve(unit, lev, clr, torque, alpha, beta, *, tol: float, max_iter: int, ste
     iterations ``(n,)``, the convergence flags ``(n,)`` and, if ``forces``, the pin forces ``(n, P)`` [N] (else
     None).  :func:`solve_torques` with one torque column.
     """
-    torques = np.reshape(np.asarray(torque, dtype=np.float64), (-1, 1))
+    torques = np.broadcast_to(np.asarray(torque, dtype=np.float64), np.shape(lev)[:1])[:, None]
     x, iterations, done, out = solve_torques(unit, lev, clr, torques, alpha, beta, tol=tol, max_iter=max_iter,
                                              step_tol=step_tol, force_column=0 if forces else None, parallel=parallel)
     return x[:, 0], iterations[:, 0], done[:, 0], out

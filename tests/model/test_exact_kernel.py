@@ -1,14 +1,17 @@
 """The compiled exact clearance against the numpy reference of topomod.model.exact, and against the
 independent geometric oracle of tests/model/conftest.py (issue 8, items 1-2).
 
-The kernel repeats the numpy steps per sample, so the two must agree to rounding: gaps, clearances within
-1e-9 mm; free angles and closing angles within 1e-9 relative (plus 1e-9 mm / r'_c, the same length at the
-largest arm, for angles near zero); which pins have a closing angle, the jammed flanks (free angle -inf),
-the interference and convergence flags exactly; on jammed flanks and unconverged samples see :func:`_assert_same`.
-On > 10^4 random designs: perturbed gears, rotation,
+The kernel computes the same gaps per sample (to rounding) and takes the flanks up by another iteration (Newton on
+exact closing rates over candidate pins, where the reference uses secant slopes on every pin), which stops at the
+same tolerance: gaps agree within 1e-9 mm; clearances within 1e-9 mm and free angles and closing angles within
+1e-9 relative (plus 1e-9 mm / r'_c, the same length at the largest arm, for angles near zero), each widened by the
+band in which both take-ups may stop (:func:`_take_up_band`, which matters only where a pin of small arm decides);
+which pins have a closing angle, the jammed flanks (free angle -inf), the interference and convergence flags
+exactly; on unconverged samples see :func:`_assert_same`.  On > 10^4 random designs: perturbed gears, rotation,
 shift, equidistant (interference and jammed flanks included), relief of every fit and none, manufacturing
 errors of SPEC section 5 as geometry (model.deviations.exact_arguments: pin positions and radii, housing
-offset, eccentricity, disc shift, profile size and shift, per-tooth pitch errors), random crank phases.
+offset, eccentricity, disc shift, profile size and shift, per-tooth pitch errors), random crank phases; and the
+tip-pin family of :func:`test_take_up_with_a_tip_pin_that_hardly_closes`.
 """
 
 from __future__ import annotations
@@ -25,6 +28,7 @@ from topomod.model.batch import take
 from topomod.model.clearance import clearance
 from topomod.model.deviations import Deviations, exact_arguments
 from topomod.model.errors import ConvergenceWarning, GeometryError, ModelInputError
+from topomod.model.exact import TAKE_UP_TOL
 from topomod.model.exact_kernel import exact_clearance as compiled
 from topomod.model.params import Gear, Modification, Relief
 
@@ -58,15 +62,33 @@ def _random_case(rng, size, fit):
     return gear, as_ground, phase, kwargs
 
 
+def _take_up_band(reference):
+    """Per sample and flank, how far two take-ups may end apart in the free angle [rad]: each stops once the flank's
+    smallest clearance is within TAKE_UP_TOL of zero, so the deciding pin's clearances differ by up to 2 TAKE_UP_TOL,
+    and the angle by that over its closing rate, about its arm |l_d| (2.4e-11 rad for a tip pin of arm 0.42 mm; up
+    to 0.35 of it seen).  Every other pin's clearance then differs by its own arm times that angle.  0 where the
+    flank did not settle or jammed (those are compared otherwise)."""
+    band = np.zeros(reference.free_angle.shape)
+    for f, sense in enumerate((1, -1)):
+        on = reference.flank == sense
+        deciding = np.argmin(np.where(on, np.abs(reference.clearance), np.inf), axis=-1)
+        arm = np.abs(np.take_along_axis(reference.arm, deciding[..., None], axis=-1)[..., 0])
+        ok = np.isfinite(reference.free_angle[..., f]) & on.any(axis=-1)
+        band[..., f] = np.where(ok, 2.0 * TAKE_UP_TOL / np.where(ok, arm, 1.0), 0.0)
+    return band
+
+
 def _assert_same(kernel, reference, loose: float = 1e-4):
     """The agreement of the module docstring; returns the per-pin mask of the strict comparison.
 
     Strict on the pins of every flank that settled in a converged sample and of every jammed flank (its
-    clearances are those at the jam limit).  The others are the flanks of a sample stopped at the iteration cap:
-    there the flags are compared exactly, the clearances and finite free angles within ``loose`` [mm] (at r'_c for
-    angles; measured: 1.6e-5 mm on the designs without relief, where 0.8 % of the samples have a flank that
-    interferes and stops at the cap: an unfinished iterate, which amplifies the 1e-12 mm the gaps differ by), the closing angles (a secant iteration started from that state, hundreds of rad where it runs away)
-    not at all.  Downstream such a design carries converged = False.
+    clearances are those at the jam limit): 1e-9 mm, 1e-9 relative, widened on a settled flank by the band in which
+    both take-ups may stop (:func:`_take_up_band`).  The others are the flanks of a sample stopped at the iteration
+    cap: there the flags are compared exactly, the clearances and finite free angles within ``loose`` [mm] (at r'_c
+    for angles; measured: 1.6e-5 mm on the designs without relief, where 0.8 % of the samples have a flank that
+    interferes and stops at the cap: an unfinished iterate, which amplifies the 1e-12 mm the gaps differ by), the
+    closing angles (a secant iteration started from that state, hundreds of rad where it runs away) not at all.
+    Downstream such a design carries converged = False.
     """
     assert np.array_equal(kernel.flank, reference.flank)
     assert np.array_equal(kernel.converged, reference.converged)
@@ -74,7 +96,9 @@ def _assert_same(kernel, reference, loose: float = 1e-4):
     theta_k, theta_r = kernel.free_angle, reference.free_angle
     assert np.array_equal(np.isneginf(theta_k), np.isneginf(theta_r))
     settled = np.isfinite(theta_r) & reference.converged[..., None]
-    assert np.all(np.abs(theta_k[settled] - theta_r[settled]) <= REL * np.abs(theta_r[settled]) + ANGLE)
+    band = _take_up_band(reference)
+    assert np.all(np.abs(theta_k[settled] - theta_r[settled]) <= REL * np.abs(theta_r[settled]) + ANGLE
+                  + band[settled])
     other = np.isfinite(theta_r) & ~settled
     assert np.all(np.abs(theta_k[other] - theta_r[other]) <= loose / 85.8)
     flank = reference.flank
@@ -87,7 +111,11 @@ def _assert_same(kernel, reference, loose: float = 1e-4):
         a, b = getattr(kernel, name)[strict], getattr(reference, name)[strict]
         assert np.array_equal(np.isnan(a), np.isnan(b)), name
         ok = ~np.isnan(b)
-        tol = LENGTH if name == "clearance" else REL * np.abs(b[ok]) + ANGLE
+        if name == "clearance":  # a pin of arm l_i moves by l_i times the take-up's band in the free angle
+            per_pin = np.where(flank > 0, band[..., :1], np.where(flank < 0, band[..., 1:], 0.0))
+            tol = LENGTH + (np.abs(reference.arm) * per_pin)[strict][ok]
+        else:
+            tol = REL * np.abs(b[ok]) + ANGLE
         assert np.all(np.abs(a[ok] - b[ok]) <= tol), name
     rest = (flank != 0) & ~strict
     a, b = kernel.clearance[rest], reference.clearance[rest]
@@ -146,6 +174,32 @@ def test_an_iteration_cap_flags_exactly_the_unsettled_samples(max_iter):
         unsettled = [abs(w) >= 1e-11 and np.isfinite(t) for w, t in zip(worst, capped.free_angle[s])]
         assert any(unsettled), (s, worst)
     assert not capped.converged.all() and (capped.converged.any() or max_iter == 1)
+
+
+def test_take_up_with_a_tip_pin_that_hardly_closes():
+    """FINDING (fixed; review of 2026-12-25): a tip relief of zero (or a fraction of a micrometre) with a rotation.
+    A tip pin whose gap hardly changes with the rotation was a candidate of the take-up's Newton while the pins that
+    close first were left out; the candidate passes then ran the rotation away to tens of radians and the sample
+    stopped at the cap, converged = False, where the reference converges (kernel 94 % of 200 phases at a rotation
+    of 2.5e-4 rad, reference 100 %).  The sweep of that case and 400 random designs of its family: flags equal to
+    the reference's and the module's agreement, interference (the tip pins of mu2 = 0) included."""
+    gear = Gear(pins=40, teeth=39, pin_circle_radius=114.5, pin_radius=5.0, eccentricity=2.2, face_width=10.0)
+    sweep = np.linspace(0.0, 2 * np.pi / 40, 200)
+    rng = np.random.default_rng(5)
+    n = 400
+    tip = np.where(rng.random(n) < 0.5, 0.0, rng.uniform(0.0, 2e-4, n))
+    cases = [(Modification(rotation=2.5e-4, relief=Relief(working_segment=(0.5, 2.0), root_clearance=0.03125,
+                                                           tip_clearance=0.0, exponent=3.0, fit="lsq")), sweep),
+             (Modification(rotation=rng.uniform(0.0, 3e-4, n), equidistant=rng.uniform(-2e-5, 5e-5, n),
+                           relief=Relief(working_segment=(0.5, 2.0), root_clearance=0.03125, tip_clearance=tip,
+                                         exponent=3.0, fit="lsq")), rng.uniform(0.0, 2 * np.pi / 40, n))]
+    for mod, phase in cases:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", ConvergenceWarning)
+            kernel = clearance(gear, mod, phase)
+            reference = clearance(gear, mod, phase, engine="numpy")
+        assert reference.converged.all()
+        _assert_same(kernel, reference)
 
 
 def test_shapes_of_scalar_and_shared_design_calls(seed):

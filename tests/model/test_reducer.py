@@ -88,8 +88,10 @@ def test_identical_discs_are_one_disc_at_half_share(seed, model):
     np.testing.assert_allclose(unit.lost_motion, one.lost_motion, rtol=REL)
     np.testing.assert_allclose(unit.stiffness, rated, rtol=REL)
     # the band stiffness B/beta_el(B) through its wind-up, to 1e-12 mm of approach at r'_c = 85.8 mm: the band
-    # wind-up is an approach of only 5e-5 mm, so the rounding of the exact clearances is 1e-9 of it (measured
-    # 1.16e-9 relative in the stiffness with numpy 2.4.6 / scipy 1.17.1)
+    # wind-up is an approach of only 5e-5 mm, and disc B (at psi + pi) settles elsewhere in the take-up's band of
+    # 1e-11 mm than the one disc, which shifts the split and the wind-up (measured: settled clearances 2.5e-14 mm
+    # apart, 1.16e-9 relative in the stiffness with numpy 2.4.6 / scipy 1.17.1); 1e-12 mm is 40 times that, a
+    # tenth of the band
     windup = lambda stiffness: BAND * RATED / stiffness
     np.testing.assert_allclose(windup(unit.band_stiffness), windup(band), rtol=REL, atol=1e-12 / 85.8)
     assert not unit.interference and unit.converged

@@ -96,9 +96,10 @@ def _reference(study, u, psi, model):
 @pytest.mark.parametrize("model", ["consistent", "exact"])
 def test_per_sense_outputs_equal_evaluate_stage_on_the_same_samples(seed_study, model):
     """The seed's per-pin and per-tooth errors break the symmetry: the two senses differ sample by sample.  Each
-    sense's worst case over K = 4 phases, and the worse of the two, against the reference above (1e-12 relative
-    with the closed forms, 1e-9 with the exact path, whose warm starts make it batch-dependent to ~1e-14 mm; teeth
-    in contact exactly; NaN for the same interfering samples); both clearance models, exact the study's."""
+    sense's worst case over K = 4 phases, and the worse of the two, against the reference above (1e-12 relative,
+    with either clearance model: the compiled exact path computes each sample on its own, so the Monte Carlo's
+    batches and the reference's one-phase calls give the same bits or rounding apart; teeth in contact exactly;
+    NaN for the same interfering samples); both clearance models, exact the study's."""
     study = seed_study
     u = np.random.default_rng(7).random((48, study.tolerances.dimension))
     psi = crank_phases(study.gear.pins, study.gear.teeth, 4, True)
@@ -111,8 +112,8 @@ def test_per_sense_outputs_equal_evaluate_stage_on_the_same_samples(seed_study, 
     for q, name in names.items():
         for sense, key in zip((1, -1), SENSED_OUTPUTS[name]):
             # the transmission error is a difference of angles ~1e3 times larger: 1e-9 relative
-            np.testing.assert_allclose(out[key], ref[sense, q], rtol=1e-9 if q == "angle" or model == "exact"
-                                       else 1e-12, atol=0, err_msg=key)
+            np.testing.assert_allclose(out[key], ref[sense, q], rtol=1e-9 if q == "angle" else 1e-12, atol=0,
+                                       err_msg=key)
         pick = np.fmin if q in ("teeth", "stiffness") else np.fmax
         np.testing.assert_allclose(out[name], np.where(bad, np.nan, pick(ref[1, q], ref[-1, q])), rtol=1e-9,
                                    err_msg=name)

@@ -77,9 +77,10 @@ def test_identical_discs_are_the_one_disc_monte_carlo_at_half_share(mirror_texts
         if name.startswith("teeth_in_contact"):
             np.testing.assert_array_equal(b[name], a[name], err_msg=name)
         else:
-            # the transmission error, a difference of loaded angles ~1e3 times larger, also 1e-9 arcsec: the exact
-            # take-up (the default path) is solved to ~1e-11 mm in batches of another make-up (1.6e-11 arcsec seen)
-            atol = 1e-9 if name.startswith("transmission_error") else 0.0
+            # the transmission error, a difference of loaded angles ~1e3 times larger, also 1e-7 arcsec: disc B's
+            # exact take-up (the default path) stops elsewhere in its 1e-11 mm band (at psi + pi), ~2e-8 arcsec at
+            # the 85.8 mm arm per free angle, as in test_montecarlo.py (1.6e-11 arcsec seen)
+            atol = 1e-7 if name.startswith("transmission_error") else 0.0
             np.testing.assert_allclose(b[name], a[name], rtol=1e-9, atol=atol, err_msg=name)
     # not vacuous: disc B's own errors drawn independently change the unit; its backlash is the tighter disc's
     # (the smaller free angle per sense), so never above disc A's alone, and below it where disc B is tighter
