@@ -133,6 +133,8 @@ def main():
         print(f"  {key:34s} {r:12.0f} /s   x{r / ref:7.2f} numpy   {r / TARGET:6.3f} of the target 1e5 /s")
 
     n = 4000
+    for model in ("exact", "consistent"):  # warm-up: the kernels the pipeline uses beyond sections 1-2
+        tolerance_seconds(model, 256)
     seconds = {"exact, compiled": tolerance_seconds("exact", n), "consistent": tolerance_seconds("consistent", n),
                "exact, numpy reference": tolerance_seconds("exact", n, numpy_engine=True)}
     study = load_study(SEED)
