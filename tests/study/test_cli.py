@@ -468,8 +468,11 @@ def test_progress_bars_on_a_terminal(capsys, monkeypatch):
 @pytest.mark.parametrize("argv", [
     TINY_TOLERANCE,
     ("evaluate", str(SEED)),
+    # factors capped at 1 (the stated widths, P(any violation) ~ 0.1 against targets of 0.3): the optimum is the
+    # bound, so the verification passes whatever path COBYLA takes on 64 samples (an allocation whose target binds
+    # verified or not with the last bits of the clearances, and a failed verification prints its line)
     ("allocate", str(SEED), "--set", "allocation.samples=64", "--set", "allocation.phases=1",
-     "--set", "allocation.target=0.3", "--set", "monte_carlo.phases=1"),
+     "--set", "allocation.target=0.3", "--set", "allocation.upper=1.0", "--set", "monte_carlo.phases=1"),
 ])
 def test_quiet_prints_nothing_on_stderr(capsys, monkeypatch, argv):
     terminal = _Terminal()
