@@ -19,8 +19,8 @@ import pandas as pd
 
 from topomod.study.report.figures import output_label, tolerance_outputs
 from topomod.study.studyfile.tolerances import SENSED_OUTPUTS, TORQUE_SENSES
-from topomod.study.tolerance.allocation import XTOL_REL as ALLOCATION_XTOL
-from topomod.study.report.numbers import estimate, num, se_mean, se_proportion, se_quantile, se_sd, toml_value
+from topomod.study.tolerance.allocation import PATH_RTOL as ALLOCATION_PATH_RTOL
+from topomod.study.report.numbers import choice, estimate, num, se_mean, se_proportion, se_quantile, se_sd, toml_value
 
 __all__ = ["WIDTH_SOURCES", "tolerance_blocks", "tolerance_tables", "tolerance_json"]
 
@@ -355,8 +355,10 @@ def _allocation_blocks(rec) -> list:
         return [("h", 3, "Tolerance allocation"), ("p", why)]
     d, opts, st = a.to_dict(), rec.study.allocation, rec.study
     reqs = {r.output: r for r in st.requirements}
-    # The optimum is known to the optimiser's relative step tolerance; the probabilities to their binomial error.
-    opt = lambda x, spec: estimate(x, ALLOCATION_XTOL * abs(x), spec)
+    # The optimum is known to how far the optimiser's path moves with the last bits of the model (PATH_RTOL); the
+    # probabilities to their binomial error; which requirement binds can change with that path.
+    opt = lambda x, spec: estimate(x, ALLOCATION_PATH_RTOL * abs(x), spec)
+    binding = choice(d["binding"], [r.output for r in st.requirements]) if d["binding"] else "-"
     rows = [[t["name"], t["unit"], num(t["stated"], ".3f"), num(opts.cost.get(t["name"], 1.0), ".3g"),
              opt(t["scale"], ".3f"), opt(t["allocated"], ".3f")] for t in d["tolerances"]]
     checks = [[r["output"], _limit(reqs[r["output"]]) if r["output"] in reqs else "-", _pct(r["target"]),
@@ -367,11 +369,10 @@ def _allocation_blocks(rec) -> list:
     stage = d["evaluations"] * d["samples"] * d["phases"]
     reason = d.get("binding_reason") or "the largest constraint value"
     if d["feasible"]:
-        verdict = (f"The optimiser met every constraint (feasible); binding requirement: {d['binding'] or '-'} "
-                   f"({reason}). ")
+        verdict = f"The optimiser met every constraint (feasible); binding requirement: {binding} ({reason}). "
     else:
         verdict = (f"The optimiser did not meet every constraint (infeasible); binding requirement: "
-                   f"{d['binding'] or '-'} ({reason}; the widths above are the least infeasible "
+                   f"{binding} ({reason}; the widths above are the least infeasible "
                    f"point found, not an allocation that meets the targets). ")
     above = [r["output"] for r in d["requirements"] if r["verified"] > r["target"]]
     verdict += ("Verification passed: every fresh estimate meets its target." if d["passed"] else

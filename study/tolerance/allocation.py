@@ -39,10 +39,16 @@ from topomod.progress import reporter
 from .intervals import wilson_upper
 from .montecarlo import CHUNK, ChunkSpec, crank_phases, evaluate_draws, run_chunk
 
-__all__ = ["AllocationResult", "allocate", "XTOL_REL", "MAX_EVALUATIONS", "ACTIVE_FRACTION"]
+__all__ = ["AllocationResult", "allocate", "XTOL_REL", "PATH_RTOL", "MAX_EVALUATIONS", "ACTIVE_FRACTION"]
 
-#: COBYLA's relative step tolerance on the log width factors: the optimum is known to about this fraction.
+#: COBYLA's relative step tolerance on the log width factors.
 XTOL_REL = 1e-3
+#: How far COBYLA's end point moves when the forward model changes in its last bits (another machine's wheels, a
+#: kernel that stops elsewhere in its tolerance band): on the seed study's 150 evaluations the path diverges and
+#: the factors moved by up to 1.8 % (2026-12-25, two exact kernels whose clearances differ by ~1e-14 mm).  The
+#: report prints the factors to this relative error, not to XTOL_REL; the sampling error of the allocation (other
+#: draws) is larger still and not estimated.
+PATH_RTOL = 0.02
 #: COBYLA's evaluation budget (constraint evaluations on the fixed draws).
 MAX_EVALUATIONS = 150
 #: A constraint is active when its bound is within this fraction of its target (COBYLA stops within ~3 %
