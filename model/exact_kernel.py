@@ -6,9 +6,9 @@ tooth 1 (:func:`topomod.model.trace_kernel._close`, the transcription of ``exact
 profile-trace kernel uses), then for every pin of each flank the gap before take-up, the take-up of the flank
 (:func:`_take_up`: Newton on the free angle with each pin's exact closing rate, over candidate pins between full
 passes; a flank that interferes before take-up follows the reference's secant steps, :func:`_take_up_secant`; the
-jammed-flank rule) and, if asked, each pin's own closing angle by the secant method.  Every gap is the folded point-to-profile distance of ``exact.pin_gaps``:
-the nearest point on each smooth piece by the bracketed Newton of ``exact._nearest_on_pieces``, then the
-closing segments.
+jammed-flank rule) and, if asked, each pin's own closing angle by the secant method.  Every gap is the folded
+point-to-profile distance of ``exact.pin_gaps``: the nearest point on each smooth piece by the bracketed Newton of
+``exact._nearest_on_pieces``, then the closing segments.
 
 The pins are placed in numpy by ``exact._place_pins`` and the generating motion and relief coefficients by
 ``exact._generating_motion`` and ``exact._relief_pieces`` (one definition of each); the kernel gets plain
@@ -25,9 +25,10 @@ identity of ``trace_kernel._curve``; each piece's Newton starts from the pin's m
 then from its last nearest point moved to first order in the pin's folded angle (numpy: mid-piece, then the
 last point); the distance is that of the last point evaluated (numpy evaluates once more after the last step
 below PARAM_TOL); the nearest point's Newton ends on the minimum of its quadratic model once the step is below
-ACCEPT_STEP.  Tolerances and iteration caps are those of the numpy code (tests/model/test_exact_kernel.py).  Each sample is computed on its own, so the result depends neither on the
-batch nor on the number of threads; as in :mod:`topomod.model.load_kernel`, batches of PARALLEL_MIN samples or
-more called from the main thread run the parallel loop, the others the serial one.
+ACCEPT_STEP.  Tolerances and iteration caps are those of the numpy code (tests/model/test_exact_kernel.py).
+Each sample is computed on its own, so the result depends neither on the batch nor on the number of threads; as
+in :mod:`topomod.model.load_kernel`, batches of PARALLEL_MIN samples or more called from the main thread run the
+parallel loop, the others the serial one.
 """
 
 from __future__ import annotations
@@ -216,10 +217,7 @@ def _flank_min(values, flank, sense):
     out = math.inf
     for i in range(values.size):
         if flank[i] == sense:
-            v = values[i]
-            if math.isnan(v):
-                return math.nan
-            out = min(out, v)
+            out = _min_nan(out, values[i])
     return out
 
 
@@ -361,10 +359,7 @@ def _masked_min(values, mask):
     out = math.inf
     for i in range(values.size):
         if mask[i]:
-            v = values[i]
-            if math.isnan(v):
-                return math.nan
-            out = min(out, v)
+            out = _min_nan(out, values[i])
     return out
 
 

@@ -176,10 +176,10 @@ def solve_torques(unit, lev, clr, torques, alpha, beta, *, tol: float, max_iter:
     n, pins = np.shape(lev)
     as_float = lambda v: np.ascontiguousarray(v, dtype=np.float64)
     torques = as_float(torques)
-    k = torques.shape[1]
     # numba has no bounds checks: a torque array of another shape would be read past its end
-    if torques.shape != (n, k) or not (force_column is None or 0 <= force_column < k):
+    if torques.ndim != 2 or torques.shape[0] != n or not (force_column is None or 0 <= force_column < torques.shape[1]):
         raise ValueError(f"torques of shape {torques.shape} for {n} samples, force_column {force_column}")
+    k = torques.shape[1]
     x, iterations, done = np.empty((n, k)), np.empty((n, k), np.int64), np.empty((n, k), np.bool_)
     out = np.empty((0, pins) if force_column is None else (n, pins))
     if parallel is None:

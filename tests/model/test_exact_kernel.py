@@ -176,23 +176,22 @@ def test_an_iteration_cap_flags_exactly_the_unsettled_samples(max_iter):
     assert not capped.converged.all() and (capped.converged.any() or max_iter == 1)
 
 
-def test_take_up_with_a_tip_pin_that_hardly_closes():
+def test_take_up_with_a_tip_pin_that_hardly_closes(seed):
     """FINDING (fixed; review of 2026-12-25): a tip relief of zero (or a fraction of a micrometre) with a rotation.
     A tip pin whose gap hardly changes with the rotation was a candidate of the take-up's Newton while the pins that
     close first were left out; the candidate passes then ran the rotation away to tens of radians and the sample
     stopped at the cap, converged = False, where the reference converges (kernel 94 % of 200 phases at a rotation
     of 2.5e-4 rad, reference 100 %).  The sweep of that case and 400 random designs of its family: flags equal to
     the reference's and the module's agreement, interference (the tip pins of mu2 = 0) included."""
-    gear = Gear(pins=40, teeth=39, pin_circle_radius=114.5, pin_radius=5.0, eccentricity=2.2, face_width=10.0)
-    sweep = np.linspace(0.0, 2 * np.pi / 40, 200)
+    gear = seed.gear
+    relief = lambda tip: Relief(working_segment=(0.5, 2.0), root_clearance=0.03125, tip_clearance=tip, exponent=3.0,
+                                fit="lsq")
     rng = np.random.default_rng(5)
     n = 400
     tip = np.where(rng.random(n) < 0.5, 0.0, rng.uniform(0.0, 2e-4, n))
-    cases = [(Modification(rotation=2.5e-4, relief=Relief(working_segment=(0.5, 2.0), root_clearance=0.03125,
-                                                           tip_clearance=0.0, exponent=3.0, fit="lsq")), sweep),
+    cases = [(Modification(rotation=2.5e-4, relief=relief(0.0)), np.linspace(0.0, 2 * np.pi / 40, 200)),
              (Modification(rotation=rng.uniform(0.0, 3e-4, n), equidistant=rng.uniform(-2e-5, 5e-5, n),
-                           relief=Relief(working_segment=(0.5, 2.0), root_clearance=0.03125, tip_clearance=tip,
-                                         exponent=3.0, fit="lsq")), rng.uniform(0.0, 2 * np.pi / 40, n))]
+                           relief=relief(tip)), rng.uniform(0.0, 2 * np.pi / 40, n))]
     for mod, phase in cases:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", ConvergenceWarning)
