@@ -140,10 +140,9 @@ def exact_arguments(gear: Gear, mod: Modification, dev: Deviations, phase=0.0):
     Pin radial and angular errors and the housing offset move the pin centres in
     the crank frame; the eccentricity error moves the pin ring by -delta-a along y
     (equivalently O_c by +delta-a), the disc shift moves O_c along +x; a tooth pitch
-    error turns the pin's tooth, i.e. the pin by -gamma relative to it.  The exact
-    path is exact for each tooth's own flanks; at a root junction between teeth of
-    different pitch errors it treats the neighbour as turned with the pin's tooth
-    (see docs/model.md).
+    error turns its tooth about O_c (``tooth_rotation``: each pin is measured against
+    the two teeth around its tooth space, each turned by its own error; docs/model.md
+    section 6.2).
     """
     phi = mesh.mesh_angles(gear.pins, phase)
     radial = _per(dev.pin_radial, gear.pins, "pin_radial")
@@ -154,5 +153,6 @@ def exact_arguments(gear: Gear, mod: Modification, dev: Deviations, phase=0.0):
     as_ground = dataclasses.replace(mod, equidistant=mod.equidistant + dev.profile_size,
                                     shift=mod.shift + dev.profile_shift)
     kwargs = dict(pin_dx=pin_dx, pin_dy=pin_dy, pin_radius_delta=_per(dev.pin_radius, gear.pins, "pin_radius"),
-                  disc_dx=dev.disc_shift, disc_dy=0.0, pin_rotation=_tooth_error(gear, dev, phase))
+                  disc_dx=dev.disc_shift, disc_dy=0.0,
+                  tooth_rotation=_per(dev.tooth_pitch, gear.teeth, "tooth_pitch"))
     return as_ground, kwargs

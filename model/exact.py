@@ -19,7 +19,11 @@ steps between them, and half of the root (and, without overlap, tip) closing
 segment.  The gap of a pin is its distance to that part minus the pin radius;
 the global minimum over the whole profile is never larger than the minimum over
 the window |t - t_i| <= pi of SPEC section 2, and equal to it in practice
-because the nearest point is on the pin's own tooth space.
+because the nearest point is on the pin's own tooth space.  Tooth pitch errors
+(``tooth_rotation``) break the symmetry between teeth but not that of each tooth
+about its tip axis: each pin is then measured against the two teeth around its
+tooth space, each turned by its own error and reflected about its own tip axis
+only (:func:`_fold_to_teeth`).
 
 Nearest points on a smooth piece: bounded Newton on the derivative of the
 squared distance, safeguarded by bisection, on a compressed list of only the
@@ -37,7 +41,7 @@ import numpy as np
 
 from . import mesh
 from .batch import batch_shape, batch_size, flatten
-from .errors import ConvergenceWarning, GeometryError, describe
+from .errors import ConvergenceWarning, GeometryError, ModelInputError, describe
 from .params import K1_DEFINITIONS, Gear, Modification
 from .profile import curve
 from .relief import SEGMENT_TOL, fit_relief
@@ -347,6 +351,39 @@ def _fold(cx, cy, half_tooth):
     return r * np.sin(folded), r * np.cos(folded)
 
 
+def neighbour_teeth(angle, half_tooth: float, teeth: int):
+    """The root axis nearest to disc-frame points and the two teeth that meet there (SPEC section 0 numbering).
+
+    ``angle`` is the clockwise angle of the point from +y in the disc frame [rad].  Root axes lie at multiples of
+    2 pi/z_c (tooth k spans the clockwise angles [-2k pi/z_c, -2(k-1) pi/z_c]).  Returns the offset u of the point
+    from the nearest root axis m, in [-pi/z_c, pi/z_c] [rad], and the 0-based indices of the tooth on its
+    counter-clockwise side (whose right flank starts at the axis) and on its clockwise side (whose left flank
+    ends there).
+    """
+    m = np.round(angle / (2.0 * half_tooth))
+    right = np.mod(-m, teeth).astype(np.int64)
+    return angle - 2.0 * half_tooth * m, right, np.mod(right - 1, teeth)
+
+
+def _fold_to_teeth(cx, cy, half_tooth, tooth_rotation):
+    """Fold points into the wedge once for each of the two teeth around their tooth space, each tooth turned by
+    its own rotation; ``(S, 2P)`` each, the first P columns for the counter-clockwise tooth.
+
+    Each tooth is the symmetric tooth of the closed profile turned rigidly about O_c by ``tooth_rotation``
+    ``(S, z_c)`` [rad].  The point is taken into the frame of that tooth placed as tooth 1 and reflected about
+    tooth 1's tip axis only (not about its root axes, which would bring in a copy of the tooth in its
+    neighbour's place): its distance to the right flank of tooth 1 is then its distance to the whole turned tooth.
+    """
+    r = np.hypot(cx, cy)
+    u, right, left = neighbour_teeth(np.arctan2(cx, cy), half_tooth, tooth_rotation.shape[-1])
+    turn_right = np.take_along_axis(tooth_rotation, right, axis=-1)
+    turn_left = np.take_along_axis(tooth_rotation, left, axis=-1)
+    folded = np.concatenate([np.abs(u - turn_right + half_tooth), np.abs(u - turn_left - half_tooth)],
+                            axis=-1) - half_tooth
+    r = np.concatenate([r, r], axis=-1)
+    return r * np.sin(folded), r * np.cos(folded)
+
+
 def _segment_d2(px, py, seg):
     """Squared distance from points ``(S, P)`` to segments ``(S, 4)`` of (ax, ay, bx, by), ``(S, P)``."""
     ax, ay, bx, by = (seg[:, k, None] for k in range(4))
@@ -423,7 +460,7 @@ def _nearest_on_pieces(prof: ClosedProfile, px, py, guess=None, max_iter: int = 
     return best, arg
 
 
-def pin_gaps(prof: ClosedProfile, cx, cy, pin_radius, guess=None):
+def pin_gaps(prof: ClosedProfile, cx, cy, pin_radius, guess=None, tooth_rotation=None):
     """Gap of pins with centres (cx, cy) in the disc frame: distance to the closed profile minus radius [mm].
 
     Parameters
@@ -435,18 +472,26 @@ def pin_gaps(prof: ClosedProfile, cx, cy, pin_radius, guess=None):
     pin_radius : array broadcastable to ``(S, P)``
         Pin radii [mm].
     guess : array ``(S, P, 3)`` or None
-        Warm start of the nearest-point parameters on each piece.
+        Warm start of the nearest-point parameters on each piece (``(S, 2P, 3)`` with ``tooth_rotation``).
+    tooth_rotation : array ``(S, z_c)`` or None
+        Clockwise rotation of every tooth about O_c [rad]: the pins are measured against the two teeth around their
+        tooth space, each turned by its own rotation (:func:`_fold_to_teeth`), instead of folded into one wedge.
 
     Returns
     -------
-    gap : ``(S, P)`` [mm]; params : ``(S, P, 3)`` nearest parameters (the next warm start).
+    gap : ``(S, P)`` [mm]; params : ``(S, P, 3)`` (``(S, 2P, 3)``) nearest parameters (the next warm start).
     """
-    fx, fy = _fold(cx, cy, prof.half_tooth)
+    if tooth_rotation is None:
+        fx, fy = _fold(cx, cy, prof.half_tooth)
+    else:
+        fx, fy = _fold_to_teeth(cx, cy, prof.half_tooth, tooth_rotation)
     d2, arg = _nearest_on_pieces(prof, fx, fy, guess)
     best = np.min(d2, axis=-1)
     for k in range(4):
         seg_d2 = _segment_d2(fx, fy, prof.segments[:, k, :])
         best = np.where(prof.segment_valid[:, k, None], np.minimum(best, seg_d2), best)
+    if tooth_rotation is not None:  # the nearer of the two teeth
+        best = np.minimum(best[:, :cx.shape[-1]], best[:, cx.shape[-1]:])
     return np.sqrt(best) - pin_radius, arg
 
 
@@ -458,19 +503,20 @@ def _disc_frame(cx, cy, angle):
 
 def exact_clearance(gear: Gear, mod: Modification, phase=0.0, *, tol: float = TAKE_UP_TOL,
                     max_iter: int = TAKE_UP_ITERATIONS, refine_closing: bool = True, pin_dx=0.0, pin_dy=0.0,
-                    pin_radius_delta=0.0, disc_dx=0.0, disc_dy=0.0, pin_rotation=0.0) -> Clearance:
+                    pin_radius_delta=0.0, disc_dx=0.0, disc_dy=0.0, tooth_rotation=0.0) -> Clearance:
     """Exact clearance of every pin at crank phase ``phase`` (``()`` or ``(S,)``) [rad].
 
     ``pin_dx, pin_dy`` (``batch + (z_p,)`` or broadcastable) move the pin centres in
     the crank frame and ``pin_radius_delta`` changes their radii [mm]; ``disc_dx,
     disc_dy`` move the disc centre O_c in the crank frame [mm].  These hooks carry
     the manufacturing and assembly errors of SPEC section 5 without linearisation;
-    ``pin_rotation`` (``batch + (z_p,)``) turns the disc clockwise for that pin only
-    (the tooth the pin meets turned by its pitch error) [rad].  See
-    :func:`topomod.model.deviations.exact_arguments`.  ``refine_closing`` solves every pin's
-    own closing angle beta_i (gap_i(beta_i) = 0); without it only the pins that set
-    the free angle have one (beta_i = theta) and the others are NaN (the Monte Carlo
-    path needs only theta and the clearances).
+    ``tooth_rotation`` (``batch + (z_c,)``, tooth k = column k - 1, or ``batch + (1,)`` / a scalar for every
+    tooth alike) turns each tooth of the disc clockwise about O_c by its own angle, its tooth pitch error [rad]:
+    each pin is then measured against the two teeth around its tooth space, each turned by its own angle
+    (:func:`_fold_to_teeth`, docs/model.md section 6.2).  See :func:`topomod.model.deviations.exact_arguments`.
+    ``refine_closing`` solves every pin's own closing angle beta_i (gap_i(beta_i) = 0); without it only the pins
+    that set the free angle have one (beta_i = theta) and the others are NaN (the Monte Carlo path needs only
+    theta and the clearances).
 
     Steps: the closed profile (:func:`close_profile`), the pins in the crank frame
     (:func:`_place_pins`), the gaps before take-up, the take-up of each flank
@@ -478,7 +524,7 @@ def exact_clearance(gear: Gear, mod: Modification, phase=0.0, *, tol: float = TA
     """
     prof = close_profile(gear, mod)
     pins = _place_pins(gear, mod, phase, pin_dx=pin_dx, pin_dy=pin_dy, pin_radius_delta=pin_radius_delta,
-                       disc_dx=disc_dx, disc_dy=disc_dy, pin_rotation=pin_rotation)
+                       disc_dx=disc_dx, disc_dy=disc_dy, tooth_rotation=tooth_rotation)
     size, zp = pins.phi.shape
     if prof.radius.size != size:
         prof = _expand(prof, size)
@@ -486,7 +532,7 @@ def exact_clearance(gear: Gear, mod: Modification, phase=0.0, *, tol: float = TA
     def gaps(theta_pin, guess):
         """Gap of every pin ``(n, z_p)`` with the disc turned by ``theta_pin`` in each pin's closing sense."""
         x, y = _disc_frame(pins.cx, pins.cy, pins.base_angle + pins.sense * theta_pin)
-        return pin_gaps(prof, x, y, pins.r_pin, guess)
+        return pin_gaps(prof, x, y, pins.r_pin, guess, pins.tooth)
 
     gap0, guess = gaps(np.zeros((size, zp)), None)
     # A flank whose pins still overlap the disc after turning it back by a quarter of a tooth pitch is
@@ -547,18 +593,27 @@ class _Pins:
     sense: np.ndarray
     """Closing sense of each pin: +1 clockwise, -1 counter-clockwise, 0 none [-]."""
     base_angle: np.ndarray
-    """Disc rotation before take-up, i_H*psi plus the pin's tooth pitch error [rad]."""
+    """Disc rotation before take-up, i_H*psi plus a rotation common to all teeth [rad]."""
+    tooth: np.ndarray | None
+    """Rotation of every tooth ``(n, z_c)`` where the teeth are turned by different angles, else None [rad]."""
 
 
 def _place_pins(gear: Gear, mod: Modification, phase, *, pin_dx, pin_dy, pin_radius_delta, disc_dx, disc_dy,
-                pin_rotation) -> _Pins:
+                tooth_rotation) -> _Pins:
     """Broadcast the call to one flat batch of n samples and place the pins in the crank frame."""
     phase = np.asarray(phase, float)
     per_pin_batch = lambda v: np.shape(v)[:-1] if np.ndim(v) > 1 else ()
     batch = np.broadcast_shapes(batch_shape(gear, mod), phase.shape, per_pin_batch(pin_dx), per_pin_batch(pin_dy),
-                                per_pin_batch(pin_radius_delta), per_pin_batch(pin_rotation),
+                                per_pin_batch(pin_radius_delta), per_pin_batch(tooth_rotation),
                                 np.shape(disc_dx), np.shape(disc_dy))
-    zp = gear.pins
+    zp, zc = gear.pins, gear.teeth
+    tooth = np.asarray(tooth_rotation, float)
+    if tooth.ndim and tooth.shape[-1] not in (1, zc):
+        raise ModelInputError(f"tooth_rotation has {tooth.shape[-1]} columns; expected {zc} (one per tooth) or 1")
+    if tooth.ndim and tooth.shape[-1] == zc:
+        common, tooth = 0.0, flatten(tooth, batch, (zc,))
+    else:  # every tooth alike: the disc turned
+        common, tooth = flatten(tooth[..., 0] if tooth.ndim else tooth, batch)[:, None], None
     to2 = lambda v: flatten(v, batch, (zp,))
     to1 = lambda v: flatten(v, batch)[:, None]
     psi = to1(phase)
@@ -569,7 +624,7 @@ def _place_pins(gear: Gear, mod: Modification, phase, *, pin_dx, pin_dy, pin_rad
     return _Pins(batch=batch, phi=phi, cx=rp * np.sin(phi) + to2(pin_dx) - to1(disc_dx),
                  cy=rp * np.cos(phi) - a + to2(pin_dy) - to1(disc_dy),
                  r_pin=to1(gear.pin_radius) + to2(pin_radius_delta), flank=flank, arm=arm, lever=np.abs(arm),
-                 sense=flank.astype(float), base_angle=gear.ratio * psi + to2(pin_rotation))
+                 sense=flank.astype(float), base_angle=gear.ratio * psi + common, tooth=tooth)
 
 
 def _per_pin(theta, flank):

@@ -493,6 +493,35 @@ def test_pin_radius_error_is_exact(seed):
     np.testing.assert_allclose(c.gap[on] - base.gap[on], -dr[on], rtol=0, atol=1e-15)
 
 
+@pytest.mark.parametrize("engine", ["numpy", "kernel"])
+def test_tooth_rotations_alike_are_the_disc_turned(seed, engine):
+    """Per-tooth geometry (tooth_rotation with z_c columns) against facts of the fold: all teeth at 0 is the folded
+    disc; all teeth turned by one angle g is the disc turned by g (a scalar tooth_rotation, which the code adds to
+    the disc's rotation), so every gap changes and the free angles move by -g (right flank) and +g (left flank);
+    a row of the wrong width is refused.  Three phases, one of them inside a mesh period.  Tolerance 1e-12 mm and
+    1e-14 rad: the two paths fold by other floating-point operations (measured 5e-14 mm); the oracle of the
+    turned teeth is tests/model/test_tooth_pitch_oracle.py."""
+    from topomod.model import exact_kernel
+    from topomod.model.errors import ModelInputError
+
+    run = exact_clearance if engine == "numpy" else exact_kernel.exact_clearance
+    phases, g = np.array([0.0, 0.05, 0.11]), 1e-5
+    folded = run(seed.gear, seed.topological, phases)
+    zero = run(seed.gear, seed.topological, phases, tooth_rotation=np.zeros((3, 39)))
+    alike = run(seed.gear, seed.topological, phases, tooth_rotation=np.full((3, 39), g))
+    turned = run(seed.gear, seed.topological, phases, tooth_rotation=g)
+    for a, b in ((zero, folded), (alike, turned)):
+        np.testing.assert_allclose(a.gap, b.gap, rtol=0, atol=1e-12)
+        np.testing.assert_allclose(a.clearance, b.clearance, rtol=0, atol=1e-12)
+        np.testing.assert_allclose(a.free_angle, b.free_angle, rtol=0, atol=1e-14)
+    on = folded.flank != 0
+    assert np.all(np.abs(turned.gap[on] - folded.gap[on]) > 1e-6 * np.abs(folded.arm[on]))
+    np.testing.assert_allclose(turned.free_angle - folded.free_angle, np.broadcast_to([-g, g], (3, 2)), rtol=0,
+                               atol=1e-12)
+    with pytest.raises(ModelInputError, match="tooth_rotation has 40 columns; expected 39"):
+        run(seed.gear, seed.topological, tooth_rotation=np.zeros(40))
+
+
 def test_non_convergence_is_a_flag_and_a_warning(seed):
     """STYLE.md: non-convergence is a ConvergenceWarning plus a per-sample flag, never an exception."""
     with pytest.warns(ConvergenceWarning):

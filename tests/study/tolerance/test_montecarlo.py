@@ -35,6 +35,12 @@ def seed_study():
 # that is up to ~1e-8 relative in a load (1.1e-9 seen in F_max); the closed forms are symmetric to rounding
 SYMMETRY_RTOL = {"consistent": 1e-9, "exact": 1e-8}
 
+#: Absolute tolerance of a transmission error [arcsec]: rounding with the closed forms; with the exact path a
+#: difference of free angles each solved to ~1e-11 mm of clearance, ~2.3e-13 rad = 5e-8 arcsec at the 85.8 mm arm
+#: (2e-8 arcsec at the arm, times the two ends of the difference and a margin): 1e-7.  Relative to the seed's
+#: 0.23 arcsec that is 4e-7, above SYMMETRY_RTOL, which holds for the loads.
+TE_ATOL = {"consistent": 1e-9, "exact": 1e-7}
+
 
 @pytest.mark.parametrize("model", ["consistent", "exact"])
 def test_the_centre_design_gives_equal_senses(seed_study, model):
@@ -42,7 +48,8 @@ def test_the_centre_design_gives_equal_senses(seed_study, model):
     phases at the fractions (k + 1/2)/K of their mesh periods, a set symmetric under f -> 1 - f: the worst case of
     the counterclockwise sense over the phases is that of the clockwise one (the left flank at f is the mirror of
     the right at 1 - f).  An analytic symmetry: 1e-9 relative with the closed forms, 1e-8 with the exact path (its
-    solver tolerance, :data:`SYMMETRY_RTOL`), teeth in contact exactly; both clearance models."""
+    solver tolerance, :data:`SYMMETRY_RTOL`; the transmission error to :data:`TE_ATOL`), teeth in contact exactly;
+    both clearance models."""
     study = seed_study
     psi = crank_phases(study.gear.pins, study.gear.teeth, 8, True)
     out = evaluate_draws(study, np.full((1, study.tolerances.dimension), 0.5), psi,
@@ -50,8 +57,9 @@ def test_the_centre_design_gives_equal_senses(seed_study, model):
     rtol = SYMMETRY_RTOL[model]
     for name, (cw, ccw) in SENSED_OUTPUTS.items():
         assert np.isfinite(out[cw]).all(), name
-        np.testing.assert_allclose(out[ccw], out[cw], rtol=rtol, atol=0, err_msg=name)
-        np.testing.assert_allclose(out[name], out[cw], rtol=rtol, atol=0, err_msg=name)
+        atol = TE_ATOL[model] if name == "transmission_error_arcsec" else 0.0
+        np.testing.assert_allclose(out[ccw], out[cw], rtol=rtol, atol=atol, err_msg=name)
+        np.testing.assert_allclose(out[name], out[cw], rtol=rtol, atol=atol, err_msg=name)
     assert out["teeth_in_contact_clockwise"] == out["teeth_in_contact_counterclockwise"]
 
 
@@ -198,6 +206,5 @@ def test_transmission_error_is_the_mesh_period_series_of_the_transmission_model_
     series = te.error[0, 0] * TO_ARCSEC            # (sense, 2K)
     for s, key in enumerate(SENSED_OUTPUTS["transmission_error_arcsec"]):
         odd = np.ptp(series[s, 1::2])
-        np.testing.assert_allclose(out[key], odd, rtol=1e-9, atol=1e-9 if model == "consistent" else 1e-7,
-                                   err_msg=key)
+        np.testing.assert_allclose(out[key], odd, rtol=1e-9, atol=TE_ATOL[model], err_msg=key)
         assert 0.01 < odd <= np.ptp(series[s]) * (1 + 1e-12)
