@@ -543,6 +543,21 @@ def _flush_c_stdout() -> None:
         pass
 
 
+def _forget_unhandled_interrupt() -> None:
+    """Undo CPython's record of a KeyboardInterrupt that left an ``exec`` of a string, once main has handled it.
+
+    CPython (3.11 and later, Python/pythonrun.c ``run_eval_code_obj``) sets a process-wide flag when a
+    KeyboardInterrupt propagates out of code evaluated from a string, which ``exec(str)`` does (dataclasses and
+    numba build functions that way, and imports run inside them); at exit an interpreter started with ``-m``
+    (``python -m topomod``) then kills itself by SIGINT, status -2, whatever main returned, although main caught
+    the interrupt and printed its line.  A Ctrl-C that lands inside such an ``exec`` did that in 3 of 20 runs of
+    ``python -m topomod fit`` (the flake of tests/study/test_cli_faults.py's Ctrl-C-during-fit test;
+    test_ctrl_c_inside_an_exec_of_a_string_is_still_130 makes it deterministic).  The same function clears the flag
+    when it starts an evaluation, so evaluating an empty string clears it.
+    """
+    exec("")  # noqa: S102 - an empty string: only its side effect on the flag
+
+
 def main(argv=None) -> int:
     """Entry point of ``topomod``; returns the exit status (EXIT_STATUS), one line on stderr for each failure."""
     argv = sys.argv[1:] if argv is None else list(argv)
@@ -571,6 +586,7 @@ def main(argv=None) -> int:
         return EXIT_PIPE
     except KeyboardInterrupt:
         print("topomod: interrupted (Ctrl-C)", file=sys.stderr)
+        _forget_unhandled_interrupt()
         return EXIT_INTERRUPTED
     except ImportError as exc:  # an optional dependency (dask) is missing
         print(f"topomod: error: {exc}", file=sys.stderr)

@@ -445,6 +445,26 @@ def test_ctrl_c_during_fit_is_130_one_line_and_leaves_nothing(tmp_path):
     assert list(tmp_path.iterdir()) == []  # no lock, no folder, no temporary
 
 
+def test_ctrl_c_inside_an_exec_of_a_string_is_still_130(tmp_path):
+    """The cause of the Ctrl-C test's flake (about 3 runs in 20 exited -2, killed by SIGINT, after printing the
+    line): a KeyboardInterrupt that propagates out of ``exec`` of a string (dataclasses and numba build code that
+    way) makes CPython kill itself by SIGINT at exit, whatever main returned, when it runs a module with -m (as
+    ``python -m topomod`` and this test's subprocesses; a script file exits by Py_Exit before that check).  Made
+    deterministic: the command's work raises the interrupt inside such an exec; the process must end as main
+    says, 130 and the one line."""
+    script = tmp_path / "interrupted.py"
+    script.write_text("import sys\n"
+                      "import topomod.study.cli as cli\n"
+                      "def work(args):\n"
+                      "    exec('raise KeyboardInterrupt')\n"
+                      "cli.COMMANDS['evaluate'] = (*cli.COMMANDS['evaluate'][:2], work)\n"
+                      f"sys.exit(cli.main(['evaluate', {str(SEED)!r}]))\n", encoding="utf-8")
+    proc = subprocess.run([sys.executable, "-m", "interrupted"], capture_output=True, text=True, timeout=DEADLINE,
+                          cwd=tmp_path)
+    assert proc.returncode == 130, proc.stderr
+    assert proc.stderr.strip().splitlines() == ["topomod: interrupted (Ctrl-C)"] and proc.stdout == ""
+
+
 def _iteration(chain: Path) -> int:
     import h5py
 
