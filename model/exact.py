@@ -34,6 +34,7 @@ clearance of the flank is below ``tol``.
 
 from __future__ import annotations
 
+import dataclasses
 import warnings
 from dataclasses import dataclass
 
@@ -47,7 +48,7 @@ from .profile import curve
 from .relief import SEGMENT_TOL, fit_relief
 from .takeup import Clearance, flank_minimum
 
-__all__ = ["ClosedProfile", "close_profile", "pin_gaps", "exact_clearance"]
+__all__ = ["ClosedProfile", "Teeth", "close_profile", "tooth_profiles", "pin_gaps", "exact_clearance"]
 
 #: The take-up of a flank is settled when its smallest clearance is below this [mm] (``tol`` of exact_clearance).
 TAKE_UP_TOL = 1e-11
@@ -367,7 +368,8 @@ def neighbour_teeth(angle, half_tooth: float, teeth: int):
 
 def _fold_to_teeth(cx, cy, half_tooth, tooth_rotation):
     """Fold points into the wedge once for each of the two teeth around their tooth space, each tooth turned by
-    its own rotation; ``(S, 2P)`` each, the first P columns for the counter-clockwise tooth.
+    its own rotation; ``(S, 2P)`` each, the first P columns for the counter-clockwise tooth; and the 0-based index
+    of the tooth of every column, ``(S, 2P)``.
 
     Each tooth is the symmetric tooth of the closed profile turned rigidly about O_c by ``tooth_rotation``
     ``(S, z_c)`` [rad].  The point is taken into the frame of that tooth placed as tooth 1 and reflected about
@@ -381,7 +383,7 @@ def _fold_to_teeth(cx, cy, half_tooth, tooth_rotation):
     folded = np.concatenate([np.abs(u - turn_right + half_tooth), np.abs(u - turn_left - half_tooth)],
                             axis=-1) - half_tooth
     r = np.concatenate([r, r], axis=-1)
-    return r * np.sin(folded), r * np.cos(folded)
+    return r * np.sin(folded), r * np.cos(folded), np.concatenate([right, left], axis=-1)
 
 
 def _segment_d2(px, py, seg):
@@ -460,7 +462,50 @@ def _nearest_on_pieces(prof: ClosedProfile, px, py, guess=None, max_iter: int = 
     return best, arg
 
 
-def pin_gaps(prof: ClosedProfile, cx, cy, pin_radius, guess=None, tooth_rotation=None):
+@dataclass(frozen=True)
+class Teeth:
+    """The teeth of a disc whose teeth differ (``pin_gaps``); leading axis ``(S,)``, tooth k = index k - 1."""
+
+    rotation: np.ndarray
+    """Clockwise rotation of every tooth about O_c, its pitch error, ``(S, z_c)`` [rad]."""
+    profiles: ClosedProfile | None
+    """The closed right flank of every tooth, each field ``(S, z_c, ...)`` (:func:`tooth_profiles`), or None where
+    all teeth have the profile of the call's ``prof``."""
+
+
+def tooth_profiles(gear: Gear, mod: Modification, batch: tuple, equidistant, rotation) -> ClosedProfile:
+    """The closed right flank of every tooth, with ``equidistant`` [mm] and ``rotation`` [rad] ``(S, z_c)`` added
+    to the modification of each tooth: each field ``(S, z_c, ...)`` (one :func:`close_profile` per tooth)."""
+    size, teeth = equidistant.shape
+    shape = lambda v: v.reshape(batch)
+    each = [close_profile(gear, dataclasses.replace(mod, equidistant=mod.equidistant + shape(equidistant[:, k]),
+                                                    rotation=mod.rotation + shape(rotation[:, k])))
+            for k in range(teeth)]
+    each = [p if p.radius.size == size else _expand(p, size) for p in each]
+    return ClosedProfile(**{name: np.stack([getattr(p, name) for p in each], axis=1)
+                            if isinstance(getattr(each[0], name), np.ndarray) else getattr(each[0], name)
+                            for name in ClosedProfile.__dataclass_fields__})
+
+
+def _select(profiles: ClosedProfile, tooth) -> ClosedProfile:
+    """The profile of tooth ``tooth`` ``(S, Q)`` of every sample, as a profile of S*Q samples."""
+    rows = np.arange(tooth.shape[0])[:, None]
+    pick = lambda v: v[rows, tooth].reshape((-1,) + v.shape[2:]) if isinstance(v, np.ndarray) else v
+    return ClosedProfile(**{name: pick(getattr(profiles, name)) for name in ClosedProfile.__dataclass_fields__})
+
+
+def _profile_distance(prof: ClosedProfile, fx, fy, guess):
+    """Squared distance ``(S, P)`` from folded points to the closed flank (pieces, then segments) and the nearest
+    parameters on each piece ``(S, P, 3)``."""
+    d2, arg = _nearest_on_pieces(prof, fx, fy, guess)
+    best = np.min(d2, axis=-1)
+    for k in range(4):
+        seg_d2 = _segment_d2(fx, fy, prof.segments[:, k, :])
+        best = np.where(prof.segment_valid[:, k, None], np.minimum(best, seg_d2), best)
+    return best, arg
+
+
+def pin_gaps(prof: ClosedProfile, cx, cy, pin_radius, guess=None, teeth: Teeth | None = None):
     """Gap of pins with centres (cx, cy) in the disc frame: distance to the closed profile minus radius [mm].
 
     Parameters
@@ -472,26 +517,28 @@ def pin_gaps(prof: ClosedProfile, cx, cy, pin_radius, guess=None, tooth_rotation
     pin_radius : array broadcastable to ``(S, P)``
         Pin radii [mm].
     guess : array ``(S, P, 3)`` or None
-        Warm start of the nearest-point parameters on each piece (``(S, 2P, 3)`` with ``tooth_rotation``).
-    tooth_rotation : array ``(S, z_c)`` or None
-        Clockwise rotation of every tooth about O_c [rad]: the pins are measured against the two teeth around their
-        tooth space, each turned by its own rotation (:func:`_fold_to_teeth`), instead of folded into one wedge.
+        Warm start of the nearest-point parameters on each piece (``(S, 2P, 3)`` with ``teeth``).
+    teeth : Teeth or None
+        Teeth that differ (pitch errors, per-tooth profiles): the pins are measured against the two teeth around
+        their tooth space, each turned by its own rotation and with its own profile (:func:`_fold_to_teeth`),
+        instead of folded into one wedge.
 
     Returns
     -------
     gap : ``(S, P)`` [mm]; params : ``(S, P, 3)`` (``(S, 2P, 3)``) nearest parameters (the next warm start).
     """
-    if tooth_rotation is None:
-        fx, fy = _fold(cx, cy, prof.half_tooth)
-    else:
-        fx, fy = _fold_to_teeth(cx, cy, prof.half_tooth, tooth_rotation)
-    d2, arg = _nearest_on_pieces(prof, fx, fy, guess)
-    best = np.min(d2, axis=-1)
-    for k in range(4):
-        seg_d2 = _segment_d2(fx, fy, prof.segments[:, k, :])
-        best = np.where(prof.segment_valid[:, k, None], np.minimum(best, seg_d2), best)
-    if tooth_rotation is not None:  # the nearer of the two teeth
-        best = np.minimum(best[:, :cx.shape[-1]], best[:, cx.shape[-1]:])
+    if teeth is None:
+        best, arg = _profile_distance(prof, *_fold(cx, cy, prof.half_tooth), guess)
+        return np.sqrt(best) - pin_radius, arg
+    fx, fy, tooth = _fold_to_teeth(cx, cy, prof.half_tooth, teeth.rotation)
+    if teeth.profiles is None:
+        best, arg = _profile_distance(prof, fx, fy, guess)
+    else:  # every (sample, pin, tooth) its own profile: one sample of a single point each
+        flat = lambda v: v.reshape(-1, 1)
+        best, arg = _profile_distance(_select(teeth.profiles, tooth), flat(fx), flat(fy),
+                                      None if guess is None else guess.reshape(-1, 1, 3))
+        best, arg = best.reshape(fx.shape), arg.reshape(fx.shape + (3,))
+    best = np.minimum(best[:, :cx.shape[-1]], best[:, cx.shape[-1]:])  # the nearer of the two teeth
     return np.sqrt(best) - pin_radius, arg
 
 
@@ -503,7 +550,8 @@ def _disc_frame(cx, cy, angle):
 
 def exact_clearance(gear: Gear, mod: Modification, phase=0.0, *, tol: float = TAKE_UP_TOL,
                     max_iter: int = TAKE_UP_ITERATIONS, refine_closing: bool = True, pin_dx=0.0, pin_dy=0.0,
-                    pin_radius_delta=0.0, disc_dx=0.0, disc_dy=0.0, tooth_rotation=0.0) -> Clearance:
+                    pin_radius_delta=0.0, disc_dx=0.0, disc_dy=0.0, tooth_rotation=0.0, tooth_equidistant=0.0,
+                    tooth_flank_rotation=0.0) -> Clearance:
     """Exact clearance of every pin at crank phase ``phase`` (``()`` or ``(S,)``) [rad].
 
     ``pin_dx, pin_dy`` (``batch + (z_p,)`` or broadcastable) move the pin centres in
@@ -513,7 +561,10 @@ def exact_clearance(gear: Gear, mod: Modification, phase=0.0, *, tol: float = TA
     ``tooth_rotation`` (``batch + (z_c,)``, tooth k = column k - 1, or ``batch + (1,)`` / a scalar for every
     tooth alike) turns each tooth of the disc clockwise about O_c by its own angle, its tooth pitch error [rad]:
     each pin is then measured against the two teeth around its tooth space, each turned by its own angle
-    (:func:`_fold_to_teeth`, docs/model.md section 6.2).  See :func:`topomod.model.deviations.exact_arguments`.
+    (:func:`_fold_to_teeth`, docs/model.md section 6.2).  ``tooth_equidistant`` [mm] and ``tooth_flank_rotation``
+    [rad] (the same shapes) add to the equidistant and to the per-flank rotation of the modification of each tooth:
+    per-tooth size and rotation errors, every tooth closed on its own (:func:`tooth_profiles`).  See
+    :func:`topomod.model.deviations.exact_arguments`.
     ``refine_closing`` solves every pin's own closing angle beta_i (gap_i(beta_i) = 0); without it only the pins
     that set the free angle have one (beta_i = theta) and the others are NaN (the Monte Carlo path needs only
     theta and the clearances).
@@ -522,17 +573,23 @@ def exact_clearance(gear: Gear, mod: Modification, phase=0.0, *, tol: float = TA
     (:func:`_place_pins`), the gaps before take-up, the take-up of each flank
     (:func:`_take_up`) and each pin's closing angle (:func:`_closing_angles`).
     """
+    mod, per_tooth = tooth_modification(gear, mod, tooth_equidistant, tooth_flank_rotation)
     prof = close_profile(gear, mod)
     pins = _place_pins(gear, mod, phase, pin_dx=pin_dx, pin_dy=pin_dy, pin_radius_delta=pin_radius_delta,
                        disc_dx=disc_dx, disc_dy=disc_dy, tooth_rotation=tooth_rotation)
     size, zp = pins.phi.shape
     if prof.radius.size != size:
         prof = _expand(prof, size)
+    teeth = None
+    if pins.tooth is not None or per_tooth is not None:
+        rotation = pins.tooth if pins.tooth is not None else np.zeros((size, gear.teeth))
+        teeth = Teeth(rotation=rotation, profiles=None if per_tooth is None else tooth_profiles(
+            gear, mod, pins.batch, *(flatten(v, pins.batch, (gear.teeth,)) for v in per_tooth)))
 
     def gaps(theta_pin, guess):
         """Gap of every pin ``(n, z_p)`` with the disc turned by ``theta_pin`` in each pin's closing sense."""
         x, y = _disc_frame(pins.cx, pins.cy, pins.base_angle + pins.sense * theta_pin)
-        return pin_gaps(prof, x, y, pins.r_pin, guess, pins.tooth)
+        return pin_gaps(prof, x, y, pins.r_pin, guess, teeth)
 
     gap0, guess = gaps(np.zeros((size, zp)), None)
     # A flank whose pins still overlap the disc after turning it back by a quarter of a tooth pitch is
@@ -607,13 +664,10 @@ def _place_pins(gear: Gear, mod: Modification, phase, *, pin_dx, pin_dy, pin_rad
                                 per_pin_batch(pin_radius_delta), per_pin_batch(tooth_rotation),
                                 np.shape(disc_dx), np.shape(disc_dy))
     zp, zc = gear.pins, gear.teeth
-    tooth = np.asarray(tooth_rotation, float)
-    if tooth.ndim and tooth.shape[-1] not in (1, zc):
-        raise ModelInputError(f"tooth_rotation has {tooth.shape[-1]} columns; expected {zc} (one per tooth) or 1")
-    if tooth.ndim and tooth.shape[-1] == zc:
-        common, tooth = 0.0, flatten(tooth, batch, (zc,))
-    else:  # every tooth alike: the disc turned
-        common, tooth = flatten(tooth[..., 0] if tooth.ndim else tooth, batch)[:, None], None
+    common, tooth = split_teeth(tooth_rotation, "tooth_rotation", zc)  # every tooth alike: the disc turned
+    common = flatten(common, batch)[:, None]
+    if tooth is not None:
+        tooth = flatten(tooth, batch, (zc,))
     to2 = lambda v: flatten(v, batch, (zp,))
     to1 = lambda v: flatten(v, batch)[:, None]
     psi = to1(phase)
@@ -625,6 +679,31 @@ def _place_pins(gear: Gear, mod: Modification, phase, *, pin_dx, pin_dy, pin_rad
                  cy=rp * np.cos(phi) - a + to2(pin_dy) - to1(disc_dy),
                  r_pin=to1(gear.pin_radius) + to2(pin_radius_delta), flank=flank, arm=arm, lever=np.abs(arm),
                  sense=flank.astype(float), base_angle=gear.ratio * psi + common, tooth=tooth)
+
+
+def split_teeth(value, name: str, teeth: int):
+    """A per-tooth argument ``batch + (z_c,)`` as (the part common to all teeth ``batch``, the per-tooth array or
+    None): ``batch + (1,)`` or a scalar is common; a trailing axis of z_c columns is per tooth (its common part 0)."""
+    value = np.asarray(value, float)
+    if value.ndim and value.shape[-1] not in (1, teeth):
+        raise ModelInputError(f"{name} has {value.shape[-1]} columns; expected {teeth} (one per tooth) or 1")
+    if value.ndim and value.shape[-1] == teeth:
+        return np.zeros(value.shape[:-1]), value
+    return (value[..., 0] if value.ndim else value), None
+
+
+def tooth_modification(gear: Gear, mod: Modification, equidistant, rotation):
+    """The modification with the parts of the per-tooth ``equidistant`` and ``rotation`` common to all teeth added,
+    and the per-tooth parts ``(equidistant, rotation)`` (each ``batch + (z_c,)``, zeros where one has none), or None
+    if every tooth has the same profile."""
+    (eq_common, eq_teeth), (rot_common, rot_teeth) = (split_teeth(v, name, gear.teeth) for v, name in (
+        (equidistant, "tooth_equidistant"), (rotation, "tooth_flank_rotation")))
+    if np.ndim(eq_common) or np.ndim(rot_common) or eq_common != 0.0 or rot_common != 0.0:
+        mod = dataclasses.replace(mod, equidistant=mod.equidistant + eq_common, rotation=mod.rotation + rot_common)
+    if eq_teeth is None and rot_teeth is None:
+        return mod, None
+    zeros = lambda v, other: np.zeros(other.shape) if v is None else v
+    return mod, (zeros(eq_teeth, rot_teeth), zeros(rot_teeth, eq_teeth))
 
 
 def _per_pin(theta, flank):

@@ -41,9 +41,9 @@ import threading
 import numba
 import numpy as np
 
-from .batch import batch_shape
+from .batch import batch_shape, flatten
 from .exact import (CLOSING_ITERATIONS, PARAM_TOL, TAKE_UP_ITERATIONS, TAKE_UP_TOL, _generating_motion,
-                    _place_pins, _relief_pieces, clearance_result, jam_limit, refuse_rotation)
+                    _place_pins, _relief_pieces, clearance_result, jam_limit, refuse_rotation, tooth_modification)
 from .takeup import Clearance
 from .trace_kernel import _close
 
@@ -184,65 +184,70 @@ def _segment_d2(px, py, segs, k):
 
 
 @numba.njit(cache=True, error_model="numpy", inline="always")
-def _distance(radius, folded, guess, first, motion, kappa, coef, lo, hi, ends, segs, seg_ok):
+def _distance(radius, folded, guess, first, k, table, kappa, coef, lo, hi, ends, segs, seg_ok):
     """Squared distance from the point at ``radius`` and clockwise angle ``folded`` (in the wedge of the right flank
-    of tooth 1, or near it) to the closed flank (pieces, then segments), the point (qx, qy) and its nearest point
-    (nx, ny).  ``guess[first:first + 3]`` is the warm start of each piece, updated: the parameter of its last
-    nearest point, its rate dt/df in the folded angle f, and that f."""
+    of tooth 1, or near it) to the closed flank ``k`` of the geometry arrays (pieces, then segments), the point
+    (qx, qy) and its nearest point (nx, ny).  ``guess[first:first + 3]`` is the warm start of each piece, updated:
+    the parameter of its last nearest point, its rate dt/df in the folded angle f, and that f."""
+    motion = (table[k, 0], table[k, 1], table[k, 2], table[k, 3], table[k, 4], table[k, 5])
+    lo_k, hi_k, ends_k, segs_k = lo[k], hi[k], ends[k], segs[k]
     qx, qy = radius * math.sin(folded), radius * math.cos(folded)
     best, nx, ny = math.inf, qx, qy
     for j in range(3):
-        if not hi[j] > lo[j]:
+        if not hi_k[j] > lo_k[j]:
             continue
         g = guess[first + j]
         start = g[0] + g[1] * (folded - g[2])  # the last minimum moved to first order
-        d2, arg, rate, px, py = _nearest_on_piece(qx, qy, j, start, motion, kappa, coef, lo, hi, ends)
+        d2, arg, rate, px, py = _nearest_on_piece(qx, qy, j, start, motion, kappa, coef, lo_k, hi_k, ends_k)
         g[0], g[1], g[2] = arg, rate, folded
         if d2 < best:
             best, nx, ny = d2, px, py
-    for k in range(4):
-        if seg_ok[k]:
-            d2, px, py = _segment_d2(qx, qy, segs, k)
+    for kk in range(4):
+        if seg_ok[k, kk]:
+            d2, px, py = _segment_d2(qx, qy, segs_k, kk)
             if d2 < best:
                 best, nx, ny = d2, px, py
     return best, qx, qy, nx, ny
 
 
 @numba.njit(cache=True, error_model="numpy", inline="always")
-def _gap(radius, polar, turn, pin_radius, w, guess, motion, kappa, coef, lo, hi, ends, segs, seg_ok, tooth,
-         per_tooth):
+def _gap(radius, polar, turn, pin_radius, guess, geo):
     """Gap of a pin at distance ``radius`` from O_c and clockwise polar angle ``polar`` in the crank frame, with the
     disc turned clockwise by ``turn`` [mm]; and its derivative in ``turn`` [mm/rad], the unit normal from the
     nearest point to the pin centre dotted with the centre's velocity (the distance to a fixed set changes at that
     rate where its nearest point is unique).
 
-    Without ``per_tooth`` the pin is folded into the wedge (exact._fold).  With it, the teeth are turned about O_c by
-    ``tooth`` (z_c,) [rad] and the pin is measured against each of the two teeth around its tooth space
-    (exact._fold_to_teeth), the nearer first; the farther one only where it could be nearer: a tooth folded onto
-    tooth 1 lies at clockwise angles in [-w, 0], so a point at angle f > 0 is at least radius*sin(f) from it.
-    ``guess`` (6, 3): the warm starts of :func:`_distance`, rows 0-2 for the nearer tooth, 3-5 for the other."""
-    if not per_tooth:
+    Without ``unfolded`` the pin is folded into the wedge (exact._fold) of the one closed flank.  With it, the
+    teeth are turned about O_c by ``tooth`` (z_c,) [rad], each with its own closed flank where there are z_c of
+    them, and the pin is measured against each of the two teeth around its tooth space (exact._fold_to_teeth), the
+    nearer first; the farther one only where it could be nearer: a tooth folded onto tooth 1 lies at clockwise
+    angles in [-w, 0], so a point at angle f > 0 is at least radius*sin(f) from it.  ``guess`` (6, 3): the warm
+    starts of :func:`_distance`, rows 0-2 for the nearer tooth, 3-5 for the other."""
+    table, kappa, coef, w, lo, hi, ends, segs, seg_ok, tooth, unfolded = geo
+    if not unfolded:
         b = (polar - turn) % (2.0 * w)  # the disc turned clockwise by ``turn`` sees the pin turned back by it
         folded, df = (b - 2.0 * w, -1.0) if b > w else (-b, 1.0)  # df: d folded / d turn
-        best, qx, qy, nx, ny = _distance(radius, folded, guess, 0, motion, kappa, coef, lo, hi, ends, segs, seg_ok)
+        best, qx, qy, nx, ny = _distance(radius, folded, guess, 0, 0, table, kappa, coef, lo, hi, ends, segs, seg_ok)
     else:
         angle = polar - turn
         m = round(angle / (2.0 * w))  # the nearest root axis (exact.neighbour_teeth)
         u = angle - 2.0 * w * m
-        right = int(-m) % tooth.size
-        left = (right - 1) % tooth.size
-        s_right, s_left = u - tooth[right] + w, u - tooth[left] - w
-        f_right, f_left = abs(s_right) - w, abs(s_left) - w
-        df_right, df_left = (-1.0 if s_right > 0.0 else 1.0), (-1.0 if s_left > 0.0 else 1.0)
-        if f_left < f_right:  # the pin is on the left tooth's side
-            f_right, f_left, df_right, df_left = f_left, f_right, df_left, df_right
-        best, qx, qy, nx, ny = _distance(radius, f_right, guess, 0, motion, kappa, coef, lo, hi, ends, segs, seg_ok)
-        folded, df = f_right, df_right
-        if not (f_left > 0.0 and f_left < 0.5 * math.pi and (radius * math.sin(f_left)) ** 2 >= best):
-            other, ox, oy, mx, my = _distance(radius, f_left, guess, 3, motion, kappa, coef, lo, hi, ends, segs,
+        near = int(-m) % tooth.size  # the tooth on the counter-clockwise side, then the one on the clockwise side
+        far = (near - 1) % tooth.size
+        s_near, s_far = u - tooth[near] + w, u - tooth[far] - w
+        if abs(s_far) < abs(s_near):  # the pin is on the clockwise tooth's side
+            near, far, s_near, s_far = far, near, s_far, s_near
+        f_near, f_far = abs(s_near) - w, abs(s_far) - w
+        df_near, df_far = (-1.0 if s_near > 0.0 else 1.0), (-1.0 if s_far > 0.0 else 1.0)
+        k_near, k_far = (near, far) if lo.shape[0] > 1 else (0, 0)  # per-tooth closed flanks, or one for all
+        best, qx, qy, nx, ny = _distance(radius, f_near, guess, 0, k_near, table, kappa, coef, lo, hi, ends, segs,
+                                         seg_ok)
+        folded, df = f_near, df_near
+        if not (f_far > 0.0 and f_far < 0.5 * math.pi and (radius * math.sin(f_far)) ** 2 >= best):
+            other, ox, oy, mx, my = _distance(radius, f_far, guess, 3, k_far, table, kappa, coef, lo, hi, ends, segs,
                                               seg_ok)
             if other < best:
-                best, qx, qy, nx, ny, folded, df = other, ox, oy, mx, my, f_left, df_left
+                best, qx, qy, nx, ny, folded, df = other, ox, oy, mx, my, f_far, df_far
     distance = math.sqrt(best)
     rate = ((qx - nx) * qy - (qy - ny) * qx) * df / distance if distance > 0.0 else 0.0  # dq/df = (qy, -qx)
     return distance - pin_radius, rate
@@ -263,12 +268,10 @@ def _evaluate(geo, pins, guess, turns, active, out, closing):
     """Gaps of the pins with ``active[i]`` at disc rotations ``turns[i]`` in each pin's closing sense, into ``out[i]``
     [mm], and the rate at which each closes, -d gap/d turns[i], into ``closing[i]`` [mm/rad] (the one place that
     calls :func:`_gap`, which is inlined here)."""
-    motion, kappa, coef, w, lo, hi, ends, segs, seg_ok, tooth, per_tooth = geo
     radius, polar, r_pin, flank, lever, base, phi = pins
     for i in range(flank.size):
         if active[i]:
-            out[i], rate = _gap(radius[i], polar[i], base[i] + flank[i] * turns[i], r_pin[i], w, guess[i], motion,
-                                kappa, coef, lo, hi, ends, segs, seg_ok, tooth, per_tooth)
+            out[i], rate = _gap(radius[i], polar[i], base[i] + flank[i] * turns[i], r_pin[i], guess[i], geo)
             closing[i] = -flank[i] * rate
 
 
@@ -471,62 +474,73 @@ def _sample(s, geo, pins, tol, max_iter, jam, refine, scratch, gap0, clear, beta
 
 @numba.njit(cache=True, error_model="numpy")
 def _block(start, stop, motion_table, ratio, kappa, coef, phi1, phi2, has_relief, rows, teeth, radius, polar, r_pin,
-           flank, lever, base, phi, tooth, per_tooth, tol, max_iter, jam, refine, gap0, clear, beta, theta, converged,
-           geometry_ok):
+           flank, lever, base, phi, tooth, unfolded, tooth_delta, tol, max_iter, jam, refine, gap0, clear, beta, theta,
+           converged, geometry_ok):
     """Samples start ... stop - 1 (see :func:`_kernel_serial`)."""
     zp = flank.shape[1]
     w = math.pi / teeth
-    lo, hi = np.empty(3), np.empty(3)
-    ends, segs, seg_ok = np.empty((3, 2, 4)), np.empty((4, 4)), np.empty(4, np.bool_)
+    shapes = tooth_delta.shape[1]  # closed flanks per sample: one for all teeth, or one per tooth
+    table = np.empty((shapes, 6))
+    lo, hi = np.empty((shapes, 3)), np.empty((shapes, 3))
+    ends, segs = np.empty((shapes, 3, 2, 4)), np.empty((shapes, 4, 4))
+    seg_ok = np.empty((shapes, 4), np.bool_)
     scratch = (np.empty((zp, 6, 3)), np.empty(zp), np.empty(zp), np.empty(zp), np.empty(zp), np.empty(zp, np.bool_),
                np.empty(zp), np.empty(zp, np.bool_))
     for s in range(start, stop):
         r = rows[s]
-        motion = (motion_table[r, 0], motion_table[r, 1], motion_table[r, 2], ratio, motion_table[r, 3],
-                  motion_table[r, 4])
-        geometry_ok[s] = _close(motion, kappa[r], coef[r], phi1[r], phi2[r], has_relief, w, lo, hi, ends, segs,
-                                seg_ok)
+        geometry_ok[s] = True
+        for k in range(shapes):  # each closed flank with its tooth's additions to the rotation and the offset
+            motion = (motion_table[r, 0], motion_table[r, 1], motion_table[r, 2], ratio,
+                      motion_table[r, 3] + tooth_delta[s, k, 1], motion_table[r, 4] + tooth_delta[s, k, 0])
+            for c in range(6):
+                table[k, c] = motion[c]
+            geometry_ok[s] = geometry_ok[s] and _close(motion, kappa[r], coef[r], phi1[r], phi2[r], has_relief, w,
+                                                       lo[k], hi[k], ends[k], segs[k], seg_ok[k])
         if not geometry_ok[s]:
             continue
-        _sample(s, (motion, kappa[r], coef[r], w, lo, hi, ends, segs, seg_ok, tooth[s], per_tooth),
+        _sample(s, (table, kappa[r], coef[r], w, lo, hi, ends, segs, seg_ok, tooth[s], unfolded),
                 (radius[s], polar[s], r_pin[s], flank[s], lever[s], base[s], phi[s]), tol, max_iter, jam, refine, scratch,
                 gap0, clear, beta, theta, converged)
 
 
 @numba.njit(cache=True, error_model="numpy", parallel=True)
 def _kernel_parallel(motion_table, ratio, kappa, coef, phi1, phi2, has_relief, rows, teeth, radius, polar, r_pin,
-                     flank, lever, base, phi, tooth, per_tooth, tol, max_iter, jam, refine, gap0, clear, beta, theta,
-                     converged, geometry_ok):
+                     flank, lever, base, phi, tooth, unfolded, tooth_delta, tol, max_iter, jam, refine, gap0, clear,
+                     beta, theta, converged, geometry_ok):
     """:func:`_block` over blocks of BLOCK samples in parallel (the samples are independent)."""
     n = flank.shape[0]
     for k in numba.prange((n + BLOCK - 1) // BLOCK):
         _block(k * BLOCK, min(n, (k + 1) * BLOCK), motion_table, ratio, kappa, coef, phi1, phi2, has_relief, rows,
-               teeth, radius, polar, r_pin, flank, lever, base, phi, tooth, per_tooth, tol, max_iter, jam, refine, gap0,
-               clear, beta, theta, converged, geometry_ok)
+               teeth, radius, polar, r_pin, flank, lever, base, phi, tooth, unfolded, tooth_delta, tol, max_iter, jam,
+               refine, gap0, clear, beta, theta, converged, geometry_ok)
 
 
 @numba.njit(cache=True, error_model="numpy")
 def _kernel_serial(motion_table, ratio, kappa, coef, phi1, phi2, has_relief, rows, teeth, radius, polar, r_pin,
-                   flank, lever, base, phi, tooth, per_tooth, tol, max_iter, jam, refine, gap0, clear, beta, theta,
-                   converged, geometry_ok):
+                   flank, lever, base, phi, tooth, unfolded, tooth_delta, tol, max_iter, jam, refine, gap0, clear, beta,
+                   theta, converged, geometry_ok):
     """All samples in this thread.  Design arrays (D rows): ``motion_table`` (D, 5) radius, eccentricity, K1',
     rotation, base offset; ``kappa``, ``phi1``, ``phi2`` (D,), ``coef`` (D, 3, 3); sample s has design ``rows[s]``.
     Pin arrays (n, z_p): distance from O_c and clockwise polar angle of the centre in the crank frame, radius,
     flank, |l_i|, disc rotation before take-up, mesh angle; ``tooth`` (n, z_c) the rotation of every tooth, read
-    where ``per_tooth``.  Outputs (n, z_p): gap0, clear, beta; (n, 2) theta; (n,) flags."""
+    where ``unfolded``; ``tooth_delta`` (n, T, 2) the additions to the offset and to the rotation of every tooth's
+    closed flank (T = z_c), or of the one for all (T = 1, zeros).  Outputs (n, z_p): gap0, clear, beta; (n, 2)
+    theta; (n,) flags."""
     _block(0, flank.shape[0], motion_table, ratio, kappa, coef, phi1, phi2, has_relief, rows, teeth, radius, polar,
-           r_pin, flank, lever, base, phi, tooth, per_tooth, tol, max_iter, jam, refine, gap0, clear, beta, theta,
-           converged, geometry_ok)
+           r_pin, flank, lever, base, phi, tooth, unfolded, tooth_delta, tol, max_iter, jam, refine, gap0, clear, beta,
+           theta, converged, geometry_ok)
 
 
 def exact_clearance(gear, mod, phase=0.0, *, tol: float = TAKE_UP_TOL, max_iter: int = TAKE_UP_ITERATIONS,
                     refine_closing: bool = True, pin_dx=0.0, pin_dy=0.0, pin_radius_delta=0.0, disc_dx=0.0,
-                    disc_dy=0.0, tooth_rotation=0.0, parallel: bool | None = None) -> Clearance:
+                    disc_dy=0.0, tooth_rotation=0.0, tooth_equidistant=0.0, tooth_flank_rotation=0.0,
+                    parallel: bool | None = None) -> Clearance:
     """:func:`topomod.model.exact.exact_clearance` by the compiled kernel: the same arguments and result.
 
     ``parallel`` None: the parallel loop for batches of PARALLEL_MIN samples or more called from the main
     thread, else the serial one (the same bits).  Raises GeometryError as :func:`topomod.model.exact.close_profile`.
     """
+    mod, per_tooth = tooth_modification(gear, mod, tooth_equidistant, tooth_flank_rotation)
     pins = _place_pins(gear, mod, phase, pin_dx=pin_dx, pin_dy=pin_dy, pin_radius_delta=pin_radius_delta,
                        disc_dx=disc_dx, disc_dy=disc_dy, tooth_rotation=tooth_rotation)
     size, zp = pins.phi.shape
@@ -538,7 +552,13 @@ def exact_clearance(gear, mod, phase=0.0, *, tol: float = TAKE_UP_TOL, max_iter:
     # always a fresh writable array: a read-only view is another numba type, i.e. another compilation of the kernel
     full = lambda v, dtype=np.float64: np.array(np.broadcast_to(v, (size, zp)), dtype=dtype, order="C")
     polar = full(np.arctan2(pins.cx, pins.cy))  # clockwise from +y, as exact._fold
-    tooth = np.zeros((size, 1)) if pins.tooth is None else np.ascontiguousarray(pins.tooth, dtype=np.float64)
+    unfolded = pins.tooth is not None or per_tooth is not None
+    tooth = np.zeros((size, gear.teeth if unfolded else 1))
+    if pins.tooth is not None:
+        tooth[:] = pins.tooth
+    delta = np.zeros((size, 1 if per_tooth is None else gear.teeth, 2))
+    if per_tooth is not None:
+        delta[..., 0], delta[..., 1] = (flatten(v, pins.batch, (gear.teeth,)) for v in per_tooth)
     gap0, clear, beta = np.empty((size, zp)), np.empty((size, zp)), np.empty((size, zp))
     theta, converged, geometry_ok = np.empty((size, 2)), np.zeros(size, bool), np.empty(size, bool)
     if parallel is None:
@@ -546,9 +566,10 @@ def exact_clearance(gear, mod, phase=0.0, *, tol: float = TAKE_UP_TOL, max_iter:
     kernel = _kernel_parallel if parallel else _kernel_serial
     kernel(table, float(motion["ratio"]), kappa, np.ascontiguousarray(coef), phi1, phi2, mod.relief is not None,
            rows, int(gear.teeth), full(np.hypot(pins.cx, pins.cy)), polar, full(pins.r_pin),
-           full(pins.flank, np.int64), full(pins.lever), full(pins.base_angle), full(pins.phi), tooth,
-           pins.tooth is not None, float(tol), int(max_iter),
-           float(jam_limit(gear)), bool(refine_closing), gap0, clear, beta, theta, converged, geometry_ok)
-    if not geometry_ok.all():
-        refuse_rotation(motion["rotation"][rows[~geometry_ok]], np.pi / gear.teeth)
+           full(pins.flank, np.int64), full(pins.lever), full(pins.base_angle), full(pins.phi), tooth, unfolded, delta,
+           float(tol), int(max_iter), float(jam_limit(gear)), bool(refine_closing), gap0, clear, beta, theta, converged,
+           geometry_ok)
+    if not geometry_ok.all():  # every tooth's rotation in the refused samples
+        bad = ~geometry_ok
+        refuse_rotation(motion["rotation"][rows[bad]][:, None] + delta[bad, :, 1], np.pi / gear.teeth)
     return clearance_result(pins, gap0, clear, beta, theta, converged, max_iter=max_iter)

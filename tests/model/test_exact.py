@@ -522,6 +522,32 @@ def test_tooth_rotations_alike_are_the_disc_turned(seed, engine):
         run(seed.gear, seed.topological, tooth_rotation=np.zeros(40))
 
 
+@pytest.mark.parametrize("engine", ["numpy", "kernel"])
+def test_tooth_profiles_alike_are_the_modification(seed, engine):
+    """Per-tooth profiles (tooth_equidistant, tooth_flank_rotation with z_c columns: every tooth closed on its own)
+    against the modification they add to: all teeth at 0 is the nominal disc, all teeth with the same additions
+    is the modification with them added; a row of the wrong width is refused.  Tolerances as in
+    test_tooth_rotations_alike_are_the_disc_turned (measured 5e-14 mm); the oracle of per-tooth profiles is
+    tests/model/test_tooth_profile_oracle.py."""
+    import dataclasses
+
+    from topomod.model import exact_kernel
+    from topomod.model.errors import ModelInputError
+
+    run = exact_clearance if engine == "numpy" else exact_kernel.exact_clearance
+    mod, phases, de, dd = seed.topological, np.array([0.0, 0.05, 0.11]), 2e-3, 1e-5
+    cases = ((dict(tooth_equidistant=np.zeros((3, 39))), mod),
+             (dict(tooth_equidistant=np.full((3, 39), de), tooth_flank_rotation=np.full((1, 39), dd)),
+              dataclasses.replace(mod, equidistant=de, rotation=mod.rotation + dd)))
+    for kwargs, same in cases:
+        a, b = run(seed.gear, mod, phases, **kwargs), run(seed.gear, same, phases)
+        np.testing.assert_allclose(a.gap, b.gap, rtol=0, atol=1e-12)
+        np.testing.assert_allclose(a.clearance, b.clearance, rtol=0, atol=1e-12)
+        np.testing.assert_allclose(a.free_angle, b.free_angle, rtol=0, atol=1e-14)
+    with pytest.raises(ModelInputError, match="tooth_equidistant has 2 columns; expected 39"):
+        run(seed.gear, mod, tooth_equidistant=np.zeros(2))
+
+
 def test_non_convergence_is_a_flag_and_a_warning(seed):
     """STYLE.md: non-convergence is a ConvergenceWarning plus a per-sample flag, never an exception."""
     with pytest.warns(ConvergenceWarning):
