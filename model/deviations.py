@@ -12,8 +12,8 @@ crank.
   at every pin (+ = more clearance), added to the `consistent` g0.
 * :func:`exact_arguments` turns the same errors into geometry for
   :func:`topomod.model.exact.exact_clearance`: moved pin centres and radii, a moved disc
-  centre, each pin's extra rotation relative to the tooth it meets (tooth pitch),
-  and the profile size and shift as equidistant and shift modifications.
+  centre, every tooth turned by its pitch error, and the profile size and shift as
+  equidistant and shift modifications (a per-tooth size as each tooth's own).
 """
 
 from __future__ import annotations
@@ -51,7 +51,8 @@ class Deviations:
     disc_shift: ArrayLike = 0.0
     """Shift d_t of the disc centre along +x, fixed to the crank (crank phase error) [mm]."""
     profile_size: ArrayLike = 0.0
-    """Equidistant (size) error of the ground profile delta-e, + removes material [mm]."""
+    """Equidistant (size) error of the ground profile delta-e, + removes material [mm]; per tooth ``(S, z_c)``
+    (each tooth its own size) or common."""
     profile_shift: ArrayLike = 0.0
     """Shift error of the ground profile delta-s, - removes material [mm]."""
     tooth_pitch: ArrayLike = 0.0
@@ -64,11 +65,6 @@ class Deviations:
                 raise ModelInputError(f"deviation {f.name} must be finite with at most 2 dimensions "
                                       f"(samples, pins or teeth), got shape {value.shape}")
             object.__setattr__(self, f.name, value)
-
-    @property
-    def has_tooth_errors(self) -> bool:
-        """True when any tooth pitch error is non-zero (outputs then depend on the output turn)."""
-        return bool(np.any(self.tooth_pitch != 0))
 
 
 def _per(value, count: int, name: str) -> np.ndarray:
@@ -99,9 +95,9 @@ def _housing_vector(dev: Deviations, phase):
     return dx * c + dy * s, -dx * s + dy * c
 
 
-def _tooth_error(gear: Gear, dev: Deviations, phase) -> np.ndarray:
-    """gamma of the tooth each pin meets, ``(..., z_p)`` [rad]."""
-    gamma = _per(dev.tooth_pitch, gear.teeth, "tooth_pitch")
+def _tooth_error(gear: Gear, value, phase, name: str) -> np.ndarray:
+    """The per-tooth error ``value`` (``name``) of the tooth each pin meets, ``(..., z_p)``."""
+    gamma = _per(value, gear.teeth, name)
     if gamma.ndim < 2 or gamma.shape[-1] == 1:  # common to all teeth
         return gamma
     idx = tooth_of_pin(gear, phase)
@@ -128,9 +124,9 @@ def first_order_gap(gear: Gear, dev: Deviations, phase=0.0) -> np.ndarray:
          + column(hx) * nx + column(hy) * ny
          + column(dev.eccentricity) * (k1 - np.cos(phi)) / root_s
          - column(dev.disc_shift) / column(gear.pitch_radius) * arm
-         + column(dev.profile_size)
+         + _tooth_error(gear, dev.profile_size, phase, "profile_size")
          - column(dev.profile_shift) * (1.0 - k1 * np.cos(phi)) / root_s
-         - _tooth_error(gear, dev, phase) * arm)
+         - _tooth_error(gear, dev.tooth_pitch, phase, "tooth_pitch") * arm)
     return e
 
 
@@ -142,7 +138,9 @@ def exact_arguments(gear: Gear, mod: Modification, dev: Deviations, phase=0.0):
     (equivalently O_c by +delta-a), the disc shift moves O_c along +x; a tooth pitch
     error turns its tooth about O_c (``tooth_rotation``: each pin is measured against
     the two teeth around its tooth space, each turned by its own error; docs/model.md
-    section 6.2).
+    section 6.2); a per-tooth size error is that tooth's own equidistant
+    (``tooth_equidistant``, every tooth closed on its own), a common one the
+    modification's.
     """
     phi = mesh.mesh_angles(gear.pins, phase)
     radial = _per(dev.pin_radial, gear.pins, "pin_radial")
@@ -150,9 +148,12 @@ def exact_arguments(gear: Gear, mod: Modification, dev: Deviations, phase=0.0):
     hx, hy = _housing_vector(dev, phase)
     pin_dx = radial * np.sin(phi) + tangential * np.cos(phi) + column(hx)
     pin_dy = radial * np.cos(phi) - tangential * np.sin(phi) + column(hy) - column(dev.eccentricity)
-    as_ground = dataclasses.replace(mod, equidistant=mod.equidistant + dev.profile_size,
+    size = _per(dev.profile_size, gear.teeth, "profile_size")
+    per_tooth = size.ndim == 2 and size.shape[1] > 1  # each tooth its own size: the teeth closed one by one
+    as_ground = dataclasses.replace(mod, equidistant=mod.equidistant + (0.0 if per_tooth else dev.profile_size),
                                     shift=mod.shift + dev.profile_shift)
     kwargs = dict(pin_dx=pin_dx, pin_dy=pin_dy, pin_radius_delta=_per(dev.pin_radius, gear.pins, "pin_radius"),
                   disc_dx=dev.disc_shift, disc_dy=0.0,
-                  tooth_rotation=_per(dev.tooth_pitch, gear.teeth, "tooth_pitch"))
+                  tooth_rotation=_per(dev.tooth_pitch, gear.teeth, "tooth_pitch"),
+                  tooth_equidistant=size if per_tooth else 0.0)
     return as_ground, kwargs

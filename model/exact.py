@@ -703,7 +703,14 @@ def tooth_modification(gear: Gear, mod: Modification, equidistant, rotation):
     if eq_teeth is None and rot_teeth is None:
         return mod, None
     zeros = lambda v, other: np.zeros(other.shape) if v is None else v
-    return mod, (zeros(eq_teeth, rot_teeth), zeros(rot_teeth, eq_teeth))
+    eq_teeth, rot_teeth = zeros(eq_teeth, rot_teeth), zeros(rot_teeth, eq_teeth)
+    try:  # every tooth's modification within the ranges of Modification
+        Modification(equidistant=np.ravel(np.expand_dims(mod.equidistant, -1) + eq_teeth),
+                     rotation=np.ravel(np.expand_dims(mod.rotation, -1) + rot_teeth))
+    except ModelInputError as exc:
+        raise ModelInputError(f"a tooth's modification (tooth_equidistant, tooth_flank_rotation added): "
+                              f"{exc}") from None
+    return mod, (eq_teeth, rot_teeth)
 
 
 def _per_pin(theta, flank):

@@ -46,6 +46,7 @@ PHASES_PER_MESH = 16
 PERIOD_NAMES = ("mesh period", "crank turn", "disc pass", "output turn")
 
 _PIN_FIELDS = ("pin_radius", "pin_radial", "pin_angular")
+_TOOTH_FIELDS = ("tooth_pitch", "profile_size")
 
 
 def _varies(value, count: int) -> bool:
@@ -61,7 +62,7 @@ def fundamental_order(gear: Gear, deviations: Deviations | None = None) -> int:
         if (any(_varies(getattr(deviations, f), gear.pins) for f in _PIN_FIELDS)
                 or np.any(deviations.housing_offset_x != 0) or np.any(deviations.housing_offset_y != 0)):
             d = math.gcd(d, gear.teeth)
-        if _varies(deviations.tooth_pitch, gear.teeth):
+        if any(_varies(getattr(deviations, f), gear.teeth) for f in _TOOTH_FIELDS):
             d = math.gcd(d, gear.pins)
     return d
 

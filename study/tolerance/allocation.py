@@ -188,7 +188,7 @@ def allocate(study, *, seed: int = 0, executor=None, progress=None) -> Allocatio
     reqs = study.requirements
     names = tuple(t.name for t in tol.tolerances)
     cost_w = np.array([opts.cost.get(n, 1.0) for n in names])
-    tooth = "tooth_pitch" in names
+    tooth = tol.per_tooth
     phases = crank_phases(study.gear.pins, study.gear.teeth, opts.phases or study.monte_carlo.phases, tooth)
     # the fresh verification evaluates the worst case over the study's own crank phases
     verify_phases = crank_phases(study.gear.pins, study.gear.teeth, study.monte_carlo.phases, tooth)

@@ -36,7 +36,7 @@ ERRORS = {
     "eccentricity": ("length", ("all",), "all", 1, None),
     "crank_phase": ("length", ("all",), "all", 1, None),  # tangential shift d_t of the disc centre
     "crank_bearing_clearance": ("length", ("all",), "all", 1, (0.0, None)),
-    "profile_size": ("length", ("all",), "all", 1, None),
+    "profile_size": ("length", ("all", "tooth"), "all", 1, None),  # per tooth: each tooth its own size
     "profile_shift": ("length", ("all",), "all", 1, None),
     "tooth_pitch": ("angle", ("tooth", "all"), "tooth", 1, None),
     "rotation": ("angle", ("all",), "all", 1, (0.0, None)),
@@ -81,6 +81,12 @@ class ToleranceModel:
     discs: int = 1
     """Discs per sample (:data:`DISCS`).  With 2, a sample's row of uniforms is disc A's :attr:`layout` followed by
     disc B's own errors (:attr:`layout_b`: every error but :data:`SHARED_ERRORS`, and the as-ground row)."""
+
+    @property
+    def per_tooth(self) -> bool:
+        """Whether an error differs from tooth to tooth (tooth pitch, per-tooth profile size): the stage then
+        repeats only every disc pass, and the crank phases spread over it (montecarlo.crank_phases)."""
+        return any(t.per == "tooth" for t in self.tolerances)
 
     def columns(self, tol: Tolerance) -> int:
         """Number of uniform draws one sample needs for this error."""
@@ -223,7 +229,7 @@ class ToleranceModel:
                          housing_offset_x=v["housing_offset"][:, 0] if "housing_offset" in v else 0.0,
                          housing_offset_y=v["housing_offset"][:, 1] if "housing_offset" in v else 0.0,
                          eccentricity=common("eccentricity"), disc_shift=common("crank_phase"),
-                         profile_size=common("profile_size"), profile_shift=common("profile_shift"),
+                         profile_size=per("profile_size"), profile_shift=common("profile_shift"),
                          tooth_pitch=per("tooth_pitch"))
         mod = study.modification
         if ASGROUND_NAME in v:  # the posterior row replaces the nominal rotation and relief (asground.py)

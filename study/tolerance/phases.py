@@ -53,7 +53,7 @@ def phase_policy(study, *, samples: int = POLICY_SAMPLES, counts=PHASE_COUNTS, s
     "tolerance: crank phases K").
     """
     tol = study.tolerances
-    tooth = any(t.name == "tooth_pitch" for t in tol.tolerances)
+    tooth = tol.per_tooth
     u = streams.generator(seed, "phase_policy").random((samples, tol.dimension))
     rows, flags = [], {}
     with reporter(progress).stage("tolerance: crank phases K", len(counts), unit="K values") as stage:

@@ -70,7 +70,7 @@ def run_tolerance(study, *, samples: int, method: str = "mc", phases: int = 8, s
     (stages "tolerance: Monte Carlo" or "tolerance: quasi Monte Carlo", then "tolerance: Sobol indices").
     """
     tol = study.tolerances
-    tooth = any(t.name == "tooth_pitch" for t in tol.tolerances)
+    tooth = tol.per_tooth
     psi = crank_phases(study.gear.pins, study.gear.teeth, phases, tooth)
     requested = samples
     if method == "qmc":

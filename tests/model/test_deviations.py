@@ -34,6 +34,7 @@ CASES = {
     "profile_size": dict(profile_size=np.array([3e-3])),
     "profile_shift": dict(profile_shift=np.array([-3e-3])),
     "tooth_pitch": dict(tooth_pitch=RNG.normal(0, 3 * ARCSEC, (1, 39))),
+    "profile_size_per_tooth": dict(profile_size=RNG.normal(0, 2e-3, (1, 39))),
 }
 
 

@@ -546,6 +546,8 @@ def test_tooth_profiles_alike_are_the_modification(seed, engine):
         np.testing.assert_allclose(a.free_angle, b.free_angle, rtol=0, atol=1e-14)
     with pytest.raises(ModelInputError, match="tooth_equidistant has 2 columns; expected 39"):
         run(seed.gear, mod, tooth_equidistant=np.zeros(2))
+    with pytest.raises(ModelInputError, match=r"a tooth's modification .* rotation = .* is out of range"):
+        run(seed.gear, mod, tooth_flank_rotation=np.full(39, -1e-3))
 
 
 def test_non_convergence_is_a_flag_and_a_warning(seed):

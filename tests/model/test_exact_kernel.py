@@ -38,8 +38,9 @@ ANGLE = 1e-9 / 85.8  # rad: 1e-9 mm at the arm r'_c of the seed
 DESIGNS = 2600  # per relief fit (three) and without relief: 4 x 2600 > 10^4
 
 
-def _random_case(rng, size, fit):
-    """Perturbed seed gears, modifications and manufacturing errors at random phases, as exact_clearance arguments."""
+def _random_case(rng, size, fit, per_tooth_size=False):
+    """Perturbed seed gears, modifications and manufacturing errors at random phases, as exact_clearance arguments
+    (with ``per_tooth_size`` each tooth its own size error)."""
     gear = Gear(pins=40, teeth=39, pin_circle_radius=rng.uniform(114.4, 114.6, size),
                 pin_radius=rng.uniform(4.98, 5.02, size), eccentricity=rng.uniform(2.19, 2.21, size), face_width=10.0)
     relief = None
@@ -55,7 +56,8 @@ def _random_case(rng, size, fit):
     dev = Deviations(pin_radius=rng.normal(0.0, 2e-3, (size, 40)), pin_radial=rng.normal(0.0, 3e-3, (size, 40)),
                      pin_angular=rng.normal(0.0, 2e-5, (size, 40)), housing_offset_x=rng.normal(0.0, 3e-3, size),
                      housing_offset_y=rng.normal(0.0, 3e-3, size), eccentricity=rng.normal(0.0, 2e-3, size),
-                     disc_shift=rng.normal(0.0, 2e-3, size), profile_size=rng.normal(0.0, 3e-3, size),
+                     disc_shift=rng.normal(0.0, 2e-3, size),
+                     profile_size=rng.normal(0.0, 3e-3, (size, 39) if per_tooth_size else size),
                      profile_shift=rng.normal(0.0, 2e-3, size), tooth_pitch=rng.normal(0.0, 1.5e-5, (size, 39)))
     phase = rng.uniform(0.0, 2.0 * np.pi, size)
     as_ground, kwargs = exact_arguments(gear, mod, dev, phase)
@@ -139,6 +141,21 @@ def test_kernel_equals_the_numpy_reference_on_random_designs(fit):
     assert 0.05 < np.mean(reference.interference) < 0.9
     on = reference.flank != 0
     assert 0.5 < np.mean(np.isfinite(reference.closing_angle[on])) < 1.0
+
+
+def test_kernel_equals_the_numpy_reference_with_per_tooth_profiles():
+    """Every tooth closed on its own: per-tooth size errors (exact_arguments' tooth_equidistant) and per-tooth flank
+    rotations on top of the random designs, with pitch errors; the same comparison and tolerances."""
+    rng = np.random.default_rng(87)
+    gear, mod, phase, kwargs = _random_case(rng, 1500, "lsq", per_tooth_size=True)
+    assert np.shape(kwargs["tooth_equidistant"]) == (1500, 39)
+    kwargs["tooth_flank_rotation"] = rng.uniform(0.0, 4e-5, (1500, 39))  # a rotation stays >= 0 (Modification)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", ConvergenceWarning)
+        kernel = clearance(gear, mod, phase, **kwargs)
+        reference = clearance(gear, mod, phase, engine="numpy", **kwargs)
+    _assert_same(kernel, reference)
+    assert np.mean(reference.converged) > 0.98 and 0.05 < np.mean(reference.interference) < 0.9
 
 
 def test_monte_carlo_call_without_closing_angles():

@@ -208,6 +208,8 @@ def _varying(count, value=1e-3):
     (Deviations(housing_offset_x=1e-3), 39),
     (Deviations(tooth_pitch=_varying(39, 1e-5)), 40),
     (Deviations(tooth_pitch=np.full((1, 39), 1e-5)), 40 * 39),
+    (Deviations(profile_size=_varying(39, 1e-3)), 40),
+    (Deviations(profile_size=np.full((1, 39), 1e-3)), 40 * 39),
     (Deviations(pin_angular=_varying(40, 1e-5), tooth_pitch=_varying(39, 1e-5)), 1),
 ])
 def test_period_rule(seed, deviations, order):

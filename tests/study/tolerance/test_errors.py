@@ -65,3 +65,19 @@ def test_each_drawn_relief_error_adds_to_its_field_and_the_others_stay():
     assert float(relief.tip_clearance) == 0.03 and relief.fit == study.modification.relief.fit  # not drawn
     assert float(mod.rotation) == 2.3e-4 and np.all(clearance == 0.0)
     assert set(layout) <= set(RELIEF_ERRORS)
+
+
+def test_profile_size_per_tooth_draws_one_size_per_tooth_and_spreads_the_phases():
+    """``[tolerances.profile_size] per = "tooth"``: z_c columns of draws, each tooth's size from its own (the
+    uniform inverse CDF by hand), as Deviations.profile_size (S, z_c); the stage then repeats only every disc
+    pass (ToleranceModel.per_tooth), as with tooth pitch.  The default stays one size for the disc."""
+    tol = "[tolerances.profile_size]\ndistribution = \"uniform\"\nmin_um = -3.0\nmax_um = 1.0\n"
+    common = load_study_text(STUDY + tol).tolerances
+    model = load_study_text(STUDY + tol + "per = \"tooth\"\n").tolerances
+    assert common.layout["profile_size"] == slice(4, 5) and not common.per_tooth
+    assert model.layout["profile_size"] == slice(4, 4 + 39) and model.per_tooth
+    study = load_study_text(STUDY + tol + "per = \"tooth\"\n")
+    u = np.random.default_rng(3).random((2, model.dimension))
+    dev, _, _ = model.errors(u, study)
+    assert dev.profile_size.shape == (2, 39)
+    np.testing.assert_allclose(dev.profile_size, 1e-3 * (-3.0 + 4.0 * u[:, 4:43]), rtol=0, atol=1e-15)
