@@ -40,6 +40,7 @@ import threading
 
 import numba
 import numpy as np
+from numba.extending import overload
 
 from .batch import batch_shape, flatten
 from .exact import (CLOSING_ITERATIONS, PARAM_TOL, TAKE_UP_ITERATIONS, TAKE_UP_TOL, _generating_motion,
@@ -64,6 +65,10 @@ CANDIDATE_ANGLE = 1e-5
 #: of tests/model/test_exact_kernel.py: gaps 1e-11 mm apart at 1e-4, 1e-8 mm at 1e-3 (the cube of the step), so
 #: at 5e-5 about 1e-12 mm; it saves one of the two or three curve evaluations of most nearest points [rad].
 ACCEPT_STEP = 5e-5
+
+#: A far tooth is skipped while its margin over the near one exceeds the turn's bound by this [mm]: the nearest
+#: points are resolved to ~1e-12 mm, so the comparison cannot flip on their error.
+MARGIN_SLACK = 1e-9
 
 #: Iteration cap of the nearest-point Newton on one piece (``max_iter`` of exact._nearest_on_pieces).
 NEAREST_ITERATIONS = 40
@@ -116,21 +121,22 @@ def _piece2(phi, motion, kappa, c0, big1, big2):
 
 
 @numba.njit(cache=True, error_model="numpy", inline="always")
-def _nearest_on_piece(qx, qy, j, guess, motion, kappa, coef, lo, hi, ends):
-    """Squared distance from (qx, qy) to piece j and the parameter of its nearest point (exact._nearest_on_pieces):
-    the nearer end, or an interior minimum by Newton in a shrinking bracket with a regula falsi fallback."""
-    ex0, ey0, tx0, ty0 = ends[j, 0, 0], ends[j, 0, 1], ends[j, 0, 2], ends[j, 0, 3]
-    ex1, ey1, tx1, ty1 = ends[j, 1, 0], ends[j, 1, 1], ends[j, 1, 2], ends[j, 1, 3]
+def _nearest_on_piece(qx, qy, k, j, guess, motion, kappa, coef, lo, hi, ends):
+    """Squared distance from (qx, qy) to piece j of closed flank k and the parameter of its nearest point
+    (exact._nearest_on_pieces): the nearer end, or an interior minimum by Newton in a shrinking bracket with a
+    regula falsi fallback.  (The geometry arrays are indexed in place, not sliced: a view per call costs.)"""
+    ex0, ey0, tx0, ty0 = ends[k, j, 0, 0], ends[k, j, 0, 1], ends[k, j, 0, 2], ends[k, j, 0, 3]
+    ex1, ey1, tx1, ty1 = ends[k, j, 1, 0], ends[k, j, 1, 1], ends[k, j, 1, 2], ends[k, j, 1, 3]
     da = 2.0 * ((ex0 - qx) * tx0 + (ey0 - qy) * ty0)
     db = 2.0 * ((ex1 - qx) * tx1 + (ey1 - qy) * ty1)
     d2a = (ex0 - qx) ** 2 + (ey0 - qy) ** 2
     d2b = (ex1 - qx) ** 2 + (ey1 - qy) ** 2
-    best, arg = (d2b, hi[j]) if d2b < d2a else (d2a, lo[j])
+    best, arg = (d2b, hi[k, j]) if d2b < d2a else (d2a, lo[k, j])
     end = 1 if d2b < d2a else 0
-    bx, by = ends[j, end, 0], ends[j, end, 1]
+    bx, by = ends[k, j, end, 0], ends[k, j, end, 1]
     if not (da < 0.0 and db > 0.0):
         return best, arg, 0.0, bx, by
-    a, b = lo[j], hi[j]
+    a, b = lo[k, j], hi[k, j]
     ga, gb = 0.5 * da, 0.5 * db  # g = (P - C).P' at the bracket ends: ga < 0 < gb
     x = guess if a < guess < b else 0.5 * (a + b)
     c0, big1, big2 = coef[j, 0], coef[j, 1], coef[j, 2]
@@ -171,9 +177,10 @@ def _nearest_on_piece(qx, qy, j, guess, motion, kappa, coef, lo, hi, ends):
 
 
 @numba.njit(cache=True, error_model="numpy", inline="always")
-def _segment_d2(px, py, segs, k):
-    """Squared distance from (px, py) to closing segment k (exact._segment_d2) and its nearest point."""
-    ax, ay, bx, by = segs[k, 0], segs[k, 1], segs[k, 2], segs[k, 3]
+def _segment_d2(px, py, segs, k, kk):
+    """Squared distance from (px, py) to closing segment kk of closed flank k (exact._segment_d2) and its nearest
+    point."""
+    ax, ay, bx, by = segs[k, kk, 0], segs[k, kk, 1], segs[k, kk, 2], segs[k, kk, 3]
     ex, ey = bx - ax, by - ay
     ll = ex * ex + ey * ey
     s = ((px - ax) * ex + (py - ay) * ey) / ll if ll > 0.0 else 0.0
@@ -190,67 +197,102 @@ def _distance(radius, folded, guess, first, k, table, kappa, coef, lo, hi, ends,
     (qx, qy) and its nearest point (nx, ny).  ``guess[first:first + 3]`` is the warm start of each piece, updated:
     the parameter of its last nearest point, its rate dt/df in the folded angle f, and that f."""
     motion = (table[k, 0], table[k, 1], table[k, 2], table[k, 3], table[k, 4], table[k, 5])
-    lo_k, hi_k, ends_k, segs_k = lo[k], hi[k], ends[k], segs[k]
     qx, qy = radius * math.sin(folded), radius * math.cos(folded)
     best, nx, ny = math.inf, qx, qy
     for j in range(3):
-        if not hi_k[j] > lo_k[j]:
+        if not hi[k, j] > lo[k, j]:
             continue
-        g = guess[first + j]
-        start = g[0] + g[1] * (folded - g[2])  # the last minimum moved to first order
-        d2, arg, rate, px, py = _nearest_on_piece(qx, qy, j, start, motion, kappa, coef, lo_k, hi_k, ends_k)
-        g[0], g[1], g[2] = arg, rate, folded
+        r = first + j
+        start = guess[r, 0] + guess[r, 1] * (folded - guess[r, 2])  # the last minimum moved to first order
+        d2, arg, rate, px, py = _nearest_on_piece(qx, qy, k, j, start, motion, kappa, coef, lo, hi, ends)
+        guess[r, 0], guess[r, 1], guess[r, 2] = arg, rate, folded
         if d2 < best:
             best, nx, ny = d2, px, py
     for kk in range(4):
         if seg_ok[k, kk]:
-            d2, px, py = _segment_d2(qx, qy, segs_k, kk)
+            d2, px, py = _segment_d2(qx, qy, segs, k, kk)
             if d2 < best:
                 best, nx, ny = d2, px, py
     return best, qx, qy, nx, ny
 
 
 @numba.njit(cache=True, error_model="numpy", inline="always")
+def _gap_rate(best, qx, qy, nx, ny, df, pin_radius):
+    """The gap [mm] from the squared distance ``best`` of the point (qx, qy) to its nearest point (nx, ny), and its
+    derivative in the disc's turn [mm/rad]: the unit normal dotted with the point's velocity, dq/df = (qy, -qx)
+    times ``df`` = d folded / d turn (the distance to a fixed set changes at that rate where its nearest point is
+    unique)."""
+    distance = math.sqrt(best)
+    rate = ((qx - nx) * qy - (qy - ny) * qx) * df / distance if distance > 0.0 else 0.0
+    return distance - pin_radius, rate
+
+
+@numba.njit(cache=True, error_model="numpy", inline="always")
+def _gap_folded(radius, polar, turn, pin_radius, guess, geo):
+    """:func:`_gap` of a disc of identical teeth: the pin folded into the wedge (exact._fold) of the one closed
+    flank (``geo`` of 9 items)."""
+    table, kappa, coef, w, lo, hi, ends, segs, seg_ok = geo
+    b = (polar - turn) % (2.0 * w)  # the disc turned clockwise by ``turn`` sees the pin turned back by it
+    folded, df = (b - 2.0 * w, -1.0) if b > w else (-b, 1.0)  # df: d folded / d turn
+    best, qx, qy, nx, ny = _distance(radius, folded, guess, 0, 0, table, kappa, coef, lo, hi, ends, segs, seg_ok)
+    return _gap_rate(best, qx, qy, nx, ny, df, pin_radius)
+
+
+@numba.njit(cache=True, error_model="numpy", inline="always")
+def _gap_teeth(radius, polar, turn, pin_radius, guess, geo):
+    """:func:`_gap` of a disc whose teeth differ (``geo`` of 10 items, the last the rotation of every tooth (z_c,)
+    [rad]; one closed flank per tooth, or one for all): the pin against each of the two teeth around its tooth
+    space (exact._fold_to_teeth), the nearer first; the farther one only where it could be nearer: a tooth folded
+    onto tooth 1 lies at clockwise angles in [-w, 0], so a point at angle f > 0 is at least radius*sin(f) from it.
+    ``guess`` rows 0-2 for the nearer tooth, 3-5 for the other, 6 the far tooth's margin."""
+    table, kappa, coef, w, lo, hi, ends, segs, seg_ok, tooth = geo
+    angle = polar - turn
+    m = round(angle / (2.0 * w))  # the nearest root axis (exact.neighbour_teeth)
+    u = angle - 2.0 * w * m
+    near = int(-m) % tooth.size  # the tooth on the counter-clockwise side, then the one on the clockwise side
+    far = (near - 1) % tooth.size
+    s_near, s_far = u - tooth[near] + w, u - tooth[far] - w
+    if abs(s_far) < abs(s_near):  # the pin is on the clockwise tooth's side
+        near, far, s_near, s_far = far, near, s_far, s_near
+    f_near, f_far = abs(s_near) - w, abs(s_far) - w
+    df_near, df_far = (-1.0 if s_near > 0.0 else 1.0), (-1.0 if s_far > 0.0 else 1.0)
+    k_near, k_far = (near, far) if lo.shape[0] > 1 else (0, 0)  # per-tooth closed flanks, or one for all
+    # the far tooth is also skipped where an earlier evaluation of the same two teeth found it farther by a margin
+    # that the turn since cannot have used up: each distance moves by at most radius*|turn - then| (the pin centre
+    # moves on a circle; a distance to a fixed set is 1-Lipschitz), so the margin shrinks by at most twice that
+    pair = float(near * 4096 + far)
+    memo = guess[6]  # (margin [mm], turn then [rad], pair)
+    kept = memo[2] == pair and memo[0] > 2.0 * radius * abs(turn - memo[1]) + MARGIN_SLACK
+    best, qx, qy, nx, ny, df, d_near = math.inf, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0
+    for c in range(2):  # one call site of _distance: it is inlined, and so is the Newton it holds
+        if c == 1:
+            d_near = math.sqrt(best)
+            if kept:
+                break
+            if f_far > 0.0 and f_far < 0.5 * math.pi and radius * math.sin(f_far) >= d_near:
+                memo[0], memo[1], memo[2] = radius * math.sin(f_far) - d_near, turn, pair  # a lower bound
+                break  # the far tooth cannot be nearer
+        f, k = (f_near, k_near) if c == 0 else (f_far, k_far)
+        d2, px, py, mx, my = _distance(radius, f, guess, 3 * c, k, table, kappa, coef, lo, hi, ends, segs, seg_ok)
+        if c == 1:
+            memo[0], memo[1], memo[2] = math.sqrt(d2) - d_near, turn, pair
+        if d2 < best:
+            best, qx, qy, nx, ny, df = d2, px, py, mx, my, (df_near if c == 0 else df_far)
+    return _gap_rate(best, qx, qy, nx, ny, df, pin_radius)
+
+
 def _gap(radius, polar, turn, pin_radius, guess, geo):
     """Gap of a pin at distance ``radius`` from O_c and clockwise polar angle ``polar`` in the crank frame, with the
-    disc turned clockwise by ``turn`` [mm]; and its derivative in ``turn`` [mm/rad], the unit normal from the
-    nearest point to the pin centre dotted with the centre's velocity (the distance to a fixed set changes at that
-    rate where its nearest point is unique).
+    disc turned clockwise by ``turn`` [mm], and its derivative in ``turn`` [mm/rad]: :func:`_gap_folded` or
+    :func:`_gap_teeth` by the layout of ``geo``, chosen when numba compiles the caller (:func:`_gap_overload`)."""
+    raise NotImplementedError("compiled only")
 
-    Without ``unfolded`` the pin is folded into the wedge (exact._fold) of the one closed flank.  With it, the
-    teeth are turned about O_c by ``tooth`` (z_c,) [rad], each with its own closed flank where there are z_c of
-    them, and the pin is measured against each of the two teeth around its tooth space (exact._fold_to_teeth), the
-    nearer first; the farther one only where it could be nearer: a tooth folded onto tooth 1 lies at clockwise
-    angles in [-w, 0], so a point at angle f > 0 is at least radius*sin(f) from it.  ``guess`` (6, 3): the warm
-    starts of :func:`_distance`, rows 0-2 for the nearer tooth, 3-5 for the other."""
-    table, kappa, coef, w, lo, hi, ends, segs, seg_ok, tooth, unfolded = geo
-    if not unfolded:
-        b = (polar - turn) % (2.0 * w)  # the disc turned clockwise by ``turn`` sees the pin turned back by it
-        folded, df = (b - 2.0 * w, -1.0) if b > w else (-b, 1.0)  # df: d folded / d turn
-        best, qx, qy, nx, ny = _distance(radius, folded, guess, 0, 0, table, kappa, coef, lo, hi, ends, segs, seg_ok)
-    else:
-        angle = polar - turn
-        m = round(angle / (2.0 * w))  # the nearest root axis (exact.neighbour_teeth)
-        u = angle - 2.0 * w * m
-        near = int(-m) % tooth.size  # the tooth on the counter-clockwise side, then the one on the clockwise side
-        far = (near - 1) % tooth.size
-        s_near, s_far = u - tooth[near] + w, u - tooth[far] - w
-        if abs(s_far) < abs(s_near):  # the pin is on the clockwise tooth's side
-            near, far, s_near, s_far = far, near, s_far, s_near
-        f_near, f_far = abs(s_near) - w, abs(s_far) - w
-        df_near, df_far = (-1.0 if s_near > 0.0 else 1.0), (-1.0 if s_far > 0.0 else 1.0)
-        k_near, k_far = (near, far) if lo.shape[0] > 1 else (0, 0)  # per-tooth closed flanks, or one for all
-        best, qx, qy, nx, ny = _distance(radius, f_near, guess, 0, k_near, table, kappa, coef, lo, hi, ends, segs,
-                                         seg_ok)
-        folded, df = f_near, df_near
-        if not (f_far > 0.0 and f_far < 0.5 * math.pi and (radius * math.sin(f_far)) ** 2 >= best):
-            other, ox, oy, mx, my = _distance(radius, f_far, guess, 3, k_far, table, kappa, coef, lo, hi, ends, segs,
-                                              seg_ok)
-            if other < best:
-                best, qx, qy, nx, ny, folded, df = other, ox, oy, mx, my, f_far, df_far
-    distance = math.sqrt(best)
-    rate = ((qx - nx) * qy - (qy - ny) * qx) * df / distance if distance > 0.0 else 0.0  # dq/df = (qy, -qx)
-    return distance - pin_radius, rate
+
+@overload(_gap, inline="always")
+def _gap_overload(radius, polar, turn, pin_radius, guess, geo):
+    """Compile-time choice of the gap of :func:`_gap`: each layout of ``geo`` gets its own compiled take-up, so the
+    identical-teeth path carries no branch and no code of the other (a runtime branch cost it ~30 %)."""
+    return (_gap_folded if len(geo) == 9 else _gap_teeth).py_func
 
 
 @numba.njit(cache=True, error_model="numpy", inline="always")
@@ -412,9 +454,10 @@ def _sample(s, geo, pins, tol, max_iter, jam, refine, scratch, gap0, clear, beta
     for i in range(zp):  # first start of every piece's Newton: the pin's own contact parameter, folded onto
         # the right flank of tooth 1 (the numpy code starts mid-piece; both converge to the piece's minimum)
         m = phi[i] % (2.0 * math.pi)
-        guess[i, :, 0] = m if m <= math.pi else 2.0 * math.pi - m
-        guess[i, :, 1] = 0.0
-        guess[i, :, 2] = 0.0
+        guess[i, :6, 0] = m if m <= math.pi else 2.0 * math.pi - m
+        guess[i, :6, 1] = 0.0
+        guess[i, :6, 2] = 0.0
+        guess[i, 6, 2] = -1.0  # no margin of the far tooth yet (_gap_teeth)
         turns[i], active[i] = 0.0, flank[i] != 0
     _evaluate(geo, pins, guess, turns, active, gap0[s], rates)
     for i in range(zp):
@@ -484,7 +527,7 @@ def _block(start, stop, motion_table, ratio, kappa, coef, phi1, phi2, has_relief
     lo, hi = np.empty((shapes, 3)), np.empty((shapes, 3))
     ends, segs = np.empty((shapes, 3, 2, 4)), np.empty((shapes, 4, 4))
     seg_ok = np.empty((shapes, 4), np.bool_)
-    scratch = (np.empty((zp, 6, 3)), np.empty(zp), np.empty(zp), np.empty(zp), np.empty(zp), np.empty(zp, np.bool_),
+    scratch = (np.empty((zp, 7, 3)), np.empty(zp), np.empty(zp), np.empty(zp), np.empty(zp), np.empty(zp, np.bool_),
                np.empty(zp), np.empty(zp, np.bool_))
     for s in range(start, stop):
         r = rows[s]
@@ -498,9 +541,13 @@ def _block(start, stop, motion_table, ratio, kappa, coef, phi1, phi2, has_relief
                                                        lo[k], hi[k], ends[k], segs[k], seg_ok[k])
         if not geometry_ok[s]:
             continue
-        _sample(s, (table, kappa[r], coef[r], w, lo, hi, ends, segs, seg_ok, tooth[s], unfolded),
-                (radius[s], polar[s], r_pin[s], flank[s], lever[s], base[s], phi[s]), tol, max_iter, jam, refine, scratch,
-                gap0, clear, beta, theta, converged)
+        pins = (radius[s], polar[s], r_pin[s], flank[s], lever[s], base[s], phi[s])
+        if unfolded:  # two layouts of the geometry, two compiled take-ups (_gap_overload)
+            _sample(s, (table, kappa[r], coef[r], w, lo, hi, ends, segs, seg_ok, tooth[s]), pins, tol, max_iter, jam,
+                    refine, scratch, gap0, clear, beta, theta, converged)
+        else:
+            _sample(s, (table, kappa[r], coef[r], w, lo, hi, ends, segs, seg_ok), pins, tol, max_iter, jam, refine,
+                    scratch, gap0, clear, beta, theta, converged)
 
 
 @numba.njit(cache=True, error_model="numpy", parallel=True)
