@@ -355,10 +355,14 @@ class Oracle:
 
     def closing_angle(self, i, phase=0.0, **errors):
         """Root beta_i of gap_i(beta) = 0 by Brent's method, bracketed around g0/l [rad]."""
-        g0 = self.gap(i, 0.0, phase, **errors)
-        guess = g0 / self.arm(i, phase)
+        return self.closing_root(lambda b: self.gap(i, b, phase, **errors), self.arm(i, phase), f"pin {i}")
+
+    @staticmethod
+    def closing_root(f, arm, what):
+        """Root of a gap ``f(beta)`` that decreases with beta, by Brent's method in a bracket grown around
+        f(0)/arm [rad] (``what`` names the gap in the error)."""
+        guess = f(0.0) / arm
         lo, hi = min(0.0, 2 * guess), max(0.0, 2 * guess)
-        f = lambda b: self.gap(i, b, phase, **errors)
         for _ in range(20):
             if f(lo) >= 0:
                 break
@@ -368,7 +372,7 @@ class Oracle:
                 break
             hi += abs(guess) + 1e-6
         else:
-            raise ValueError(f"gap of pin {i} does not close within {hi} rad")
+            raise ValueError(f"gap of {what} does not close within {hi} rad")
         return brentq(f, lo, hi, xtol=1e-16, rtol=1e-14)
 
 

@@ -66,7 +66,6 @@ import math
 
 import numpy as np
 import pytest
-from scipy.optimize import brentq
 
 from topomod.model.params import Modification, Relief
 
@@ -186,22 +185,8 @@ class ToothPitchOracle:
         return where[1][0] == "root-half" and where[1][1] <= 0.0
 
     def closing_angle(self, i, phase, gamma):
-        """Root of gap_i(beta) = 0 by Brent's method, bracketed around g0/l (as Oracle.closing_angle) [rad]."""
-        f = lambda b: self.gap(i, b, phase, gamma)
-        g0 = f(0.0)
-        guess = g0 / self.o.arm(i, phase)
-        lo, hi = min(0.0, 2 * guess), max(0.0, 2 * guess)
-        for _ in range(20):
-            if f(lo) >= 0:
-                break
-            lo -= abs(guess) + 1e-6
-        for _ in range(20):
-            if f(hi) <= 0:
-                break
-            hi += abs(guess) + 1e-6
-        else:
-            raise ValueError(f"gap of pin {i} does not close within {hi} rad")
-        return brentq(f, lo, hi, xtol=1e-16, rtol=1e-14)
+        """Root of gap_i(beta) = 0 by Brent's method, bracketed around g0/l (Oracle.closing_root) [rad]."""
+        return self.o.closing_root(lambda b: self.gap(i, b, phase, gamma), self.o.arm(i, phase), f"pin {i}")
 
     def whole_disc_gap(self, i, beta, phase, gamma):
         """The old approximation: the whole nominal disc turned by the error of the tooth pin i faces."""
@@ -310,17 +295,22 @@ def engines():
     return {"reference": reference, "kernel": compiled}
 
 
-def check_engines(p, gear, mod, phase, gamma, label):
-    """Every flank pin of both engines against the oracle: g0, theta per flank, Delta_i, a few beta_i.
+def check_engines(p, gear, mod, phase, gamma, label, extra=None, sliver_allowed=False):
+    """Every flank pin of both engines against the oracle ``p``: g0, theta per flank, Delta_i, a few beta_i.
 
-    Returns the largest differences seen (mm for lengths, rad for angles) for the report line.
+    ``extra``: further per-tooth arguments of the engines (test_tooth_profile_oracle.py).  A pin whose nearest
+    point (at beta = 0, or at the engine's theta for Delta_i) is a root half's axis end, the open sliver, fails
+    the check, or with ``sliver_allowed`` is left out of it and reported.  Returns the largest differences seen
+    (mm for lengths, rad for theta, mm for beta * |l|, and there) and the pins left out.
     """
     o = p.o
     pins = flank_pins(p, phase)
-    g0, arm = {}, {}
+    g0, arm, sliver = {}, {}, set()
     for i in pins:
         d, where = p.distance(i, 0.0, phase, gamma)
-        assert not p.at_axis_end(where), f"{label}: pin {i}'s nearest point is a root half's axis end: {where}"
+        if p.at_axis_end(where):
+            assert sliver_allowed, f"{label}: pin {i}'s nearest point is a root half's axis end: {where}"
+            sliver.add(i)
         g0[i] = d - o.rrp
         arm[i] = abs(o.arm(i, phase))
     roots = {}
@@ -333,9 +323,10 @@ def check_engines(p, gear, mod, phase, gamma, label):
     def angle_tol(i):
         return max(LENGTH / arm[i], ANGLE_FLOOR)
 
-    worst = dict(gap=0.0, clearance=0.0, theta=0.0, beta=0.0)
+    worst = dict(gap=0.0, clearance=0.0, theta=0.0, beta=0.0, sliver=0.0)
+    left_out = set(sliver)
     for engine, fn in engines().items():
-        c = fn(gear, mod, phase, tooth_rotation=gamma)
+        c = fn(gear, mod, phase, tooth_rotation=gamma, **(extra or {}))
         assert bool(np.all(c.converged)), (label, engine)
         for i in range(p.zp):
             f = o.flank(i, phase)
@@ -344,34 +335,46 @@ def check_engines(p, gear, mod, phase, gamma, label):
                 assert np.isnan(c.gap[i]) and np.isnan(c.clearance[i]), (label, engine, i)
                 continue
             diff = c.gap[i] - g0[i]
+            if i in sliver:  # reported, not asserted
+                worst["sliver"] = max(worst["sliver"], abs(diff))
+                continue
             worst["gap"] = max(worst["gap"], abs(diff))
             assert abs(diff) < LENGTH, (label, engine, "g0", i, float(c.gap[i]), g0[i])
         for col, sense in ((0, 1), (1, -1)):
             side = [i for i in pins if o.flank(i, phase) == sense]
             theta = float(c.free_angle[col])
-            at_theta = {i: p.gap(i, theta, phase, gamma) for i in side}
+            at_theta = {}
             for i in side:
+                d, where = p.distance(i, theta, phase, gamma)
+                at_theta[i] = d - o.rrp
                 diff = c.clearance[i] - at_theta[i]
+                if p.at_axis_end(where):
+                    assert sliver_allowed, f"{label}: pin {i} at theta: nearest point a root half's axis end"
+                    left_out.add(i)
+                    worst["sliver"] = max(worst["sliver"], abs(diff))
+                    continue
                 worst["clearance"] = max(worst["clearance"], abs(diff))
                 assert abs(diff) < LENGTH, (label, engine, "Delta", i, float(c.clearance[i]), at_theta[i])
             # no pin of the flank has closed before theta (gap_i decreases with beta) ...
             assert min(at_theta.values()) > -LENGTH, (label, engine, sense)
             # ... and theta is the smallest root: among the 3 smallest g0/l and the pin left with the least gap
-            candidates = set(sorted(side, key=lambda i: g0[i] / arm[i])[:3]) | {min(side, key=at_theta.get)}
+            ranked = [i for i in sorted(side, key=lambda i: g0[i] / arm[i]) if i not in sliver]
+            candidates = set(ranked[:3]) | {min(side, key=at_theta.get)}
             contact = min(candidates, key=root)
             diff = theta - root(contact)
             worst["theta"] = max(worst["theta"], abs(diff))
             assert abs(diff) <= angle_tol(contact), (label, engine, "theta", sense, contact, theta, root(contact))
             # closing angles: the candidates and the flank pin nearest 20 deg from the root (a root-relief pin)
-            phi = {i: (2 * math.pi * i / p.zp + phase) % (2 * math.pi) for i in side}
-            relief_pin = min(side, key=lambda i: abs(math.radians(20.0) - min(phi[i], 2 * math.pi - phi[i])))
+            phi = {i: (TWO_PI * i / p.zp + phase) % TWO_PI for i in side}
+            relief_pin = min(side, key=lambda i: abs(math.radians(20.0) - min(phi[i], TWO_PI - phi[i])))
             for i in sorted(candidates | {relief_pin}):
                 diff = c.closing_angle[i] - root(i)
                 worst["beta"] = max(worst["beta"], abs(diff) * arm[i])
                 assert abs(diff) <= angle_tol(i), (label, engine, "beta", i, float(c.closing_angle[i]), root(i))
     print(f"\n{label}: largest |model - oracle|: g0 {worst['gap']:.1e} mm, Delta {worst['clearance']:.1e} mm, "
-          f"theta {worst['theta']:.1e} rad, beta*arm {worst['beta']:.1e} mm")
-    return worst
+          f"theta {worst['theta']:.1e} rad, beta*|l| {worst['beta']:.1e} mm; left out (axis end): {sorted(left_out)}, "
+          f"|model - oracle| there {worst['sliver']:.1e} mm")
+    return worst, left_out
 
 
 CASES = [  # design, crank phase, sigma of the pitch errors, numpy seed

@@ -147,8 +147,7 @@ class ToothProfileOracle(ToothPitchOracle):
         return [s for d in self._designs.values() for s in d.root_split]
 
 
-def flank_pins(oracle, phase):
-    return [i for i in range(oracle.zp) if oracle.o.flank(i, phase) != 0]
+flank_pins = _pitch.flank_pins
 
 
 def nearest_kind(where):
@@ -259,11 +258,7 @@ def test_oracle_single_tooth_moves_only_its_pins(name, phase, kind, value, seed,
 # ------------------------------------------------------------------------------------------------
 # both engines against the oracle
 # ------------------------------------------------------------------------------------------------
-def engines():
-    from topomod.model.exact import exact_clearance as reference
-    from topomod.model.exact_kernel import exact_clearance as compiled
-
-    return {"reference": reference, "kernel": compiled}
+engines = _pitch.engines
 
 
 def run(fn, gear, mod, phase, d_e, d_d, gamma):
@@ -271,82 +266,11 @@ def run(fn, gear, mod, phase, d_e, d_d, gamma):
 
 
 def check_engines(p, gear, mod, phase, d_e, d_d, gamma, label):
-    """Every flank pin of both engines against the oracle: g0, theta per flank, Delta_i, a few beta_i.
-
-    Pins whose nearest point (at beta = 0, or at the engine's theta for Delta_i) is a root half's axis end are
-    left out and counted.  Returns the largest differences seen (mm for lengths, rad for theta, mm for
-    beta * |l|) and the number of pins left out.
-    """
-    o = p.o
-    pins = flank_pins(p, phase)
-    g0, arm, sliver = {}, {}, set()
-    for i in pins:
-        d, where = p.distance(i, 0.0, phase, gamma)
-        if p.at_axis_end(where):
-            sliver.add(i)
-        g0[i] = d - o.rrp
-        arm[i] = abs(o.arm(i, phase))
-    roots = {}
-
-    def root(i):
-        if i not in roots:
-            roots[i] = p.closing_angle(i, phase, gamma)
-        return roots[i]
-
-    def angle_tol(i):
-        return max(LENGTH / arm[i], ANGLE_FLOOR)
-
-    worst = dict(gap=0.0, clearance=0.0, theta=0.0, beta=0.0, sliver=0.0)
-    left_out = set(sliver)
-    for engine, fn in engines().items():
-        c = run(fn, gear, mod, phase, d_e, d_d, gamma)
-        assert bool(np.all(c.converged)), (label, engine)
-        for i in range(p.zp):
-            f = o.flank(i, phase)
-            assert c.flank[i] == f, (label, engine, i)
-            if f == 0:
-                assert np.isnan(c.gap[i]) and np.isnan(c.clearance[i]), (label, engine, i)
-                continue
-            diff = c.gap[i] - g0[i]
-            if i in sliver:  # reported, not asserted
-                worst["sliver"] = max(worst["sliver"], abs(diff))
-                continue
-            worst["gap"] = max(worst["gap"], abs(diff))
-            assert abs(diff) < LENGTH, (label, engine, "g0", i, float(c.gap[i]), g0[i])
-        for col, sense in ((0, 1), (1, -1)):
-            side = [i for i in pins if o.flank(i, phase) == sense]
-            theta = float(c.free_angle[col])
-            at_theta = {}
-            for i in side:
-                d, where = p.distance(i, theta, phase, gamma)
-                at_theta[i] = d - o.rrp
-                diff = c.clearance[i] - at_theta[i]
-                if p.at_axis_end(where):  # reported, not asserted
-                    left_out.add(i)
-                    worst["sliver"] = max(worst["sliver"], abs(diff))
-                    continue
-                worst["clearance"] = max(worst["clearance"], abs(diff))
-                assert abs(diff) < LENGTH, (label, engine, "Delta", i, float(c.clearance[i]), at_theta[i])
-            # no pin of the flank has closed before theta (gap_i decreases with beta) ...
-            assert min(at_theta.values()) > -LENGTH, (label, engine, sense)
-            # ... and theta is the smallest root: among the 3 smallest g0/l and the pin left with the least gap
-            ranked = [i for i in sorted(side, key=lambda i: g0[i] / arm[i]) if i not in sliver]
-            candidates = set(ranked[:3]) | {min(side, key=at_theta.get)}
-            contact = min(candidates, key=root)
-            diff = theta - root(contact)
-            worst["theta"] = max(worst["theta"], abs(diff))
-            assert abs(diff) <= angle_tol(contact), (label, engine, "theta", sense, contact, theta, root(contact))
-            # closing angles: the candidates and the flank pin nearest 20 deg from the root (a root-relief pin)
-            phi = {i: (TWO_PI * i / p.zp + phase) % TWO_PI for i in side}
-            relief_pin = min(side, key=lambda i: abs(math.radians(20.0) - min(phi[i], TWO_PI - phi[i])))
-            for i in sorted(candidates | {relief_pin}):
-                diff = c.closing_angle[i] - root(i)
-                worst["beta"] = max(worst["beta"], abs(diff) * arm[i])
-                assert abs(diff) <= angle_tol(i), (label, engine, "beta", i, float(c.closing_angle[i]), root(i))
-    print(f"\n{label}: largest |model - oracle|: g0 {worst['gap']:.1e} mm, Delta {worst['clearance']:.1e} mm, "
-          f"theta {worst['theta']:.1e} rad, beta*|l| {worst['beta']:.1e} mm; left out (axis end): {sorted(left_out)}, "
-          f"|model - oracle| there {worst['sliver']:.1e} mm")
-    return worst, left_out
+    """Every flank pin of both engines against the oracle (the pitch file's check_engines with the per-tooth
+    profile arguments): pins whose nearest point is a root half's axis end are left out and reported.  Returns
+    the largest differences seen and the pins left out."""
+    return _pitch.check_engines(p, gear, mod, phase, gamma, label,
+                                extra=dict(tooth_equidistant=d_e, tooth_flank_rotation=d_d), sliver_allowed=True)
 
 
 CASES = [  # design, crank phase, with pitch errors, numpy seed
