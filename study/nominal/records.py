@@ -27,7 +27,7 @@ from topomod.model.profile import curve, standard_profile
 from topomod.model.relief import fit_relief, relief_offset
 from topomod.model.stage import stage_arguments
 from topomod.model.trace import normal_deviation
-from topomod.model.units import ARCMIN_PER_RAD, NM_PER_ARCMIN_PER_NMM_PER_RAD
+from topomod.model.units import ARCMIN_PER_RAD, NM_PER_ARCMIN_PER_NMM_PER_RAD, NMM_PER_NM, UM_PER_MM
 from topomod.study.nominal.reducer import unit_summary
 from topomod.study.nominal.transmission import transmission_summary
 
@@ -84,10 +84,10 @@ def summary(study, result: StageResult, phase_deg: float = 0.0) -> dict:
         "last_pin": nulls(int(last)),
         "max_contact_force_N": nulls(finite(load.reference_force)),
         "max_pin_force_N": nulls(finite(load.max_pin_force)),
-        "max_deformation_um": nulls(finite(load.max_deformation * 1e3)),
+        "max_deformation_um": nulls(finite(load.max_deformation * UM_PER_MM)),
         "max_contact_stress_MPa": nulls(finite(load.max_stress)),
         "contact_forces_N": nulls([finite(load.forces[i]) for i in right]),
-        "clearance_um": [finite(clr.clearance[i] * 1e3) for i in right],
+        "clearance_um": [finite(clr.clearance[i] * UM_PER_MM) for i in right],
         "free_angle_per_side_arcmin": finite(clr.free_angle[0] * ARCMIN_PER_RAD),
         "free_angle_left_arcmin": finite(clr.free_angle[1] * ARCMIN_PER_RAD),
         "dead_band_arcmin": finite(result.dead_band * ARCMIN_PER_RAD),
@@ -114,12 +114,12 @@ def _pin_table(study, result: StageResult) -> pd.DataFrame:
         "pin": right,
         "phi_deg": np.degrees(clr.phi[right]),
         "arm_mm": clr.arm[right],
-        "relief_um": relief_offset(np.mod(clr.phi[right], 2 * np.pi), shape) * 1e3 if shape else 0.0 * right,
+        "relief_um": relief_offset(np.mod(clr.phi[right], 2 * np.pi), shape) * UM_PER_MM if shape else 0.0 * right,
     }
     for name in CLEARANCE_MODELS:
         other = clr if name == clr.model else clearance(gear, mod, 0.0, model=name)
-        table[f"gap_um_{name}"] = other.gap[right] * 1e3
-        table[f"clearance_um_{name}"] = other.clearance[right] * 1e3
+        table[f"gap_um_{name}"] = other.gap[right] * UM_PER_MM
+        table[f"clearance_um_{name}"] = other.clearance[right] * UM_PER_MM
     table["closing_angle_arcmin"] = clr.closing_angle[right] * ARCMIN_PER_RAD
     table["force_N"] = result.load.forces[right]
     table["stress_MPa"] = result.load.stress[right]
@@ -146,7 +146,7 @@ def _profile_table(study, points: int) -> pd.DataFrame:
     xm, ym = xs + deviation * nx / norm, ys + deviation * ny / norm  # the modified surface on that normal
     return pd.DataFrame({"t_rad": t, "phi_deg": np.degrees(np.mod(t, 2 * np.pi)), "x_standard_mm": xs,
                          "y_standard_mm": ys, "x_modified_mm": xm, "y_modified_mm": ym,
-                         "normal_x": nx / norm, "normal_y": ny / norm, "deviation_um": deviation * 1e3})
+                         "normal_x": nx / norm, "normal_y": ny / norm, "deviation_um": deviation * UM_PER_MM})
 
 
 def _relief_table(study, points: int) -> pd.DataFrame:
@@ -154,7 +154,7 @@ def _relief_table(study, points: int) -> pd.DataFrame:
     phi = np.linspace(0.0, np.pi, points)
     mod = study.modification
     shape = None if mod.relief is None else fit_relief(mod.relief)
-    return pd.DataFrame({"phi_deg": np.degrees(phi), "relief_um": relief_offset(phi, shape) * 1e3})
+    return pd.DataFrame({"phi_deg": np.degrees(phi), "relief_um": relief_offset(phi, shape) * UM_PER_MM})
 
 
 def _torque_angle(study, result: StageResult, points: int) -> tuple[pd.DataFrame, dict]:
@@ -170,11 +170,11 @@ def _torque_angle(study, result: StageResult, points: int) -> tuple[pd.DataFrame
         pos, neg = (flank_windup(gear, material, clr, disc, s, hertz=opts.hertz, approach=opts.approach)
                     for s in (1, -1))
         angle = torque_angle(frac, clr.free_angle, pos, neg, float(result.play))
-    table = pd.DataFrame({"output_torque_Nm": frac * load.rated_output_torque / 1e3,
-                          "disc_torque_Nm": np.sign(frac) * disc / 1e3, "angle_arcmin": angle * ARCMIN_PER_RAD})
+    table = pd.DataFrame({"output_torque_Nm": frac * load.rated_output_torque / NMM_PER_NM,
+                          "disc_torque_Nm": np.sign(frac) * disc / NMM_PER_NM, "angle_arcmin": angle * ARCMIN_PER_RAD})
     band = opts.lost_motion_band * load.rated_output_torque
-    marks = {"band": opts.lost_motion_band, "band_output_torque_Nm": band / 1e3,
-             "band_disc_torque_Nm": load.band_disc_torque(opts.lost_motion_band) / 1e3,
+    marks = {"band": opts.lost_motion_band, "band_output_torque_Nm": band / NMM_PER_NM,
+             "band_disc_torque_Nm": load.band_disc_torque(opts.lost_motion_band) / NMM_PER_NM,
              "angle_plus_arcmin": finite((clr.free_angle[0] + result.windup_band[0] + result.play) * ARCMIN_PER_RAD),
              "angle_minus_arcmin": finite(-(clr.free_angle[1] + result.windup_band[1] + result.play) * ARCMIN_PER_RAD),
              "lost_motion_arcmin": finite(result.lost_motion * ARCMIN_PER_RAD),

@@ -15,7 +15,7 @@ from topomod.model.load import APPROACHES, HERTZ_CONSTANTS, contact_approach, ha
 from topomod.model.params import Modification
 from topomod.model.profile import curvature_radius
 from topomod.model.relief import fit_relief, relief_offset
-from topomod.model.units import ARCMIN_PER_RAD
+from topomod.model.units import ARCMIN_PER_RAD, UM_PER_MM
 from topomod.study.nominal.records import evaluate_study, summary
 
 __all__ = ["SEED_PUBLISHED", "seed_tables"]
@@ -61,8 +61,8 @@ def seed_tables(study, result: StageResult) -> tuple[pd.DataFrame, pd.DataFrame,
     # E1: envelope of the standard profile with the seed's K1 (pins where they are)
     seed_gear = replace(gear, k1_definition="a*zc/rp")
     seed_envelope = clearance(seed_gear, Modification(), 0.0, model="exact")
-    envelope_um = float(np.nanmin(seed_envelope.gap)) * 1e3
-    ours_envelope_um = float(np.nanmax(np.abs(clearance(gear, Modification(), 0.0, model="exact").gap))) * 1e3
+    envelope_um = float(np.nanmin(seed_envelope.gap)) * UM_PER_MM
+    ours_envelope_um = float(np.nanmax(np.abs(clearance(gear, Modification(), 0.0, model="exact").gap))) * UM_PER_MM
     shape = None if study.modification.relief is None else fit_relief(study.modification.relief)
     # E9 / V7: Hertz at the seed's force
     f_seed, rho0 = SEED_PUBLISHED["max_contact_force_N"], float(curvature_radius(gear, gear.phi0))
@@ -96,9 +96,9 @@ def seed_tables(study, result: StageResult) -> tuple[pd.DataFrame, pd.DataFrame,
          f"{readings.max_contact_force_N[readings.hertz == 'corrected'].min():.1f} .. "
          f"{readings.max_contact_force_N[readings.hertz == 'corrected'].max():.1f} (corrected Hertz); "
          f"{readings.max_contact_force_N.min():.1f} .. {readings.max_contact_force_N.max():.1f} (all)", "E12"),
-        ("Contact half width at 393.27 N [um]", f"{c_seed * 1e3:.2f} (constant 4.99e-3)", f"{c_ok * 1e3:.2f}",
+        ("Contact half width at 393.27 N [um]", f"{c_seed * UM_PER_MM:.2f} (constant 4.99e-3)", f"{c_ok * UM_PER_MM:.2f}",
          "E9, V7"),
-        ("Contact approach W at 393.27 N [um]", f"{w_seed * 1e3:.3f}", f"{w_ok * 1e3:.3f}", "E9, V7"),
+        ("Contact approach W at 393.27 N [um]", f"{w_seed * UM_PER_MM:.3f}", f"{w_ok * UM_PER_MM:.3f}", "E9, V7"),
         ("Curvature radius in W [mm]", "at the inflection point (infinite)", f"rho(phi0) = {rho0:.2f}", "E10"),
         ("Backlash (one disc, one side) [arcmin]", "sum of the meshing pairs",
          f"min over pins = {s['free_angle_per_side_arcmin']:.4f} (the sum would give {summed:.1f})", "E13"),
@@ -106,11 +106,11 @@ def seed_tables(study, result: StageResult) -> tuple[pd.DataFrame, pd.DataFrame,
     step1 = step2 = float("nan")
     if shape is not None:
         p1, p2 = float(shape.phi1), float(shape.phi2)
-        step1 = float(relief_offset(np.array(p1 - 1e-9), shape)) * 1e3
-        step2 = float(relief_offset(np.array(p2 + 1e-9), shape)) * 1e3
+        step1 = float(relief_offset(np.array(p1 - 1e-9), shape)) * UM_PER_MM
+        step2 = float(relief_offset(np.array(p2 + 1e-9), shape)) * UM_PER_MM
     pin2 = np.flatnonzero(clr.flank > 0)[1]
-    paper_c = clearance(gear, study.modification, 0.0, model="paper").clearance[pin2] * 1e3
-    cons_c = clearance(gear, study.modification, 0.0, model="consistent").clearance[pin2] * 1e3
+    paper_c = clearance(gear, study.modification, 0.0, model="paper").clearance[pin2] * UM_PER_MM
+    cons_c = clearance(gear, study.modification, 0.0, model="consistent").clearance[pin2] * UM_PER_MM
     seed_hertz = pick(study.options.clearance_model, hertz="seed")
     errata = pd.DataFrame([
         ("E1", "K1 = a*zc/rp", "K1 = a*zp/rp", f"the seed's profile cuts {-envelope_um:.2f} um into the pins"),
@@ -129,7 +129,7 @@ def seed_tables(study, result: StageResult) -> tuple[pd.DataFrame, pd.DataFrame,
          f"pin {pin2}: paper {paper_c:.3f} um, consistent {cons_c:.3f} um; F_max "
          f"{paper_r.max_contact_force_N:.1f} vs {cons_r.max_contact_force_N:.1f} N"),
         ("E9", "Hertz constant 4.99e-3", "sqrt(2/pi) = 0.798 (c = sqrt(4/pi ...))",
-         f"c {c_seed * 1e3:.2f} um instead of {c_ok * 1e3:.2f} um, W {100 * (w_seed / w_ok - 1):.0f} % larger; "
+         f"c {c_seed * UM_PER_MM:.2f} um instead of {c_ok * UM_PER_MM:.2f} um, W {100 * (w_seed / w_ok - 1):.0f} % larger; "
          f"F_max {seed_hertz.max_contact_force_N:.1f} N, {fmt_set(seed_hertz)} with the seed's constant"),
         ("E10", "rho at the inflection point", "rho(phi0)", f"rho(phi0) = {rho0:.2f} mm (inflection: infinite)"),
         ("E11", "15 teeth, 1..16", "1..16 counts 16", "16 pins, not 15"),

@@ -21,6 +21,7 @@ from matplotlib.figure import Figure
 from matplotlib.text import Text
 
 from topomod.model.stage import SENSE_NAMES
+from topomod.model.units import MM_PER_UM
 
 __all__ = ["FIGURES", "TOLERANCE_FIGURES", "DPI", "magnification", "plot_profile", "plot_clearance", "plot_phase_policy",
            "plot_forces", "plot_torque_angle", "plot_phase", "plot_transmission_error", "plot_transmission_spectrum",
@@ -50,7 +51,7 @@ def _top(*values) -> float:
 
 def magnification(deviation_um, height_mm: float) -> float:
     """A round factor (1, 2 or 5 x 10^k) that draws the largest deviation at about 1/4 of ``height_mm``."""
-    largest = _top(np.abs(deviation_um)) * 1e-3
+    largest = _top(np.abs(deviation_um)) * MM_PER_UM
     if largest <= 0.0:
         return 1.0
     target = 0.25 * height_mm / largest
@@ -68,8 +69,8 @@ def plot_profile(profile, ax=None):
     xs, ys = profile.x_standard_mm.to_numpy(), profile.y_standard_mm.to_numpy()
     dev = profile.deviation_um.to_numpy()
     m = magnification(dev, float(np.ptp(ys)))
-    xm = xs + m * dev * 1e-3 * profile.normal_x.to_numpy()
-    ym = ys + m * dev * 1e-3 * profile.normal_y.to_numpy()
+    xm = xs + m * dev * MM_PER_UM * profile.normal_x.to_numpy()
+    ym = ys + m * dev * MM_PER_UM * profile.normal_y.to_numpy()
     ax.plot(xs, ys, color="k", lw=1.2, label="standard profile")
     ax.plot(xm, ym, color="C3", lw=1.2, label=f"modified, deviation magnified x{m:g}")
     ax.fill(np.concatenate([xs, xm[::-1]]), np.concatenate([ys, ym[::-1]]), color="C3", alpha=0.15, lw=0)

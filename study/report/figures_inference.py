@@ -25,7 +25,7 @@ from matplotlib.lines import Line2D
 
 from topomod.inference.fit import PREDICTIVE_DRAWS
 from topomod.study.report.figures import _axes, _grid, render_figures
-from topomod.model.units import ARCMIN_PER_RAD, UM_PER_MM
+from topomod.model.units import ARCMIN_PER_RAD, NMM_PER_NM, UM_PER_MM
 
 __all__ = ["INFERENCE_FIGURES", "PREDICTIVE_DRAWS", "plot_trace", "plot_marginal", "plot_pair",
            "plot_prior_posterior", "plot_predictive", "plot_residuals", "inference_figures",
@@ -163,7 +163,7 @@ def _groups(data, flank=None):
             idx = np.flatnonzero((np.asarray(data.tooth) == tooth) & (np.asarray(data.flank) == flank))
             out.append((idx[np.argsort(x[idx], kind="stable")], x, f"tooth {tooth}", f"C{i}"))
         return out
-    x = np.asarray(data.torque, float) / 1e3
+    x = np.asarray(data.torque, float) / NMM_PER_NM
     return [(idx[np.argsort(x[idx], kind="stable")], x, words, color) for b, (words, color) in _BRANCHES.items()
             if (idx := np.flatnonzero(np.asarray(data.branch_used) == b)).size]
 

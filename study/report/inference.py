@@ -19,6 +19,7 @@ import numpy as np
 from topomod.inference.fit import DERIVED_DRAWS, PRIOR_ONLY_RATIO, PRIOR_SUMMARY_DRAWS, SUSPECT_RESIDUAL
 from topomod.inference.identifiability import COMBINATION_RATIO, statement
 from topomod.inference.sampler import ACCEPTANCE, CONVERGED_TAUS, TAU_CHANGE, TENTATIVE_TAUS
+from topomod.model.units import NMM_PER_NM
 from topomod.study.run import FAST_FIT_STEPS
 from topomod.study.report.numbers import choice, estimate, set_choice, num, se_mean, se_proportion, se_quantile, se_sd, toml_value
 
@@ -87,7 +88,7 @@ def _describe_data(d) -> str:
         phi = np.degrees(np.asarray(d.phi, float))
         return (f"teeth {', '.join(map(str, teeth))}; {' and '.join(flanks)} flank{'s' * (len(flanks) > 1)}; phi "
                 f"{num(phi.min(), '.1f')} .. {num(phi.max(), '.1f')} deg")
-    torque = np.asarray(d.torque, float) / 1e3
+    torque = np.asarray(d.torque, float) / NMM_PER_NM
     return f"output torque {num(torque.min(), '.2f')} .. {num(torque.max(), '.2f')} N*m, input locked"
 
 
@@ -356,7 +357,7 @@ def _derived_blocks(rec) -> list:
         ("list", notes) if notes else ("p", "The fit record has no notes."),
         ("h", 3, "Derived outputs"),
         ("p", f"The stage model over {_draws(draws)} posterior draws (without interference) at the study's disc "
-              f"torque T_c = {num(st.load.disc_torque / 1e3, '.2f')} N*m, crank phase 0, the "
+              f"torque T_c = {num(st.load.disc_torque / NMM_PER_NM, '.2f')} N*m, crank phase 0, the "
               f"'{st.options.clearance_model}' clearance model; 'nominal' is the study's design (Key results)."),
         ("table", ["output", "meaning", "unit", "nominal", "mean", "sd", "5 %", "50 %", "95 %", "draws"], rows),
         ("p", f"Probability that the disc interferes with the pins over the posterior draws: "
