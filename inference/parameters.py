@@ -9,7 +9,7 @@ from __future__ import annotations
 import dataclasses
 import math
 
-from topomod.model.params import Modification, Relief
+from topomod.model.params import KAPPA_RANGE, Modification, Relief
 from topomod.model.units import MM_PER_UM, NMM_PER_KNM, NMM_PER_NM, RAD_PER_ARCMIN, RAD_PER_ARCSEC
 
 __all__ = ["PARAMETERS", "VALID", "RELIEF_PARAMETERS", "MODIFICATION_PARAMETERS", "MODIFICATION_FIELDS"]
@@ -51,4 +51,4 @@ MODIFICATION_FIELDS = {name: _field(name) for name in MODIFICATION_PARAMETERS}
 
 #: Where the model is defined (beyond the priors): name -> (low, high) in the units of the name.
 VALID = {"rotation_rad": (0.0, 0.02), "root_clearance_mm": (0.0, math.inf), "tip_clearance_mm": (0.0, math.inf),
-         "exponent_per_rad": (1e-6, 200.0), "noise_um": (1e-9, math.inf), "angle_noise_arcsec": (1e-9, math.inf)}
+         "exponent_per_rad": KAPPA_RANGE, "noise_um": (1e-9, math.inf), "angle_noise_arcsec": (1e-9, math.inf)}

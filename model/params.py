@@ -20,7 +20,7 @@ from numpy.typing import ArrayLike
 from .errors import GeometryError, ModelInputError, choose, describe
 from .relief import RELIEF_FITS
 
-__all__ = ["Gear", "Material", "PARTS", "Relief", "Modification", "K1_DEFINITIONS", "choose"]  # choose: from model.errors
+__all__ = ["Gear", "Material", "PARTS", "Relief", "Modification", "K1_DEFINITIONS", "KAPPA_RANGE", "choose"]  # choose: from model.errors
 
 #: How the curtate coefficient K1 is computed; SPEC E1.  ``a*zp/rp`` is the
 #: correct one, ``a*zc/rp`` the seed's reading (the pins stay where they are).
@@ -138,6 +138,12 @@ class Gear:
 #: The two bodies of the contact, in the order of the ``pin_*`` and ``disc_*`` fields of :class:`Material`.
 PARTS = ("pin", "disc")
 
+#: The relief exponent kappa allowed [1/rad].  Below the lower end the two exponentials exp(+-kappa phi) of the
+#: relief fits are numerically one function: their 2x2 fit loses digits as (kappa pi)^-2 (measured on the seed's
+#: relief: the lsq and endpoints fits 15 % off their small-kappa limit at 1e-8, within the 5 digits printed from
+#: 1e-6 up; NaN at 1e-300; the rate gives ~1e-11 relative at 1e-3).  The seed's is 7.07.
+KAPPA_RANGE = (1e-3, 200.0)
+
 
 @dataclass(frozen=True, kw_only=True)
 class Material:
@@ -236,7 +242,8 @@ class Relief:
             _require(name, arr, arr >= 0, ">= 0 mm")
             object.__setattr__(self, name, arr)
         kappa = _array("exponent", self.exponent)
-        _require("exponent", kappa, (kappa > 0) & (kappa <= 200), "0 < kappa <= 200 per rad")
+        low, high = KAPPA_RANGE
+        _require("exponent", kappa, (kappa >= low) & (kappa <= high), f"{low:g} <= kappa <= {high:g} per rad")
         object.__setattr__(self, "exponent", kappa)
 
 

@@ -19,7 +19,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from topomod.model.deviations import Deviations
-from topomod.model.params import Relief
+from topomod.model.params import KAPPA_RANGE, Relief
 from topomod.study.studyfile.asground import GROUP as ASGROUND_GROUP, NAME as ASGROUND_NAME
 
 if TYPE_CHECKING:  # the parsed entries; the study file imports this module, not the other way
@@ -42,7 +42,7 @@ ERRORS = {
     "rotation": ("angle", ("all",), "all", 1, (0.0, None)),
     "root_clearance": ("length", ("all",), "all", 1, (0.0, None)),
     "tip_clearance": ("length", ("all",), "all", 1, (0.0, None)),
-    "exponent": ("per_rad", ("all",), "all", 1, (0.0, None)),
+    "exponent": ("per_rad", ("all",), "all", 1, KAPPA_RANGE),
     "working_segment": ("angle", ("all",), "all", 2, (0.0, math.pi)),  # start and end, independent
 }
 

@@ -197,6 +197,8 @@ RELIEF = dict(working_segment=(math.pi / 6, 3 * math.pi / 4), root_clearance=0.0
     (dict(root_clearance=-0.01), "root_clearance"),
     (dict(tip_clearance=-0.01), "tip_clearance"),
     (dict(exponent=0.0), "exponent"),
+    (dict(exponent=1e-300), "exponent"),  # positive, but the relief fits are NaN there (params.KAPPA_RANGE)
+    (dict(exponent=201.0), "exponent"),
 ])
 def test_bad_relief(change, word):
     with pytest.raises(ModelInputError) as info:

@@ -177,3 +177,18 @@ def test_unknown_fit_lists_allowed():
         relief("spline")
     for name in RELIEF_FITS:
         assert repr(name) in str(info.value)
+
+
+@pytest.mark.parametrize("fit", ["lsq", "endpoints", "continuous"])
+def test_the_smallest_exponent_allowed_gives_the_small_kappa_limit(fit):
+    """At the lower end of params.KAPPA_RANGE every fit is still well conditioned: against kappa = 1e-2 (ten times
+    larger, so the relief differs by its first-order change in kappa, O(kappa pi) ~ 3 % at most) it agrees to 5e-2
+    relative and is finite and non-negative at the root, the tip and two relief points.  A bound set too low fails
+    here: at 1e-8 the lsq and endpoints fits are 15 % off, at 1e-300 NaN."""
+    from topomod.model.params import KAPPA_RANGE
+
+    phi = np.array([0.0, 0.3, 2.5, math.pi])
+    low = relief_offset(phi, fit_relief(relief(kappa=KAPPA_RANGE[0], fit=fit)))
+    near = relief_offset(phi, fit_relief(relief(kappa=1e-2, fit=fit)))
+    assert np.all(np.isfinite(low)) and np.all(low >= 0)
+    np.testing.assert_allclose(low, near, rtol=5e-2)

@@ -156,7 +156,7 @@ def test_file_errors(tmp_path):
     ("root_clearance_mm", "-0.01", ["[modification.relief] root_clearance_mm = -0.01", "allowed: >= 0"]),
     ("tip_clearance_mm", "-1", ["tip_clearance_mm = -1", ">= 0"]),
     ("exponent_per_rad", "0", ["exponent_per_rad = 0", "> 0"]),
-    ("exponent_per_rad", "500", ["exponent_per_rad = 500.0", "0 < kappa <= 200"]),
+    ("exponent_per_rad", "500", ["exponent_per_rad = 500.0", "0.001 <= kappa <= 200"]),
     ("fit", '"spline"', ['[modification.relief] fit = "spline"', '"lsq", "endpoints", "continuous"']),
     ("rotation_side_clearance_mm", "-0.02", ["rotation_side_clearance_mm = -0.02", ">= 0"]),
     ("rotation_side_clearance_mm", "5", ["[modification]", "rotation_side_clearance_mm / r'_c", "< 0.02 rad"]),
