@@ -652,7 +652,8 @@ class _Pins:
     base_angle: np.ndarray
     """Disc rotation before take-up, i_H*psi plus a rotation common to all teeth [rad]."""
     tooth: np.ndarray | None
-    """Rotation of every tooth ``(n, z_c)`` where the teeth are turned by different angles, else None [rad]."""
+    """Rotation of every tooth ``(n, z_c)`` where ``tooth_rotation`` has a column per tooth, else None (a rotation
+    common to all teeth is in ``base_angle``) [rad]."""
 
 
 def _place_pins(gear: Gear, mod: Modification, phase, *, pin_dx, pin_dy, pin_radius_delta, disc_dx, disc_dy,
