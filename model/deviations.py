@@ -12,8 +12,8 @@ crank.
   at every pin (+ = more clearance), added to the `consistent` g0.
 * :func:`exact_arguments` turns the same errors into geometry for
   :func:`topomod.model.exact.exact_clearance`: moved pin centres and radii, a moved disc
-  centre, every tooth turned by its pitch error, and the profile size and shift as
-  equidistant and shift modifications (a per-tooth size as each tooth's own).
+  centre, every tooth turned by its pitch error, the profile size as each tooth's
+  equidistant and the profile shift as the shift modification.
 """
 
 from __future__ import annotations
@@ -131,16 +131,16 @@ def first_order_gap(gear: Gear, dev: Deviations, phase=0.0) -> np.ndarray:
 
 
 def exact_arguments(gear: Gear, mod: Modification, dev: Deviations, phase=0.0):
-    """The errors as geometry: (modification with the profile errors, keyword arguments of exact_clearance).
+    """The errors as geometry: (modification with the profile shift error, keyword arguments of exact_clearance).
 
     Pin radial and angular errors and the housing offset move the pin centres in
     the crank frame; the eccentricity error moves the pin ring by -delta-a along y
     (equivalently O_c by +delta-a), the disc shift moves O_c along +x; a tooth pitch
     error turns its tooth about O_c (``tooth_rotation``: each pin is measured against
     the two teeth around its tooth space, each turned by its own error; docs/model.md
-    section 6.2); a per-tooth size error is that tooth's own equidistant
-    (``tooth_equidistant``, every tooth closed on its own), a common one the
-    modification's.
+    section 6.2); the profile size error adds to the equidistant of each tooth
+    (``tooth_equidistant``: exact_clearance adds a size common to all teeth to the
+    modification, and closes every tooth on its own where the sizes differ).
     """
     phi = mesh.mesh_angles(gear.pins, phase)
     radial = _per(dev.pin_radial, gear.pins, "pin_radial")
@@ -148,12 +148,9 @@ def exact_arguments(gear: Gear, mod: Modification, dev: Deviations, phase=0.0):
     hx, hy = _housing_vector(dev, phase)
     pin_dx = radial * np.sin(phi) + tangential * np.cos(phi) + column(hx)
     pin_dy = radial * np.cos(phi) - tangential * np.sin(phi) + column(hy) - column(dev.eccentricity)
-    size = _per(dev.profile_size, gear.teeth, "profile_size")
-    per_tooth = size.ndim == 2 and size.shape[1] > 1  # each tooth its own size: the teeth closed one by one
-    as_ground = dataclasses.replace(mod, equidistant=mod.equidistant + (0.0 if per_tooth else dev.profile_size),
-                                    shift=mod.shift + dev.profile_shift)
+    as_ground = dataclasses.replace(mod, shift=mod.shift + dev.profile_shift)
     kwargs = dict(pin_dx=pin_dx, pin_dy=pin_dy, pin_radius_delta=_per(dev.pin_radius, gear.pins, "pin_radius"),
                   disc_dx=dev.disc_shift, disc_dy=0.0,
                   tooth_rotation=_per(dev.tooth_pitch, gear.teeth, "tooth_pitch"),
-                  tooth_equidistant=size if per_tooth else 0.0)
+                  tooth_equidistant=_per(dev.profile_size, gear.teeth, "profile_size"))
     return as_ground, kwargs

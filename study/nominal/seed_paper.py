@@ -96,8 +96,8 @@ def seed_tables(study, result: StageResult) -> tuple[pd.DataFrame, pd.DataFrame,
          f"{readings.max_contact_force_N[readings.hertz == 'corrected'].min():.1f} .. "
          f"{readings.max_contact_force_N[readings.hertz == 'corrected'].max():.1f} (corrected Hertz); "
          f"{readings.max_contact_force_N.min():.1f} .. {readings.max_contact_force_N.max():.1f} (all)", "E12"),
-        ("Contact half width at 393.27 N [um]", f"{c_seed * UM_PER_MM:.2f} (constant 4.99e-3)", f"{c_ok * UM_PER_MM:.2f}",
-         "E9, V7"),
+        ("Contact half width at 393.27 N [um]", f"{c_seed * UM_PER_MM:.2f} (constant 4.99e-3)",
+         f"{c_ok * UM_PER_MM:.2f}", "E9, V7"),
         ("Contact approach W at 393.27 N [um]", f"{w_seed * UM_PER_MM:.3f}", f"{w_ok * UM_PER_MM:.3f}", "E9, V7"),
         ("Curvature radius in W [mm]", "at the inflection point (infinite)", f"rho(phi0) = {rho0:.2f}", "E10"),
         ("Backlash (one disc, one side) [arcmin]", "sum of the meshing pairs",
@@ -129,7 +129,8 @@ def seed_tables(study, result: StageResult) -> tuple[pd.DataFrame, pd.DataFrame,
          f"pin {pin2}: paper {paper_c:.3f} um, consistent {cons_c:.3f} um; F_max "
          f"{paper_r.max_contact_force_N:.1f} vs {cons_r.max_contact_force_N:.1f} N"),
         ("E9", "Hertz constant 4.99e-3", "sqrt(2/pi) = 0.798 (c = sqrt(4/pi ...))",
-         f"c {c_seed * UM_PER_MM:.2f} um instead of {c_ok * UM_PER_MM:.2f} um, W {100 * (w_seed / w_ok - 1):.0f} % larger; "
+         f"c {c_seed * UM_PER_MM:.2f} um instead of {c_ok * UM_PER_MM:.2f} um, "
+         f"W {100 * (w_seed / w_ok - 1):.0f} % larger; "
          f"F_max {seed_hertz.max_contact_force_N:.1f} N, {fmt_set(seed_hertz)} with the seed's constant"),
         ("E10", "rho at the inflection point", "rho(phi0)", f"rho(phi0) = {rho0:.2f} mm (inflection: infinite)"),
         ("E11", "15 teeth, 1..16", "1..16 counts 16", "16 pins, not 15"),

@@ -84,8 +84,8 @@ class ToleranceModel:
 
     @property
     def per_tooth(self) -> bool:
-        """Whether an error differs from tooth to tooth (tooth pitch, per-tooth profile size): the stage then
-        repeats only every disc pass, and the crank phases spread over it (montecarlo.crank_phases)."""
+        """Whether an error is drawn per tooth (tooth pitch, per-tooth profile size): which pin meets which tooth
+        then matters, and the crank phases spread over an output turn (montecarlo.crank_phases)."""
         return any(t.per == "tooth" for t in self.tolerances)
 
     def columns(self, tol: Tolerance) -> int:
